@@ -1,0 +1,1 @@
+"""Regions to passes: the multi-nozzle process plan (head geometry, passes, ordering)."""

@@ -1,0 +1,52 @@
+"""Command-line entry point. Each command lives in its own module and only wires the packages.
+
+``mnslice PART.stl --config C.toml`` is rewritten to ``mnslice slice PART.stl ...``.
+Every :class:`~mnslice.errors.MnsliceError` ends as one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+import click
+
+from ..errors import MnsliceError
+from .app import app
+from . import slice_cmd, simulate_cmd, view_cmd, batch_cmd, bench_cmd, firmware_cmd  # noqa: F401  (register)
+
+__all__ = ["app", "main"]
+
+
+def typer_command():
+    import typer.main
+
+    return typer.main.get_command(app)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the CLI; returns the exit status (the console script passes it to ``sys.exit``)."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    cmd = typer_command()
+    if args and not args[0].startswith("-") and args[0] not in cmd.commands:
+        args.insert(0, "slice")
+    try:
+        cmd.main(args=args, prog_name="mnslice", standalone_mode=False)
+    except MnsliceError as err:
+        click.echo(f"error: {err}", err=True)
+        return 2
+    except click.exceptions.Exit as err:
+        return err.exit_code
+    except click.ClickException as err:
+        err.show()
+        return err.exit_code
+    except (click.Abort, KeyboardInterrupt):
+        click.echo("error: interrupted", err=True)
+        return 130
+    except Exception as err:  # noqa: BLE001  never a traceback for a user
+        if os.environ.get("MNSLICE_DEBUG"):
+            raise
+        click.echo(f"error: internal error ({type(err).__name__}: {err}); "
+                   "set MNSLICE_DEBUG=1 for a traceback and please report it", err=True)
+        return 1
+    return 0

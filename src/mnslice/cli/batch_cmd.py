@@ -1,0 +1,1 @@
+"""`mnslice batch` (not yet implemented)."""

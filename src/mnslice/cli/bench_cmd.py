@@ -1,0 +1,1 @@
+"""`mnslice bench` (not yet implemented)."""

@@ -1,0 +1,1 @@
+"""`mnslice firmware --config C.toml`."""

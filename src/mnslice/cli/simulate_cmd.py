@@ -1,0 +1,1 @@
+"""`mnslice simulate` (not yet implemented)."""

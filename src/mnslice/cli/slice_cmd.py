@@ -1,0 +1,1 @@
+"""`mnslice slice PART --config C.toml` (also `mnslice PART ...`)."""

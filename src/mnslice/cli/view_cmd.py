@@ -1,0 +1,1 @@
+"""`mnslice view` (not yet implemented)."""
