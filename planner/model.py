@@ -23,9 +23,11 @@ class Pass:
     """One straight head move at a fixed platform angle ``u`` (degrees).
 
     Nozzle 1 runs in the part frame from ``origin`` along the unit vector ``direction`` for
-    ``s`` in ``[0, length]``. Nozzle k deposits while nozzle 1 is within ``[on[k], off[k]]``
-    (``nan`` when nozzle k is idle for the whole pass). Arrays are ``(n,) float``.
-    Consecutive passes with the same ``u`` whose ends meet keep their nozzles primed.
+    track positions ``s`` in ``[0, length]``. ``spans`` is ``(j, 3) float``, rows
+    ``(nozzle, s_on, s_off)`` (0-based nozzle): that nozzle deposits while nozzle 1 is within
+    ``[s_on, s_off]``. A nozzle may have several spans (a line crossing a hole).
+    ``chain`` marks a pass that continues the previous one (same ``u``, ends meet, the same
+    nozzle depositing on both sides): its nozzles stay primed across the joint.
     """
 
     feature: str
@@ -33,9 +35,9 @@ class Pass:
     origin: np.ndarray
     direction: np.ndarray
     length: float
-    on: np.ndarray
-    off: np.ndarray
+    spans: np.ndarray
     speed: float  # mm/s of the reference nozzle
+    chain: bool = False
 
     def point(self, s: float | np.ndarray) -> np.ndarray:
         """Nozzle-1 part-frame point(s) at track position(s) ``s``: ``(2,)`` or ``(m, 2)``."""
@@ -47,9 +49,9 @@ class Pass:
         return self.point(self.length)
 
     @property
-    def active(self) -> np.ndarray:
-        """``(n,) bool``: nozzles that deposit in this pass."""
-        return ~np.isnan(self.on)
+    def nozzles(self) -> np.ndarray:
+        """Sorted 0-based indices of the nozzles that deposit in this pass."""
+        return np.unique(self.spans[:, 0].astype(int))
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,7 @@ class Part:
     mesh: trimesh.Trimesh
     transform: np.ndarray  # (3, 4) float: input-mesh coordinates -> part frame
     source: str            # file name as given
+    warnings: tuple[str, ...] = ()  # one-line notes for the user (e.g. "looks like inches")
 
 
 @dataclass(frozen=True)

@@ -74,7 +74,7 @@ def polygon_offsets(n: int, side: float) -> np.ndarray:
     the last nozzle to the first runs along +X (thesis fig. 10-11): ``(n, 2)``."""
     a = 2.0 * math.pi / n
     steps = np.array([[math.cos(k * a), math.sin(k * a)] for k in range(1, n)]) * side
-    return np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
+    return np.round(np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)]), 9) + 0.0
 
 
 def head_offsets(layout: str, n: int, pitch: float = 20.0, side: float = 20.0,

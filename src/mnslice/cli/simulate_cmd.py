@@ -1,1 +1,84 @@
-"""`mnslice simulate` (not yet implemented)."""
+"""`mnslice simulate PROGRAM.gcode [--mesh PART.stl] [--json] [--config C.toml]`."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from .app import app
+
+
+def _fmt_time(s: float) -> str:
+    s = int(round(s))
+    h, r = divmod(s, 3600)
+    m, sec = divmod(r, 60)
+    return f"{h}h {m:02d}m {sec:02d}s" if h else f"{m}m {sec:02d}s"
+
+
+@app.command("simulate")
+def simulate_command(
+    program: Path = typer.Argument(..., help="G-code program (mnslice contract or 3-axis)."),
+    mesh: Optional[Path] = typer.Option(None, "--mesh", help="Part mesh for the deposition check."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML config ([machine] limits)."),
+) -> None:
+    """Simulate a program: time, filament, deposits per nozzle, Rip, concurrency, checks."""
+    from mnslice.config import load_config
+    from mnslice.errors import GcodeError
+    from mnslice.gcode.stats import summarize
+
+    machine = load_config(config).machine if config is not None else None
+    if not program.is_file():
+        raise GcodeError(f"program not found: {program}")
+    res = summarize(program, mesh=mesh, machine=machine)
+    if as_json:
+        typer.echo(json.dumps(res, allow_nan=False))
+        return
+    from rich.console import Console
+    from rich.table import Table
+
+    con = Console()
+    t = Table(title=f"{program.name}", show_header=False)
+    t.add_row("nozzles", str(res["nozzles"]))
+    t.add_row("moves / layers", f"{res['moves']} / {res['layers']}")
+    t.add_row("time (trapezoid)", f"{_fmt_time(res['time_s'])} ({res['time_s']:.1f} s)")
+    t.add_row("time (naive)", f"{_fmt_time(res['time_naive_s'])} ({res['time_naive_s']:.1f} s)")
+    t.add_row("deposited", f"{res['deposited_mm'] / 1000:.2f} m")
+    t.add_row("filament per nozzle", " ".join(f"{v:.1f}" for v in res["filament_mm"]) + " mm")
+    t.add_row("Rip (infill/perimeter)", "-" if res["rip"] is None else f"{res['rip']:.3f}")
+    t.add_row("concurrency", "-" if res["concurrency"] is None else f"{res['concurrency']:.3f}")
+    t.add_row("U travel", f"{res['u_travel_deg']:.0f} deg")
+    v = res["violations"]
+    t.add_row("retract/prime", "ok" if res["retract_balance_ok"] else
+              f"VIOLATIONS {v}")
+    if "outside_share" in res:
+        def pct(x):
+            return "-" if x is None else f"{100 * x:.2f} %"
+        t.add_row("outside share", f"{pct(res['outside_share'])} ({res['outside_mm']:.1f} mm)")
+        t.add_row("coverage min (solid)", pct(res["coverage_min"]))
+        t.add_row("overlap max (solid)", pct(res["overlap_max"]))
+        t.add_row("flow error max", pct(res["flow_error_max"]))
+    con.print(t)
+    ft = Table(title="time per feature")
+    ft.add_column("feature")
+    ft.add_column("time", justify="right")
+    ft.add_column("share", justify="right")
+    tot = res["time_s"] or 1.0
+    for k, s in sorted(res["time_by_feature_s"].items(), key=lambda kv: -kv[1]):
+        ft.add_row(k, _fmt_time(s), f"{100 * s / tot:.1f} %")
+    con.print(ft)
+    nt = Table(title="per nozzle")
+    for c in ("nozzle", "depositing time", "deposited mm", "filament mm"):
+        nt.add_column(c, justify="right")
+    for k in range(res["nozzles"]):
+        nt.add_row(str(k + 1), _fmt_time(res["time_by_nozzle_s"][k]),
+                   f"{res['deposited_mm_by_nozzle'][k]:.1f}", f"{res['filament_mm'][k]:.1f}")
+    con.print(nt)
+    lt = res["time_by_layer_s"]
+    if lt:
+        arr = sorted(lt)
+        con.print(f"per layer: {len(lt)} layers, min {arr[0]:.1f} s, median "
+                  f"{arr[len(arr) // 2]:.1f} s, max {arr[-1]:.1f} s")

@@ -1,1 +1,92 @@
 """`mnslice slice PART --config C.toml` (also `mnslice PART ...`)."""
+
+from __future__ import annotations
+
+from enum import Enum
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn
+
+from ..config import load_config
+from ..errors import ConfigError
+from .app import app
+
+
+class Units(str, Enum):
+    mm = "mm"
+    inch = "inch"
+
+
+def parse_density(text: str | None) -> float | None:
+    """``20%``, ``20`` or ``0.2`` -> 0.2."""
+    if text is None:
+        return None
+    s = text.strip()
+    try:
+        v = float(s.rstrip("%"))
+    except ValueError:
+        raise ConfigError(f"--infill-density: not a number: {text!r}") from None
+    if s.endswith("%") or v > 1.0:
+        v /= 100.0
+    return v
+
+
+@app.command("slice")
+def slice_command(
+    part: Path = typer.Argument(..., help="mesh file: STL (ASCII/binary), OBJ or 3MF"),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML config (see configs/)"),
+    output: Optional[Path] = typer.Option(None, "--output", "-o", help="G-code file (default: PART.gcode)"),
+    scale: float = typer.Option(1.0, "--scale", help="uniform scale factor"),
+    rotate: float = typer.Option(0.0, "--rotate", help="rotation about Z, degrees"),
+    units: Units = typer.Option(Units.mm, "--units", help="units of the mesh file"),
+    layer_height: Optional[float] = typer.Option(None, "--layer-height"),
+    infill_density: Optional[str] = typer.Option(None, "--infill-density", help="e.g. 20% or 0.2"),
+    infill_pattern: Optional[str] = typer.Option(None, "--infill-pattern", help="rectilinear | concentric"),
+    perimeters: Optional[int] = typer.Option(None, "--perimeters"),
+    strategy: Optional[str] = typer.Option(None, "--strategy", help="thesis | fast"),
+    preview: bool = typer.Option(False, "--preview", help="also write PART.png of one layer"),
+    preview_layer: Optional[int] = typer.Option(None, "--preview-layer"),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """Slice one part into 4-axis multi-nozzle G-code."""
+    from ..pipeline import slice_file
+
+    if scale <= 0:
+        raise ConfigError("--scale: must be > 0")
+    overrides = {"print": {"layer_height": layer_height, "infill_density": parse_density(infill_density),
+                           "infill_pattern": infill_pattern, "perimeters": perimeters,
+                           "strategy": strategy}}
+    cfg = load_config(config, overrides)
+    out = output if output is not None else part.with_suffix(".gcode")
+    err = Console(stderr=True)
+    if quiet:
+        result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate)
+    else:
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                      console=err, transient=True) as bar:
+            task = bar.add_task("slicing", total=None)
+
+            def progress(stage: str, done: int, total: int) -> None:
+                bar.update(task, description=stage, completed=done, total=total)
+
+            result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate,
+                                progress=progress)
+    for w in result.warnings:
+        err.print(f"warning: {w}", highlight=False)
+    if preview:
+        from mnslice.gcode.view_png import preview_for_program
+
+        preview_for_program(result.output, result.output.with_suffix(".png"), layer=preview_layer)
+    if not quiet:
+        s = result.stats
+        fil = ", ".join(f"{v:.1f}" for v in s.get("filament_mm", []))
+        minutes = s.get("time_s", float("nan")) / 60.0
+        con = Console()
+        con.print(f"layers: {result.layers}   nozzles: {result.nozzles}   "
+                  f"filament per nozzle (mm): {fil}", highlight=False)
+        con.print(f"estimated time: {minutes:.1f} min   Rip: {s.get('rip', float('nan')):.2f}   "
+                  f"concurrency: {s.get('concurrency', float('nan')):.2f}", highlight=False)
+        con.print(f"output: {result.output}", highlight=False)

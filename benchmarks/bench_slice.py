@@ -1,0 +1,120 @@
+"""Time load + slice + regions on real meshes; optionally the full CLI and PrusaSlicer.
+
+Run: ``python benchmarks/bench_slice.py [--repeat N]``. Meshes come from ``../shared/models``
+(relative to the repo root); missing files, a non-working ``mnslice`` CLI or a missing
+``prusa-slicer`` are skipped with a note. Peak memory: tracemalloc (Python allocations of
+the in-process stages) and the process's maxrss.
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+from pathlib import Path
+
+from mnslice.config import MachineConfig, PrintConfig
+from mnslice.slicer.layers import slice_part
+from mnslice.slicer.mesh import load_part
+from mnslice.slicer.regions import make_regions
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "models"
+CASES = [("20mm-xyz-cube.stl", 1.0), ("bolt_25x8_socket.stl", 1.0), ("counter.unitsmm.STL", 0.6)]
+CONFIG = ROOT / "configs" / "single.toml"
+
+
+def bench_inprocess(path: Path, scale: float, repeat: int) -> dict:
+    cfg = PrintConfig(layer_height=0.2, first_layer_height=0.2)
+    best = None
+    for _ in range(repeat):
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        part = load_part(path, scale=scale, machine=MachineConfig())
+        t1 = time.perf_counter()
+        layers = slice_part(part, cfg)
+        t2 = time.perf_counter()
+        regions = make_regions(layers, cfg)
+        t3 = time.perf_counter()
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        row = dict(load=t1 - t0, slice=t2 - t1, regions=t3 - t2, total=t3 - t0, peak_mb=peak / 2**20,
+                   faces=len(part.mesh.faces), layers=len(layers),
+                   loops=sum(len(r.loops) for r in regions))
+        if best is None or row["total"] < best["total"]:
+            best = row
+    return best
+
+
+def run_timed(cmd: list[str], timeout: float = 600) -> tuple[float | None, str]:
+    t0 = time.perf_counter()
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        return None, str(err).splitlines()[0]
+    dt = time.perf_counter() - t0
+    if res.returncode != 0:
+        tail = (res.stderr or res.stdout).strip().splitlines()
+        return None, f"exit {res.returncode}: {tail[-1] if tail else ''}"[:140]
+    return dt, ""
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--repeat", type=int, default=3)
+    args = ap.parse_args()
+    if not SHARED.is_dir():
+        print(f"skip: {SHARED} not found")
+        return 0
+    mnslice = shutil.which("mnslice") or str(Path(sys.executable).with_name("mnslice"))
+    prusa = shutil.which("prusa-slicer")
+    tmp = Path(tempfile.mkdtemp(prefix="bench_slice_"))
+    print(f"{'file':24s} {'faces':>6s} {'layers':>6s} {'load':>7s} {'slice':>7s} {'regions':>8s} "
+          f"{'total':>7s} {'peakMB':>7s} {'cli':>7s} {'prusa':>7s} {'cli/prusa':>9s}")
+    for name, scale in CASES:
+        path = SHARED / name
+        if not path.is_file():
+            print(f"{name:24s} skip: missing")
+            continue
+        r = bench_inprocess(path, scale, args.repeat)
+        notes = []
+        cli_t = None
+        if Path(mnslice).exists():
+            cmd = [mnslice, str(path), "--config", str(CONFIG), "-o", str(tmp / "x.gcode")]
+            if scale != 1.0:
+                cmd += ["--scale", str(scale)]
+            cli_t, why = run_timed(cmd)
+            if cli_t is None:
+                notes.append(f"cli: {why}")
+        prusa_t = None
+        if prusa:
+            cmd = [prusa, "--export-gcode", "--layer-height", "0.2", "--first-layer-height", "0.2",
+                   "--fill-density", "20%", "--perimeters", "2", "--nozzle-diameter", "0.4",
+                   "--output", str(tmp / "p.gcode"), str(path)]
+            if scale != 1.0:
+                cmd[1:1] = ["--scale", str(scale)]
+            prusa_t, why = run_timed(cmd)
+            if prusa_t is None:
+                notes.append(f"prusa: {why}")
+        fmt = lambda t: f"{t:7.2f}" if t is not None else "      -"  # noqa: E731
+        ratio = f"{cli_t / prusa_t:9.2f}" if cli_t and prusa_t else "        -"
+        print(f"{name:24s} {r['faces']:6d} {r['layers']:6d} {r['load']:7.3f} {r['slice']:7.3f} "
+              f"{r['regions']:8.3f} {r['total']:7.3f} {r['peak_mb']:7.1f} {fmt(cli_t)} "
+              f"{fmt(prusa_t)} {ratio}")
+        if prusa_t is not None:
+            print(f"{'':24s} slicer stages / prusa-slicer (whole run) = {r['total'] / prusa_t:.2f}")
+        for n in notes:
+            print(f"{'':24s} {n}")
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(f"process maxrss {rss:.0f} MB (times: best of {args.repeat}, seconds)")
+    shutil.rmtree(tmp, ignore_errors=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,183 @@
+"""Deposition check: do the simulated beads fill the part's layers, and only them?
+
+Per layer ``i`` (``program.layers[i] = (index, z, height)``) the region is the part mesh's
+section at ``z - height / 2`` (mesh in the part frame: the header's ``transform`` applied).
+Deposits of the features ``Skirt/Brim``, ``Support material``, ``Support material interface``
+and ``Wipe tower`` are outside the part by design and are left out of every figure.
+
+- ``outside_share``: deposited centreline length farther than ``tol`` (0.1 mm) outside the
+  region, over all centreline length. ``outside_mm`` is that length.
+- Beads: each nozzle's consecutive touching pieces are joined into polylines and buffered by
+  ``w / 2`` (flat caps, mitre joins).
+- A **solid layer** is one that has deposits but no ``Internal infill`` deposit (so its fill is
+  ``Solid infill`` / ``Top solid infill`` only). On solid layers:
+  ``coverage`` = area(union of beads ∩ region) / area(region);
+  ``overlap`` = (sum of bead areas − area of their union) / area(region).
+  ``coverage_min`` / ``overlap_max`` are the extremes over solid layers (``nan`` if none).
+- ``flow_error_max``: max over depositing (move, nozzle) of |E/L / (w h / A_f) − 1|
+  (``h`` the layer's height, ``A_f`` the filament cross-section). Moves shorter than 0.05 mm
+  are skipped (rounding of written E dominates them).
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import shapely
+import trimesh
+
+from mnslice.errors import MeshError
+
+_EXCLUDED = ("Skirt/Brim", "Support material", "Support material interface", "Wipe tower")
+
+
+def _sections_fallback(mesh: trimesh.Trimesh, heights: np.ndarray) -> list:
+    """Local fallback: ``trimesh`` multiplane sections -> MultiPolygons (even-odd via Path2D)."""
+    out = []
+    paths = mesh.section_multiplane(plane_origin=[0, 0, 0], plane_normal=[0, 0, 1],
+                                    heights=list(map(float, heights)))
+    for p in paths:
+        if p is None:
+            out.append(shapely.MultiPolygon())
+            continue
+        polys = [shapely.Polygon(pg.exterior.coords, [r.coords for r in pg.interiors])
+                 for pg in p.polygons_full]
+        out.append(shapely.MultiPolygon(polys) if polys else shapely.MultiPolygon())
+    return out
+
+
+def _sections(mesh: trimesh.Trimesh, heights: np.ndarray) -> list:
+    try:
+        from mnslice.slicer.layers import section_polygons
+    except ImportError:
+        return _sections_fallback(mesh, heights)
+    return section_polygons(mesh, np.asarray(heights, float))
+
+
+def load_part_mesh(path: str | Path, transform: np.ndarray) -> trimesh.Trimesh:
+    """Load a mesh file and apply the header's ``(3, 4)`` transform (mesh -> part frame)."""
+    p = Path(path)
+    if not p.is_file():
+        raise MeshError(f"mesh file not found: {p}")
+    try:
+        mesh = trimesh.load(str(p), force="mesh")
+    except Exception as err:  # noqa: BLE001  trimesh raises many types
+        raise MeshError(f"cannot read mesh {p}: {err}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise MeshError(f"mesh {p} has no triangles")
+    A = np.asarray(transform, float).reshape(3, 4)
+    v = mesh.vertices @ A[:, :3].T + A[:, 3]
+    return trimesh.Trimesh(vertices=v, faces=mesh.faces, process=False)
+
+
+def layer_regions(program, mesh_or_regions) -> list:
+    """Regions per ``program.layers`` entry from a mesh path, a Trimesh (part frame) or a list."""
+    if isinstance(mesh_or_regions, (list, tuple)):
+        regs = list(mesh_or_regions)
+        if len(regs) != len(program.layers):
+            raise ValueError(f"{len(regs)} regions for {len(program.layers)} layers")
+        return regs
+    if isinstance(mesh_or_regions, (str, Path)):
+        mesh = load_part_mesh(mesh_or_regions, program.header.transform)
+    else:
+        mesh = mesh_or_regions
+    heights = np.array([z - h / 2.0 for _, z, h in program.layers], float)
+    if len(heights) == 0:
+        return []
+    return _sections(mesh, heights)
+
+
+def _bead_lines(dep, sel: np.ndarray):
+    """Join touching consecutive pieces of each nozzle into LineStrings: array of geometries."""
+    idx = np.flatnonzero(sel)
+    if len(idx) == 0:
+        return np.array([], dtype=object)
+    order = idx[np.lexsort((dep.move[idx], dep.nozzle[idx]))]
+    a, b, nz = dep.a[order], dep.b[order], dep.nozzle[order]
+    brk = np.ones(len(order), dtype=bool)
+    brk[1:] = (nz[1:] != nz[:-1]) | (np.abs(a[1:] - b[:-1]).max(axis=1) > 1e-6)
+    chain = np.cumsum(brk) - 1
+    # points: each chain start's a, then every piece's b
+    pts = np.concatenate([a[brk], b])
+    pid = np.concatenate([chain[brk], chain])
+    pos = np.concatenate([np.flatnonzero(brk) - 0.5, np.arange(len(order))])
+    o = np.lexsort((pos, pid))
+    return shapely.linestrings(pts[o], indices=pid[o])
+
+
+def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.05) -> dict:
+    """Check ``sim`` (:class:`~mnslice.gcode.simulate.Simulation`) against the part."""
+    prog = sim.program
+    hdr = prog.header
+    dep = sim.deposits
+    regions = layer_regions(prog, mesh_or_regions)
+    names = prog.feature_names
+    excl = [names.index(f) for f in _EXCLUDED if f in names]
+    infill_id = names.index("Internal infill")
+    w = float(hdr.line_width)
+    keep = ~np.isin(dep.feature, excl)
+    length = dep.length
+    per_layer = []
+    total = float(length[keep].sum())
+    outside_total = 0.0
+    cov_vals, ovl_vals = [], []
+    for li, (index, z, h) in enumerate(prog.layers):
+        sel = keep & (dep.layer == li)
+        region = regions[li]
+        rec = {"layer": int(index), "z": float(z), "length_mm": float(length[sel].sum()),
+               "outside_mm": 0.0, "solid": False, "coverage": math.nan, "overlap": math.nan}
+        if sel.any():
+            segs = shapely.linestrings(np.stack([dep.a[sel], dep.b[sel]], axis=1))
+            grown = shapely.buffer(region, tol) if not region.is_empty else region
+            shapely.prepare(grown)
+            inside = shapely.length(shapely.intersection(segs, grown)).sum() if not grown.is_empty else 0.0
+            rec["outside_mm"] = max(float(length[sel].sum() - inside), 0.0)
+            outside_total += rec["outside_mm"]
+            solid = not np.any(dep.feature[sel] == infill_id)
+            rec["solid"] = bool(solid)
+            area = float(region.area)
+            if solid and area > 0:
+                lines = _bead_lines(dep, sel)
+                beads = shapely.buffer(lines, w / 2.0, cap_style="flat", join_style="mitre")
+                union = shapely.union_all(beads)
+                rec["coverage"] = float(shapely.intersection(union, region).area / area)
+                rec["overlap"] = float(max(shapely.area(beads).sum() - union.area, 0.0) / area)
+                cov_vals.append(rec["coverage"])
+                ovl_vals.append(rec["overlap"])
+        per_layer.append(rec)
+    # flow: per (move, nozzle)
+    area_f = math.pi * (hdr.filament_diameter / 2.0) ** 2
+    heights = np.array([h for _, _, h in prog.layers] + [hdr.layer_height], float)
+    flow_by_nozzle = [math.nan] * hdr.nozzles
+    flow_max = math.nan
+    if len(dep.move):
+        key = dep.move * hdr.nozzles + dep.nozzle
+        uk, inv = np.unique(key[keep], return_inverse=True)
+        L = np.bincount(inv, weights=length[keep])
+        E = np.bincount(inv, weights=dep.e[keep])
+        mv = uk // hdr.nozzles
+        nz = uk % hdr.nozzles
+        lay = prog.moves.layer[mv]
+        hh = heights[np.where(lay >= 0, lay, len(heights) - 1)]
+        ok = L >= min_flow_len
+        expect = w * hh / area_f
+        err = np.abs(E / np.where(ok, L, 1.0) / expect - 1.0)
+        err = np.where(ok, err, 0.0)
+        if ok.any():
+            flow_max = float(err[ok].max())
+            for k in range(hdr.nozzles):
+                s = ok & (nz == k)
+                if s.any():
+                    flow_by_nozzle[k] = float(err[s].max())
+    return {
+        "outside_share": outside_total / total if total > 0 else 0.0,
+        "outside_mm": outside_total,
+        "coverage_min": min(cov_vals) if cov_vals else math.nan,
+        "overlap_max": max(ovl_vals) if ovl_vals else math.nan,
+        "flow_error_max": flow_max,
+        "flow_error_by_nozzle": flow_by_nozzle,
+        "solid_layers": int(sum(r["solid"] for r in per_layer)),
+        "per_layer": per_layer,
+    }

@@ -1,0 +1,524 @@
+"""Read a program (contract or ordinary 3-axis G-code) into :class:`Program`.
+
+One pass over the lines in plain Python with the common cases first (``G1`` words are split
+with ``str.split`` and converted with ``float``; no regular expressions). Per-move values are
+collected in flat lists and turned into numpy arrays once; layer and feature marks are stored
+as change points and expanded with ``np.repeat``.
+
+Rules (contract, section "Moves"): absolute positions (``G90``; ``G91`` is honoured), relative
+extrusion (``M83``; ``M82`` absolute E is converted to relative, ``G92 E`` resets), ``F`` modal.
+A foreign program (no ``; mnslice:contract`` line) gets one nozzle at 0,0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from mnslice.errors import GcodeError
+from mnslice.planner.model import FEATURES
+
+from .model import Moves, ProgramHeader
+
+#: Feature names beyond ``FEATURES`` (PrusaSlicer / Cura names). Their indices start at
+#: ``len(FEATURES)`` so that ``FEATURES``' own indices stay stable.
+EXTRA_FEATURES = (
+    "Overhang perimeter",
+    "Bridge infill",
+    "Gap fill",
+    "Support material",
+    "Support material interface",
+    "Wipe tower",
+    "Ironing",
+    "Custom",
+    "Travel",
+    "Other",
+)
+FEATURE_NAMES = tuple(FEATURES) + EXTRA_FEATURES
+_CURA_TYPES = {
+    "WALL-OUTER": "External perimeter",
+    "WALL-INNER": "Perimeter",
+    "SKIN": "Solid infill",
+    "FILL": "Internal infill",
+    "SKIRT": "Skirt/Brim",
+    "SUPPORT": "Support material",
+    "SUPPORT-INTERFACE": "Support material interface",
+    "PRIME-TOWER": "Wipe tower",
+}
+_FEATURE_INDEX = {name: i for i, name in enumerate(FEATURE_NAMES)}
+for _k, _v in _CURA_TYPES.items():
+    _FEATURE_INDEX[_k] = _FEATURE_INDEX[_v]
+
+_KNOWN = {"G0", "G1", "G4", "G90", "G91", "G92", "G28", "G21", "M82", "M83",
+          "M201", "M203", "M204", "M205", "M566"}
+
+
+@dataclass(frozen=True)
+class Program:
+    """A program read back.
+
+    ``machine_limits`` holds what the program's M201/M203/M204/M205/M566 lines set, normalised
+    to mm/s, mm/s^2 (U: deg/s, deg/s^2): keys ``max_feedrate``, ``max_acceleration``,
+    ``max_jerk`` (each ``{axis letter: value}``), ``acceleration``, ``travel_acceleration``,
+    ``retract_acceleration``, ``min_feedrate``, ``min_travel_feedrate`` (only those present).
+    ``layers`` is ``[(index, z, height)]`` in file order; ``Moves.layer`` indexes this list.
+    ``feature_names`` maps ``Moves.feature`` (``FEATURES`` first, then ``EXTRA_FEATURES``).
+    """
+
+    header: ProgramHeader
+    moves: Moves
+    machine_limits: dict
+    layers: list
+    unknown_lines: int
+    feature_names: tuple = FEATURE_NAMES
+    flavor: str = "reprapfirmware"
+    comments: dict = field(default_factory=dict)   # foreign "; key = value" lines
+    source: str = ""
+    line_count: int = 0
+
+    @property
+    def nozzles(self) -> int:
+        return self.header.nozzles
+
+
+def _floats(text: str, line: int, key: str) -> list[float]:
+    try:
+        return [float(v) for v in text.replace(",", " ").split()]
+    except ValueError:
+        raise GcodeError(f"header {key}: not a number list: {text!r}", line) from None
+
+
+def _make_header(keys: dict, comments: dict) -> ProgramHeader:
+    if "contract" not in keys:
+        def cfg(name, default):
+            try:
+                return float(str(comments.get(name, "")).split(",")[0])
+            except ValueError:
+                return default
+        return ProgramHeader(
+            nozzles=1, offsets=np.zeros((1, 2)),
+            nozzle_diameters=np.array([cfg("nozzle_diameter", 0.4)]),
+            filament_diameter=cfg("filament_diameter", 1.75),
+            line_width=cfg("perimeter_extrusion_width", 0.0) or 0.45,
+            layer_height=cfg("layer_height", 0.2),
+            first_layer_height=cfg("first_layer_height", cfg("layer_height", 0.2)),
+            platform_radius=0.0,
+            travel_limits=((-math.inf, math.inf), (-math.inf, math.inf)),
+            transform=np.hstack([np.eye(3), np.zeros((3, 1))]),
+            source="", contract=None, extra={})
+    get = {k: v for k, (v, _) in keys.items()}
+    ln = {k: n for k, (_, n) in keys.items()}
+
+    def num(key, default=None):
+        if key not in get:
+            if default is None:
+                raise GcodeError(f"contract header lacks '; mnslice:{key} = ...'", ln.get("contract"))
+            return default
+        vals = _floats(get[key], ln[key], key)
+        if len(vals) != 1:
+            raise GcodeError(f"header {key}: expected one number", ln[key])
+        return vals[0]
+
+    try:
+        contract = int(float(get["contract"]))
+    except ValueError:
+        raise GcodeError(f"header contract: not a number: {get['contract']!r}", ln["contract"]) from None
+    n = int(num("nozzles", 1))
+    if n < 1:
+        raise GcodeError("header nozzles: must be at least 1", ln.get("nozzles"))
+    if "offsets" in get:
+        offs = _floats(get["offsets"], ln["offsets"], "offsets")
+        if len(offs) != 2 * n:
+            raise GcodeError(f"header offsets: {len(offs) // 2} pairs for {n} nozzles", ln["offsets"])
+        offsets = np.asarray(offs, float).reshape(n, 2)
+    elif n == 1:
+        offsets = np.zeros((1, 2))
+    else:
+        raise GcodeError("contract header lacks '; mnslice:offsets = ...'", ln.get("nozzles"))
+    if "nozzle_diameters" in get:
+        nd = np.asarray(_floats(get["nozzle_diameters"], ln["nozzle_diameters"], "nozzle_diameters"))
+        if len(nd) == 1:
+            nd = np.repeat(nd, n)
+        if len(nd) != n:
+            raise GcodeError(f"header nozzle_diameters: {len(nd)} values for {n} nozzles",
+                             ln["nozzle_diameters"])
+    else:
+        nd = np.full(n, 0.4)
+    tl = ((-math.inf, math.inf), (-math.inf, math.inf))
+    if "travel_limits" in get:
+        v = _floats(get["travel_limits"], ln["travel_limits"], "travel_limits")
+        if len(v) != 4:
+            raise GcodeError("header travel_limits: expected 'x0,x1 y0,y1'", ln["travel_limits"])
+        tl = ((v[0], v[1]), (v[2], v[3]))
+    tf = np.hstack([np.eye(3), np.zeros((3, 1))])
+    if "transform" in get:
+        v = _floats(get["transform"], ln["transform"], "transform")
+        if len(v) != 12:
+            raise GcodeError("header transform: expected 12 numbers", ln["transform"])
+        tf = np.asarray(v, float).reshape(3, 4)
+    lh = num("layer_height", 0.2)
+    known = {"contract", "nozzles", "offsets", "nozzle_diameters", "filament_diameter",
+             "line_width", "layer_height", "first_layer_height", "platform_radius",
+             "travel_limits", "transform", "source"}
+    return ProgramHeader(
+        nozzles=n, offsets=offsets, nozzle_diameters=nd,
+        filament_diameter=num("filament_diameter", 1.75), line_width=num("line_width", 0.45),
+        layer_height=lh, first_layer_height=num("first_layer_height", lh),
+        platform_radius=num("platform_radius", 0.0), travel_limits=tl, transform=tf,
+        source=get.get("source", ""), contract=contract,
+        extra={k: v for k, v in get.items() if k not in known})
+
+
+def _mcode_words(words: list[str], line: int) -> dict:
+    out = {}
+    for w in words:
+        k = w[0].upper()
+        try:
+            out[k] = float(w[1:].split(":")[0])
+        except ValueError:
+            raise GcodeError(f"bad number in word {w!r}", line) from None
+    return out
+
+
+def _limits(mcodes: list, flavor: str) -> dict:
+    """Normalise the collected M201/M203/M204/M205/M566 words (units per ``flavor``)."""
+    lim: dict = {}
+    rrf = flavor == "reprapfirmware"
+    for code, w in mcodes:
+        if code == "M201":
+            lim.setdefault("max_acceleration", {}).update(
+                {k: v for k, v in w.items() if k in "XYZUE"})
+        elif code == "M203":
+            scale = 1 / 60.0 if rrf else 1.0
+            lim.setdefault("max_feedrate", {}).update(
+                {k: v * scale for k, v in w.items() if k in "XYZUE"})
+        elif code == "M566":
+            lim.setdefault("max_jerk", {}).update(
+                {k: v / 60.0 for k, v in w.items() if k in "XYZUE"})
+        elif code == "M205":
+            j = {k: v for k, v in w.items() if k in "XYZUE"}
+            if j:
+                lim.setdefault("max_jerk", {}).update(j)
+            if not rrf:
+                if "S" in w:
+                    lim["min_feedrate"] = w["S"]
+                if "T" in w:
+                    lim["min_travel_feedrate"] = w["T"]
+        elif code == "M204":
+            if "S" in w and not rrf:  # legacy Marlin: S print + travel, T retract
+                lim["acceleration"] = lim["travel_acceleration"] = w["S"]
+                if "T" in w:
+                    lim["retract_acceleration"] = w["T"]
+            else:
+                if "P" in w:
+                    lim["acceleration"] = w["P"]
+                if "S" in w:
+                    lim["acceleration"] = lim["travel_acceleration"] = w["S"]
+                if "T" in w:
+                    lim["travel_acceleration"] = w["T"]
+                if "R" in w:
+                    lim["retract_acceleration"] = w["R"]
+    return lim
+
+
+def read_program(source: str | Path, *, text: str | None = None) -> Program:
+    """Read a program file (or ``text`` directly) into a :class:`Program`.
+
+    Raises :class:`GcodeError` (with the 1-based line) for a malformed word or header.
+    """
+    name = ""
+    if text is None:
+        p = Path(source)
+        name = str(p)
+        try:
+            text = p.read_text(encoding="utf-8", errors="replace")
+        except OSError as err:
+            raise GcodeError(f"cannot read program {p}: {err.strerror or err}") from None
+    lines = text.split("\n")
+
+    # --- header first: the nozzle count decides how E words parse
+    keys: dict = {}
+    for i, raw in enumerate(lines):
+        s = raw.strip()
+        if not s:
+            continue
+        if s.startswith(";"):
+            body = s[1:].strip()
+            if body.startswith("mnslice:") and "=" in body:
+                k, _, v = body[8:].partition("=")
+                keys.setdefault(k.strip(), (v.strip(), i + 1))
+            continue
+        c = s.split(None, 1)[0].upper()
+        if c in ("G0", "G1", "G2", "G3"):
+            break
+    n = 1
+    if "contract" in keys:
+        try:
+            n = int(float(keys.get("nozzles", ("1", 0))[0]))
+        except ValueError:
+            raise GcodeError("header nozzles: not a number", keys["nozzles"][1]) from None
+        n = max(n, 1)
+
+    ends: list[float] = []
+    es: list[float] = []
+    feeds: list[float] = []
+    line_no: list[int] = []
+    dwells: dict[int, float] = {}
+    resets: dict[int, tuple] = {}   # row -> position set by G92/G28 before that row
+    rapids: list[int] = []
+    feat_marks: list[tuple[int, int]] = []
+    layer_marks: list[tuple[int, int]] = []
+    layers: list[list] = []
+    layer_open = False           # a ;LAYER_CHANGE with no move yet
+    mcodes: list = []
+    comments: dict = {}
+    unknown = 0
+    x = y = z = u = 0.0
+    f = 0.0
+    abs_pos = True
+    abs_e = False
+    epos = [0.0] * n
+    zeros = (0.0,) * n
+    other_feature = _FEATURE_INDEX["Other"]
+    ends_extend = ends.extend
+    es_extend = es.extend
+    feeds_append = feeds.append
+    line_append = line_no.append
+
+    for i, raw in enumerate(lines, 1):
+        if not raw:
+            continue
+        c0 = raw[0]
+        if c0 == ";":
+            if raw.startswith(";TYPE:"):
+                nm = raw[6:].strip()
+                feat_marks.append((len(feeds), _FEATURE_INDEX.get(nm, other_feature)))
+            elif raw.startswith(";LAYER_CHANGE"):
+                layers.append([len(layers), math.nan, math.nan])
+                layer_marks.append((len(feeds), len(layers) - 1))
+                layer_open = True
+            elif raw.startswith(";Z:"):
+                if layers:
+                    try:
+                        layers[-1][1] = float(raw[3:])
+                    except ValueError:
+                        raise GcodeError(f"bad number in {raw.strip()!r}", i) from None
+            elif raw.startswith(";HEIGHT:"):
+                if layers:
+                    try:
+                        layers[-1][2] = float(raw[8:])
+                    except ValueError:
+                        raise GcodeError(f"bad number in {raw.strip()!r}", i) from None
+            elif raw.startswith(";LAYER:"):
+                try:
+                    idx = int(float(raw[7:]))
+                except ValueError:
+                    raise GcodeError(f"bad number in {raw.strip()!r}", i) from None
+                if layer_open and layers:
+                    layers[-1][0] = idx
+                else:                       # Cura-style: ;LAYER:n alone opens a layer
+                    layers.append([idx, math.nan, math.nan])
+                    layer_marks.append((len(feeds), len(layers) - 1))
+            elif raw.startswith("; ") and " = " in raw and not raw.startswith("; mnslice:"):
+                k, _, v = raw[2:].partition(" = ")
+                comments[k.strip()] = v.strip()
+            continue
+        j = raw.find(";")
+        code = raw[:j] if j >= 0 else raw
+        parts = code.split()
+        if not parts:
+            continue
+        cmd = parts[0]
+        if cmd[0] == "N" or cmd[0] == "n":       # line number word
+            parts = parts[1:]
+            if not parts:
+                continue
+            cmd = parts[0]
+            if parts[-1][0] == "*":
+                parts = parts[:-1]
+        if cmd == "G1" or cmd == "G0" or cmd == "g1" or cmd == "g0":
+            ev = None
+            moved = False
+            try:
+                for w in parts[1:]:
+                    k = w[0]
+                    if k == "X":
+                        x = float(w[1:]) if abs_pos else x + float(w[1:])
+                        moved = True
+                    elif k == "Y":
+                        y = float(w[1:]) if abs_pos else y + float(w[1:])
+                        moved = True
+                    elif k == "E":
+                        if n == 1:
+                            ev = (float(w[1:]),)
+                        else:
+                            vs = w[1:].split(":")
+                            if len(vs) != n:
+                                raise GcodeError(
+                                    f"E word {w!r} has {len(vs)} value(s) for {n} nozzles", i)
+                            ev = tuple(map(float, vs))
+                    elif k == "F":
+                        f = float(w[1:])
+                    elif k == "Z":
+                        z = float(w[1:]) if abs_pos else z + float(w[1:])
+                        moved = True
+                    elif k == "U":
+                        u = float(w[1:]) if abs_pos else u + float(w[1:])
+                        moved = True
+                    else:
+                        kk = k.upper()
+                        if kk != k and kk in "XYZUEF":
+                            raise GcodeError(f"lower-case word {w!r} is not supported", i)
+                        unknown += 1
+            except ValueError:
+                bad = next((w for w in parts[1:] if not _is_num(w[1:], n)), parts[-1])
+                raise GcodeError(f"bad number in word {bad!r}", i) from None
+            if ev is not None and abs_e:
+                rel = tuple(v - p for v, p in zip(ev, epos))
+                epos = list(ev)
+                ev = rel
+            if not moved and ev is None:
+                continue
+            if layer_open:
+                layer_open = False
+            ends_extend((x, y, z, u))
+            es_extend(ev if ev is not None else zeros)
+            feeds_append(f)
+            line_append(i)
+            if cmd[1] == "0":
+                rapids.append(len(feeds) - 1)
+            continue
+        cu = cmd.upper()
+        if cu == "G4" or cu == "G04":
+            t = 0.0
+            try:
+                for w in parts[1:]:
+                    if w[0] in "Pp":
+                        t += float(w[1:]) / 1000.0
+                    elif w[0] in "Ss":
+                        t += float(w[1:])
+            except ValueError:
+                raise GcodeError(f"bad number in {code.strip()!r}", i) from None
+            dwells[len(feeds)] = t
+            ends_extend((x, y, z, u))
+            es_extend(zeros)
+            feeds_append(f)
+            line_append(i)
+        elif cu == "G92":
+            w = _mcode_words(parts[1:], i)
+            if not w:
+                x = y = z = u = 0.0
+                epos = [0.0] * n
+            x = w.get("X", x)
+            y = w.get("Y", y)
+            z = w.get("Z", z)
+            u = w.get("U", u)
+            if "E" in w:
+                vals = parts[[p[0].upper() for p in parts].index("E")][1:].split(":")
+                try:
+                    vv = [float(v) for v in vals]
+                except ValueError:
+                    raise GcodeError(f"bad number in {code.strip()!r}", i) from None
+                epos = (vv * n)[:n] if len(vv) == 1 else (vv + [0.0] * n)[:n]
+            resets[len(feeds)] = (x, y, z, u)
+        elif cu == "G90":
+            abs_pos = True
+        elif cu == "G91":
+            abs_pos = False
+        elif cu == "M82":
+            abs_e = True
+        elif cu == "M83":
+            abs_e = False
+        elif cu == "G28":
+            axes = [p[0].upper() for p in parts[1:]]
+            if not axes or "X" in axes:
+                x = 0.0
+            if not axes or "Y" in axes:
+                y = 0.0
+            if not axes or "Z" in axes:
+                z = 0.0
+            if "U" in axes:
+                u = 0.0
+            resets[len(feeds)] = (x, y, z, u)
+        elif cu in ("M201", "M203", "M204", "M205", "M566"):
+            mcodes.append((cu, _mcode_words(parts[1:], i)))
+        elif cu == "G21":
+            pass
+        else:
+            unknown += 1
+
+    header = _make_header(keys, comments)
+    nz = header.nozzles
+    m = len(feeds)
+    end = np.asarray(ends, dtype=float).reshape(m, 4)
+    start = np.empty_like(end)
+    if m:
+        start[0] = 0.0
+        start[1:] = end[:-1]
+        # G92 / G28 set the position without a motion: that row starts where they put it
+        for r, pos in resets.items():
+            if r < m:
+                start[r] = pos
+    e = np.asarray(es, dtype=float).reshape(m, nz)
+    feed = np.asarray(feeds, dtype=float)
+    dwell = np.zeros(m)
+    if dwells:
+        idx = np.fromiter(dwells.keys(), int)
+        dwell[idx] = np.fromiter(dwells.values(), float)
+    rapid = np.zeros(m, dtype=bool)
+    if rapids:
+        rapid[np.asarray(rapids)] = True
+    layer = _expand(layer_marks, m)
+    feature = _expand(feat_marks, m)
+    # layer z / height fallbacks (Cura has no ;Z: / ;HEIGHT:)
+    for li, L in enumerate(layers):
+        if math.isnan(L[1]):
+            rows = np.flatnonzero(layer == li)
+            L[1] = float(end[rows, 2].max()) if len(rows) else math.nan
+    for li, L in enumerate(layers):
+        if math.isnan(L[2]):
+            prev = layers[li - 1][1] if li else 0.0
+            L[2] = L[1] - prev if not math.isnan(L[1]) else math.nan
+    flavor = "reprapfirmware"
+    if header.contract is None:
+        fl = comments.get("gcode_flavor", "")
+        if fl in ("reprapfirmware",) or any(c == "M566" for c, _ in mcodes):
+            flavor = "reprapfirmware"
+        elif fl in ("marlin", "marlinlegacy"):
+            flavor = "marlinlegacy"
+        else:
+            flavor = "marlin2" if fl in ("marlin2", "") else fl
+    moves = Moves(start=start, end=end, e=e, feed=feed, dwell=dwell, layer=layer,
+                  feature=feature, line=np.asarray(line_no, dtype=np.int64), rapid=rapid)
+    return Program(header=header, moves=moves, machine_limits=_limits(mcodes, flavor),
+                   layers=[tuple(L) for L in layers], unknown_lines=unknown,
+                   feature_names=FEATURE_NAMES, flavor=flavor, comments=comments,
+                   source=name, line_count=len(lines))
+
+
+def _is_num(s: str, n: int) -> bool:
+    try:
+        for v in s.split(":"):
+            float(v)
+        return True
+    except ValueError:
+        return False
+
+
+def _expand(marks: list[tuple[int, int]], m: int) -> np.ndarray:
+    """Change points ``[(first row, value)]`` -> ``(m,) int`` (-1 before the first mark)."""
+    out = np.full(m, -1, dtype=np.int64)
+    if not marks or m == 0:
+        return out
+    rows = np.array([r for r, _ in marks], dtype=np.int64)
+    vals = np.array([v for _, v in marks], dtype=np.int64)
+    rows = np.minimum(rows, m)
+    bounds = np.append(rows, m)
+    counts = np.diff(bounds)
+    keep = counts > 0
+    first = rows[0]
+    out[first:] = np.repeat(vals[keep], counts[keep])
+    return out

@@ -1,0 +1,233 @@
+"""Rebuild every nozzle's deposits in the part frame and check the nozzle state machine.
+
+Nozzle ``k`` deposits on a move when its E value is positive and the move changes X, Y or U;
+its path is ``q_k(t) = R(-U(t)) (P(t) + o_k)`` with X, Y, U linear in ``t``
+(:func:`mnslice.frames.nozzle_part_positions`). A move that turns U while extruding is sampled
+into ``max(2, ceil(|dU| / step_deg))`` straight pieces; E is shared by piece length.
+
+State machine (contract): a negative E retracts; a positive E on a move that changes neither
+X, Y nor U primes. Violations: a deposit while (partly) retracted, a prime larger than the
+retraction outstanding, and at the end a retraction that is not primed back (allowed only when
+all of it happened after the nozzle's final deposit).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mnslice.frames import nozzle_part_positions
+from mnslice.planner.model import FEATURES
+
+from .model import Deposits
+
+#: filament tolerance (mm) for the retract / prime balance (written E values are rounded)
+E_TOL = 1e-4
+_INFILL = ("Internal infill", "Solid infill", "Top solid infill")
+_PERIM = ("External perimeter", "Perimeter")
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """What the program does, nozzle by nozzle (n nozzles, L layers).
+
+    ``violations`` is a list of dicts ``{kind, nozzle (0-based), line, amount}`` with kind
+    ``'deposit_retracted'``, ``'over_prime'`` or ``'unbalanced_end'``.
+    """
+
+    program: object
+    deposits: Deposits
+    deposited_mm: np.ndarray          # (n,) centreline length per nozzle
+    filament_mm: np.ndarray           # (n,) positive E on depositing moves
+    filament_total_mm: np.ndarray     # (n,) all positive E (deposits + primes)
+    retracted_mm: np.ndarray          # (n,) sum of retractions
+    primed_mm: np.ndarray             # (n,) sum of primes
+    final_retraction_mm: np.ndarray   # (n,) outstanding at the end
+    violations: list = field(default_factory=list)
+    rip: float = math.nan
+    concurrency: float = math.nan
+    u_travel_deg: float = 0.0
+    layer_deposited_mm: np.ndarray = None   # (L, n)
+    layer_filament_mm: np.ndarray = None    # (L, n)
+    depositing: np.ndarray = None           # (m, n) bool: nozzle deposits on move
+
+    @property
+    def retract_balance_ok(self) -> bool:
+        return not self.violations
+
+    def violation_counts(self) -> dict:
+        out = {"deposit_retracted": 0, "over_prime": 0, "unbalanced_end": 0}
+        for v in self.violations:
+            out[v["kind"]] += 1
+        return out
+
+
+def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
+    mv = program.moves
+    offs = np.asarray(program.header.offsets, float)
+    n = offs.shape[0]
+    rows, noz = np.nonzero(dep)
+    if len(rows) == 0:
+        z = np.zeros((0, 2))
+        e0 = np.zeros(0)
+        i0 = np.zeros(0, dtype=np.int64)
+        return Deposits(a=z, b=z.copy(), z=e0, nozzle=i0, move=i0, layer=i0, feature=i0, e=e0)
+    du = mv.end[:, 3] - mv.start[:, 3]
+    curved = np.abs(du) > 1e-9
+    # straight rows: one piece per (row, nozzle)
+    s_mask = ~curved[rows]
+    A, B, Z, NZ, MV, E = [], [], [], [], [], []
+    if s_mask.any():
+        r, k = rows[s_mask], noz[s_mask]
+        ur = np.unique(r)
+        pa = nozzle_part_positions(mv.start[ur, :2], mv.start[ur, 3], offs)   # (q, n, 2)
+        pb = nozzle_part_positions(mv.end[ur, :2], mv.end[ur, 3], offs)
+        pos = np.searchsorted(ur, r)
+        A.append(pa[pos, k])
+        B.append(pb[pos, k])
+        Z.append(mv.end[r, 2])
+        NZ.append(k)
+        MV.append(r)
+        E.append(mv.e[r, k])
+    c_mask = ~s_mask
+    if c_mask.any():
+        ur = np.unique(rows[c_mask])
+        pieces = np.maximum(2, np.ceil(np.abs(du[ur]) / step_deg).astype(np.int64))
+        tot = int(pieces.sum())
+        rid = np.repeat(ur, pieces)                        # (tot,) row of each piece
+        first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+        j = np.arange(tot) - first                         # piece index within its move
+        pc = pieces[np.searchsorted(ur, rid)]
+        t0 = j / pc
+        t1 = (j + 1) / pc
+        s, en = mv.start[rid], mv.end[rid]
+        p0 = s + (en - s) * t0[:, None]
+        p1 = s + (en - s) * t1[:, None]
+        qa = nozzle_part_positions(p0[:, :2], p0[:, 3], offs)     # (tot, n, 2)
+        qb = nozzle_part_positions(p1[:, :2], p1[:, 3], offs)
+        seg = np.linalg.norm(qb - qa, axis=2)                     # (tot, n)
+        lens = np.zeros((len(ur), n))
+        np.add.at(lens, np.searchsorted(ur, rid), seg)
+        dsel = dep[rid]                                           # (tot, n)
+        pr, pk = np.nonzero(dsel)
+        urow = np.searchsorted(ur, rid[pr])
+        ltot = lens[urow, pk]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            share = np.where(ltot > 0, seg[pr, pk] / ltot, 1.0 / pc[pr])
+        A.append(qa[pr, pk])
+        B.append(qb[pr, pk])
+        Z.append(p1[pr, 2])
+        NZ.append(pk)
+        MV.append(rid[pr])
+        E.append(mv.e[rid[pr], pk] * share)
+    a = np.concatenate(A)
+    b = np.concatenate(B)
+    mvr = np.concatenate(MV)
+    nz = np.concatenate(NZ)
+    order = np.lexsort((nz, mvr))          # file order, then nozzle
+    mvr = mvr[order]
+    return Deposits(a=a[order], b=b[order], z=np.concatenate(Z)[order], nozzle=nz[order],
+                    move=mvr, layer=mv.layer[mvr], feature=mv.feature[mvr],
+                    e=np.concatenate(E)[order])
+
+
+def _state_machine(program, dep: np.ndarray, moves_xyu: np.ndarray):
+    """Per nozzle: walk the retract / prime events only (few) and test deposits against them."""
+    mv = program.moves
+    e = mv.e
+    n = e.shape[1]
+    viol = []
+    retracted = np.zeros(n)
+    primed = np.zeros(n)
+    final = np.zeros(n)
+    for k in range(n):
+        ek = e[:, k]
+        ev_rows = np.flatnonzero((ek < 0) | ((ek > 0) & ~moves_xyu))
+        r = 0.0
+        after = np.empty(len(ev_rows))
+        ev_vals = ek[ev_rows].tolist()
+        for idx, (row, val) in enumerate(zip(ev_rows.tolist(), ev_vals)):
+            if val < 0:
+                r -= val
+                retracted[k] -= val
+            else:
+                primed[k] += val
+                r -= val
+                if r < -E_TOL:
+                    viol.append({"kind": "over_prime", "nozzle": k, "line": int(mv.line[row]),
+                                 "amount": -r})
+                    r = 0.0
+            after[idx] = r
+        final[k] = r
+        drows = np.flatnonzero(dep[:, k])
+        if len(drows) and len(ev_rows):
+            pos = np.searchsorted(ev_rows, drows, side="left") - 1
+            state = np.where(pos >= 0, after[np.maximum(pos, 0)], 0.0)
+            bad = np.flatnonzero(state > E_TOL)
+            # report each retracted run once (the first deposit after an event)
+            if len(bad):
+                keep = np.ones(len(bad), dtype=bool)
+                keep[1:] = pos[bad[1:]] != pos[bad[:-1]]
+                for bi in bad[keep].tolist():
+                    viol.append({"kind": "deposit_retracted", "nozzle": k,
+                                 "line": int(mv.line[drows[bi]]), "amount": float(state[bi])})
+        if r > E_TOL:
+            # allowed: exactly one retraction left open, made after the final deposit
+            last_dep = drows[-1] if len(drows) else -1
+            neg = ev_rows[ek[ev_rows] < 0]
+            ok = len(neg) and neg[-1] > last_dep and abs(r + ek[neg[-1]]) <= E_TOL
+            if not ok:
+                viol.append({"kind": "unbalanced_end", "nozzle": k,
+                             "line": int(mv.line[-1]) if len(mv) else 0, "amount": float(r)})
+    viol.sort(key=lambda v: (v["line"], v["nozzle"]))
+    return viol, retracted, primed, final
+
+
+def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) -> Simulation:
+    """Simulate ``program`` (a :class:`~mnslice.gcode.reader.Program`).
+
+    ``times`` ``(m,)`` per-move seconds for the concurrency figure (default: the trapezoidal
+    estimate of :func:`mnslice.gcode.timing.estimate`).
+    """
+    mv = program.moves
+    n = mv.e.shape[1]
+    delta = mv.end - mv.start
+    moves_xyu = np.any(delta[:, [0, 1, 3]] != 0, axis=1)
+    dep = (mv.e > 0) & moves_xyu[:, None]
+    deposits = _deposits(program, dep, step_deg)
+    viol, retracted, primed, final = _state_machine(program, dep, moves_xyu)
+    length = deposits.length
+    deposited = np.bincount(deposits.nozzle, weights=length, minlength=n)[:n]
+    filament = np.where(dep, mv.e, 0.0).sum(axis=0)
+    fil_total = np.where(mv.e > 0, mv.e, 0.0).sum(axis=0)
+    names = program.feature_names
+    infill_ids = [names.index(f) for f in _INFILL if f in names]
+    perim_ids = [names.index(f) for f in _PERIM if f in names]
+    inf_len = length[np.isin(deposits.feature, infill_ids)].sum()
+    per_len = length[np.isin(deposits.feature, perim_ids)].sum()
+    rip = float(inf_len / per_len) if per_len > 0 else (math.inf if inf_len > 0 else math.nan)
+    if times is None:
+        from .timing import estimate
+
+        times = estimate(program).time
+    ndep = dep.sum(axis=1)
+    w = np.where(ndep > 0, times, 0.0)
+    concurrency = float((w * ndep).sum() / w.sum()) if w.sum() > 0 else math.nan
+    u_travel = float(np.abs(delta[:, 3]).sum())
+    nl = len(program.layers)
+    lay_dep = np.zeros((nl, n))
+    lay_fil = np.zeros((nl, n))
+    ok = deposits.layer >= 0
+    if nl:
+        np.add.at(lay_dep, (deposits.layer[ok], deposits.nozzle[ok]), length[ok])
+        np.add.at(lay_fil, (deposits.layer[ok], deposits.nozzle[ok]), deposits.e[ok])
+    return Simulation(program=program, deposits=deposits, deposited_mm=deposited,
+                      filament_mm=filament, filament_total_mm=fil_total,
+                      retracted_mm=retracted, primed_mm=primed, final_retraction_mm=final,
+                      violations=viol, rip=rip, concurrency=concurrency, u_travel_deg=u_travel,
+                      layer_deposited_mm=lay_dep, layer_filament_mm=lay_fil, depositing=dep)
+
+
+__all__ = ["Simulation", "simulate", "FEATURES"]

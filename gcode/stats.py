@@ -1,0 +1,70 @@
+"""One summary dict for a program file: what ``mnslice simulate --json`` prints."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from mnslice.config import MachineConfig
+
+from .reader import read_program
+from .simulate import simulate
+from .timing import estimate, estimate_naive, time_by_feature, time_by_layer, time_by_nozzle
+
+
+def _num(v):
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        return None if math.isnan(v) or math.isinf(v) else v
+    return v
+
+
+def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None = None,
+              *, program=None) -> dict:
+    """Read, simulate, time (and with ``mesh`` check) a program: a JSON-ready dict.
+
+    Keys: ``time_s`` (trapezoidal), ``time_naive_s``, ``layers``, ``filament_mm`` (per nozzle),
+    ``filament_total_mm``, ``deposited_mm`` (total) and ``deposited_mm_by_nozzle``, ``rip``,
+    ``concurrency``, ``time_by_feature_s``, ``time_by_nozzle_s``, ``time_by_layer_s``,
+    ``u_travel_deg``, ``retract_balance_ok``, ``violations`` (counts), ``nozzles``; with
+    ``mesh``: ``outside_share``, ``outside_mm``, ``coverage_min``, ``overlap_max``,
+    ``flow_error_max``. NaN/inf become ``None``.
+    """
+    prog = program if program is not None else read_program(program_path)
+    tm = estimate(prog, machine)
+    naive = estimate_naive(prog)
+    sim = simulate(prog, times=tm.time)
+    out = {
+        "program": str(program_path),
+        "nozzles": int(prog.header.nozzles),
+        "contract": prog.header.contract,
+        "moves": int(len(prog.moves)),
+        "time_s": tm.total,
+        "time_naive_s": naive.total,
+        "layers": len(prog.layers),
+        "filament_mm": [float(v) for v in sim.filament_mm],
+        "filament_total_mm": [float(v) for v in sim.filament_total_mm],
+        "deposited_mm": float(sim.deposited_mm.sum()),
+        "deposited_mm_by_nozzle": [float(v) for v in sim.deposited_mm],
+        "rip": _num(sim.rip),
+        "concurrency": _num(sim.concurrency),
+        "time_by_feature_s": {str(k): float(v) for k, v in time_by_feature(prog, tm).items()},
+        "time_by_nozzle_s": [float(v) for v in time_by_nozzle(prog, tm)],
+        "time_by_layer_s": [float(v) for v in time_by_layer(prog, tm)],
+        "u_travel_deg": sim.u_travel_deg,
+        "retract_balance_ok": bool(sim.retract_balance_ok),
+        "violations": sim.violation_counts(),
+        "unknown_lines": int(prog.unknown_lines),
+    }
+    if mesh is not None:
+        from .check import deposition_check
+
+        chk = deposition_check(sim, mesh)
+        for k in ("outside_share", "outside_mm", "coverage_min", "overlap_max", "flow_error_max"):
+            out[k] = _num(chk[k])
+        out["flow_error_by_nozzle"] = [_num(v) for v in chk["flow_error_by_nozzle"]]
+        out["solid_layers"] = chk["solid_layers"]
+        out["check_per_layer"] = [{k: _num(v) for k, v in r.items()} for r in chk["per_layer"]]
+    return out

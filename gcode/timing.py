@@ -1,0 +1,246 @@
+"""Print-time estimate per move: trapezoidal look-ahead (PrusaSlicer GCodeProcessor style) and naive.
+
+Axes are X, Y, Z, U and one E drive per nozzle. The feed rule is the contract's (RepRapFirmware,
+NIST rule A): a move that changes X/Y/Z runs at ``F`` along XYZ (its "length" is the XYZ
+distance); a U-only move at ``F`` deg/min (length ``|dU|``); an extruder-only move at ``F``
+over the sum of all drives' movements. On every move the per-axis rates and accelerations are
+capped (``M203``/``M201``); when the U (or E) part would exceed its limit the whole move is
+slowed. Junction speeds follow PrusaSlicer's jerk rule (``M205 X..`` / ``M566``), entry speeds
+are planned with a reverse and a forward pass over the whole program, and each move is a
+trapezoid (or triangle). Dwells (``G4``) stop the machine: the move before exits and the move
+after enters at its jerk-safe speed.
+
+Both look-ahead passes are min-plus recurrences in ``v^2``
+(``s_i = min(M_i, s_{i+1} + 2 a_i L_i)``), so they are solved in closed form with prefix sums and
+``np.minimum.accumulate`` (no Python loop over moves).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mnslice.config import MachineConfig
+
+_AXES = ("X", "Y", "Z", "U")
+
+
+@dataclass(frozen=True)
+class Timing:
+    """``time (m,)`` seconds per move row (including dwells); ``model`` 'trapezoid' or 'naive'."""
+
+    time: np.ndarray
+    model: str
+
+    @property
+    def total(self) -> float:
+        return float(self.time.sum())
+
+
+def machine_limits(program=None, machine: MachineConfig | None = None) -> dict:
+    """Effective limits: the program's M-codes over ``machine`` over ``MachineConfig()``.
+
+    Returns ``{'max_feedrate': {axis: v}, 'max_acceleration': {...}, 'max_jerk': {...},
+    'acceleration', 'travel_acceleration', 'retract_acceleration', 'min_feedrate',
+    'min_travel_feedrate'}`` in mm/s, mm/s^2 (U: deg/s, deg/s^2); axes X Y Z U E.
+    """
+    mc = machine or MachineConfig()
+    lim = {
+        "max_feedrate": {"X": mc.max_speed_xy, "Y": mc.max_speed_xy, "Z": mc.max_speed_z,
+                         "U": mc.max_speed_u, "E": mc.max_speed_e},
+        "max_acceleration": {"X": mc.accel_xy, "Y": mc.accel_xy, "Z": mc.accel_z,
+                             "U": mc.accel_u, "E": mc.accel_e},
+        "max_jerk": {"X": mc.jerk_xy, "Y": mc.jerk_xy, "Z": mc.jerk_z, "U": mc.jerk_u,
+                     "E": mc.jerk_e},
+        "acceleration": mc.accel_xy,
+        "travel_acceleration": mc.accel_xy,
+        "retract_acceleration": mc.accel_e,
+        "min_feedrate": 0.0,
+        "min_travel_feedrate": 0.0,
+    }
+    got = getattr(program, "machine_limits", None) or {}
+    for k, v in got.items():
+        if isinstance(v, dict):
+            lim[k] = {**lim[k], **v}
+        else:
+            lim[k] = v
+    return lim
+
+
+def _geometry(moves):
+    """Per move: deltas ``(m, 4 + n)``, length ``L`` in F's unit, class masks."""
+    d = np.concatenate([moves.end - moves.start, moves.e], axis=1)
+    xyz = np.sqrt(np.einsum("ij,ij->i", d[:, :3], d[:, :3]))
+    du = np.abs(d[:, 3])
+    esum = np.abs(moves.e).sum(axis=1)
+    is_xyz = xyz > 0
+    is_u = ~is_xyz & (du > 0)
+    is_e = ~is_xyz & ~is_u & (esum > 0)
+    length = np.where(is_xyz, xyz, np.where(is_u, du, np.where(is_e, esum, 0.0)))
+    return d, length, is_xyz, is_u, is_e
+
+
+def estimate_naive(program) -> Timing:
+    """Distance / feed (the thesis' simulator): no acceleration; dwells added."""
+    mv = program.moves
+    _, length, *_ = _geometry(mv)
+    v = mv.feed / 60.0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where((length > 0) & (v > 0), length / v, 0.0)
+    return Timing(time=t + mv.dwell, model="naive")
+
+
+def estimate(program, machine: MachineConfig | None = None, model: str = "trapezoid") -> Timing:
+    """Per-move times for ``program`` (a :class:`~mnslice.gcode.reader.Program`)."""
+    if model == "naive":
+        return estimate_naive(program)
+    if model != "trapezoid":
+        raise ValueError(f"unknown time model {model!r}")
+    mv = program.moves
+    m = len(mv)
+    n = mv.e.shape[1]
+    lim = machine_limits(program, machine)
+    d, length, is_xyz, is_u, is_e = _geometry(mv)
+    t_out = mv.dwell.astype(float).copy()
+    blk = np.flatnonzero(length > 0)
+    if len(blk) == 0:
+        return Timing(time=t_out, model="trapezoid")
+    D = d[blk]
+    L = length[blk]
+    k = len(blk)
+    axes = _AXES + ("E",) * n
+    vmax = np.array([lim["max_feedrate"].get(a, np.inf) or np.inf for a in axes])
+    amax = np.array([lim["max_acceleration"].get(a, np.inf) or np.inf for a in axes])
+    jerk = np.array([lim["max_jerk"].get(a, 0.0) for a in axes])
+
+    extruding = (mv.e[blk] > 0).any(axis=1)
+    bx, bu, be = is_xyz[blk], is_u[blk], is_e[blk]
+    travel = bx & ~extruding
+    # nominal speed (units of L per s), with the firmware minimum feed rates
+    v = mv.feed[blk] / 60.0
+    vmin = np.where(travel, lim.get("min_travel_feedrate", 0.0), lim.get("min_feedrate", 0.0))
+    v = np.maximum(v, vmin)
+    v = np.where(v > 0, v, np.where(bu, lim["max_feedrate"].get("U", 1.0), 1.0))
+    ratio = np.abs(D) / L[:, None]                    # axis units per unit of L
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cap_v = np.where(ratio > 0, vmax[None, :] / ratio, np.inf).min(axis=1)
+        base = np.where(bx, np.where(extruding, lim["acceleration"], lim["travel_acceleration"]),
+                        np.where(bu, np.inf, lim["retract_acceleration"]))
+        cap_a = np.where(ratio > 0, amax[None, :] / ratio, np.inf).min(axis=1)
+    v = np.minimum(v, cap_v)
+    acc = np.minimum(base, cap_a)
+    acc = np.where(np.isfinite(acc) & (acc > 0), acc, 1e9)
+
+    axis_v = D / L[:, None] * v[:, None]              # signed axis rates (k, A)
+    abs_v = np.abs(axis_v)
+    # PrusaSlicer's "safe" speed: min(cruise, jerk of any axis whose rate exceeds its jerk)
+    over = abs_v > jerk[None, :]
+    safe = np.minimum(v, np.where(over, jerk[None, :], np.inf).min(axis=1))
+
+    # junction (entry) limit from the previous block
+    vmj = safe.copy()
+    if k > 1:
+        vp, vc = v[:-1], v[1:]
+        prev_larger = vp > vc
+        sf = np.where(prev_larger, vc / vp, vp / vc)
+        vj = np.where(prev_larger, vc, vp)
+        fac = np.ones(k - 1)
+        for a in range(len(axes)):
+            ve = axis_v[:-1, a] * np.where(prev_larger, sf, 1.0) * fac
+            vn = axis_v[1:, a] * fac
+            coast1 = (vn > 0) | (ve < 0)
+            coast2 = (vn < 0) | (ve > 0)
+            j = np.where(ve > vn, np.where(coast1, ve - vn, np.maximum(ve, -vn)),
+                         np.where(coast2, vn - ve, np.maximum(-ve, vn)))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lim_a = j > jerk[a]
+                fac = np.where(lim_a, fac * jerk[a] / j, fac)
+        vj = vj * fac
+        thr = vj * 0.99
+        vj = np.where((safe[:-1] > thr) & (safe[1:] > thr), safe[1:], vj)
+        vj = np.where(vp > 1e-4, vj, safe[1:])
+        vmj[1:] = vj
+
+    # segments: a dwell between two blocks is a stop
+    seg_start = np.zeros(k, dtype=bool)
+    seg_start[0] = True
+    if mv.dwell.any():
+        cd = np.concatenate([[0.0], np.cumsum(mv.dwell > 0)])
+        # dwell rows strictly between block b-1 and block b
+        between = cd[blk[1:]] - cd[blk[:-1] + 1]
+        seg_start[1:] = between > 0
+    vmj = np.where(seg_start, safe, vmj)
+    seg_end = np.append(seg_start[1:], True)
+
+    M = np.minimum(vmj, v) ** 2                        # max entry speed squared
+    c = 2.0 * acc * L
+    entry2 = np.empty(k)
+    exit2 = np.empty(k)
+    starts = np.flatnonzero(seg_start)
+    stops = np.append(starts[1:], k)
+    for s0, s1 in zip(starts, stops):
+        Ms, cs = M[s0:s1], c[s0:s1]
+        # reverse pass: e_i = min(M_i, e_{i+1} + c_i), exit of the last = safe^2
+        # with candidates j = i..last (M_j + C_j - C_i) and (safe_last^2 + C_end - C_i)
+        C = np.concatenate([[0.0], np.cumsum(cs)])    # C[i] = sum c[:i]
+        cand = Ms + C[:-1]
+        cand[-1] = min(cand[-1], safe[s1 - 1] ** 2 + C[-1])
+        rev = np.minimum.accumulate(cand[::-1])[::-1] - C[:-1]
+        rev = np.maximum(rev, 0.0)
+        # forward pass: e_{i+1} = min(e_{i+1}, e_i + c_i)
+        fwd = np.minimum.accumulate(rev - C[:-1]) + C[:-1]
+        fwd = np.maximum(fwd, 0.0)
+        entry2[s0:s1] = fwd
+        ex = np.empty(s1 - s0)
+        ex[:-1] = fwd[1:]
+        ex[-1] = min(safe[s1 - 1] ** 2, fwd[-1] + cs[-1])
+        exit2[s0:s1] = ex
+
+    v0 = np.sqrt(entry2)
+    v1 = np.sqrt(np.minimum(exit2, entry2 + c))
+    vc2 = v * v
+    d_acc = np.maximum((vc2 - entry2) / (2 * acc), 0.0)
+    d_dec = np.maximum((vc2 - v1 * v1) / (2 * acc), 0.0)
+    cruise = L - d_acc - d_dec
+    tri = cruise < 0
+    peak2 = np.where(tri, (2 * acc * L + entry2 + v1 * v1) / 2.0, vc2)
+    peak = np.sqrt(np.maximum(peak2, np.maximum(entry2, v1 * v1)))
+    t = (peak - v0) / acc + (peak - v1) / acc + np.where(tri, 0.0, cruise / v)
+    t_out[blk] += t
+    return Timing(time=t_out, model="trapezoid")
+
+
+def sum_by(values: np.ndarray, keys: np.ndarray, names=None) -> dict:
+    """Sum per-move ``values`` by integer ``keys`` (``-1`` -> 'none'); names map keys to labels."""
+    out: dict = {}
+    keys = np.asarray(keys)
+    if len(keys) == 0:
+        return out
+    u, inv = np.unique(keys, return_inverse=True)
+    sums = np.bincount(inv, weights=values, minlength=len(u))
+    for kk, s in zip(u.tolist(), sums.tolist()):
+        label = "none" if kk < 0 else (names[kk] if names is not None and kk < len(names) else kk)
+        out[label] = out.get(label, 0.0) + s
+    return out
+
+
+def time_by_feature(program, timing: Timing) -> dict:
+    """Seconds per ``;TYPE:`` name (moves before any ``;TYPE:`` under 'none'); sums to the total."""
+    return sum_by(timing.time, program.moves.feature, program.feature_names)
+
+
+def time_by_layer(program, timing: Timing) -> np.ndarray:
+    """Seconds per layer (``len(program.layers)``,); moves outside layers are not included."""
+    lay = program.moves.layer
+    nl = len(program.layers)
+    ok = lay >= 0
+    return np.bincount(lay[ok], weights=timing.time[ok], minlength=nl)[:max(nl, 0)]
+
+
+def time_by_nozzle(program, timing: Timing) -> np.ndarray:
+    """Seconds each nozzle deposits ``(n,)``: moves with its E > 0 that change X, Y or U."""
+    mv = program.moves
+    dxyu = np.any((mv.end - mv.start)[:, [0, 1, 3]] != 0, axis=1)
+    dep = (mv.e > 0) & dxyu[:, None]
+    return (dep * timing.time[:, None]).sum(axis=0)

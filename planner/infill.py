@@ -1,0 +1,99 @@
+"""Rectilinear infill with all nozzles: lines, bands of lines, serpentine or thesis order.
+
+Lines are indexed on a grid ``y_i = y0 + i * spacing`` across the part-frame direction ``t``.
+A head band at pitch ``m * spacing`` lays lines ``i0 + rank_k * m`` in one pass (thesis fig. 16:
+``m`` interleaved passes, then a step of ``n * m`` lines).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import shapely
+
+from mnslice.frames import rotate
+
+from .head import Band
+from .model import Pass
+from .passes import build_pass
+
+
+def line_segments(region, angle_deg: float, spacing: float, y0: float) -> dict[int, np.ndarray]:
+    """Clip the grid lines at ``angle_deg`` to ``region`` (vectorised ray/region intersection).
+
+    Returns ``{line index: (j, 2) float}``: the pieces ``[a, b]`` along ``t`` of each line,
+    measured in the frame rotated by ``-angle_deg`` (t = +x, left normal = +y).
+    """
+    if region is None or region.is_empty:
+        return {}
+    local = shapely.affinity.rotate(region, -angle_deg, origin=(0, 0), use_radians=False)
+    xmin, ymin, xmax, ymax = local.bounds
+    i_lo = math.ceil((ymin - y0) / spacing - 1e-9)
+    i_hi = math.floor((ymax - y0) / spacing + 1e-9)
+    if i_hi < i_lo:
+        return {}
+    idx = np.arange(i_lo, i_hi + 1)
+    y = y0 + idx * spacing
+    coords = np.stack([np.stack([np.full_like(y, xmin - 1), y], -1),
+                       np.stack([np.full_like(y, xmax + 1), y], -1)], 1)
+    lines = shapely.linestrings(coords)
+    shapely.prepare(local)
+    clipped = shapely.intersection(lines, local)
+    parts, owner = shapely.get_parts(clipped, return_index=True)
+    keep = shapely.get_type_id(parts) == 1  # LineString
+    parts, owner = parts[keep], owner[keep]
+    out: dict[int, np.ndarray] = {}
+    if len(parts) == 0:
+        return out
+    ends = shapely.get_coordinates(shapely.boundary(parts)).reshape(-1, 2, 2)[:, :, 0]
+    ends.sort(axis=1)
+    for line_no in np.unique(owner):
+        seg = ends[owner == line_no]
+        seg = seg[np.argsort(seg[:, 0])]
+        out[int(idx[line_no])] = seg
+    return out
+
+
+def band_passes(segments: dict[int, np.ndarray], band: Band, spacing: float, y0: float,
+                angle_deg: float, u: float, offsets: np.ndarray, feature: str, speed: float,
+                serpentine: bool) -> list[Pass]:
+    """Group the lines into passes of ``band`` and build them in lateral order.
+
+    ``band.lateral`` are the nozzles' track offsets (left of nozzle 1) for direction ``t``;
+    they must be multiples of ``spacing``. ``serpentine`` alternates the travel direction.
+    """
+    if not segments:
+        return []
+    members = band.members
+    lat = band.lateral[members]
+    rank = np.rint((lat - lat[0]) / spacing).astype(int)     # 0, m, 2m, ...
+    m = int(rank[1]) if len(rank) > 1 else 1
+    n = len(members)
+    lines = np.array(sorted(segments))
+    q = (lines // m) % n
+    i0 = lines - q * m
+    t = rotate(np.array([1.0, 0.0]), angle_deg)
+    nrm = rotate(np.array([0.0, 1.0]), angle_deg)
+    passes: list[Pass] = []
+    forward = True
+    for start in np.unique(i0):
+        rows = []
+        for line_no in lines[i0 == start]:
+            nozzle = members[int(((line_no - start) // m))]
+            for a, b in segments[int(line_no)]:
+                rows.append((nozzle, a, b))
+        seg = np.array(rows, dtype=float)
+        # nozzle 1's line: the band's first member lies on line `start`
+        y1 = y0 + start * spacing - lat[0]
+        base = y1 * nrm
+        if forward:
+            p = build_pass(feature, u, t, base, seg, offsets, speed)
+        else:
+            rev = np.column_stack([seg[:, 0], -seg[:, 2], -seg[:, 1]])
+            p = build_pass(feature, u, -t, base, rev, offsets, speed)
+        if p is not None:
+            passes.append(p)
+        if serpentine:
+            forward = not forward
+    return passes

@@ -1,0 +1,167 @@
+"""Closed loops (perimeters, concentric rings, skirt) printed by one nozzle or by a nozzle group.
+
+A group prints g parallel loops at once (thesis 3.2.2.1, eq. 10-21): edge by edge, the
+platform turns at each vertex so that nozzle j lies ``j * spacing`` inside nozzle 0's edge.
+Edges that do not pair up (a loop split or vanished, edges too short) are printed by one nozzle.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mnslice.frames import track_offsets
+
+from .head import Head
+from .model import Pass
+from .passes import build_pass
+
+
+def _edges(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closed ring ``(m, 2)`` -> edge starts and ends, each ``(m, 2)``."""
+    return points, np.roll(points, -1, axis=0)
+
+
+def rotate_to_start(points: np.ndarray, near: np.ndarray | None) -> np.ndarray:
+    """Start the ring at the vertex nearest to ``near`` (the seam), keeping its orientation."""
+    if near is None or len(points) == 0:
+        return points
+    i = int(np.argmin(np.sum((points - near) ** 2, axis=1)))
+    return np.roll(points, -i, axis=0)
+
+
+def single_loop_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
+                       feature: str, speed: float) -> list[Pass]:
+    """Nozzle ``nozzle`` prints the closed ring ``points (m, 2)`` at fixed ``u``: chained passes."""
+    a, b = _edges(points)
+    out: list[Pass] = []
+    for p0, p1 in zip(a, b):
+        d = p1 - p0
+        length = float(np.hypot(*d))
+        if length < 1e-6:
+            continue
+        t = d / length
+        lateral, _ = track_offsets(offsets, u, t)
+        nrm = np.array([-t[1], t[0]])
+        base = p0 - lateral[nozzle] * nrm
+        p = build_pass(feature, u, t, base, [(nozzle, 0.0, length)], offsets, speed, chain=bool(out))
+        if p is not None:
+            out.append(p)
+    return out
+
+
+def match_edges(outer: np.ndarray, inner: np.ndarray, spacing: float, tol: float = 2e-3) -> np.ndarray:
+    """For each edge of ring ``outer (m, 2)``, the edge of ``inner (k, 2)`` parallel to it and
+    ``spacing`` to its left, overlapping it along the edge; ``(m,) int``, -1 where none."""
+    a0, a1 = _edges(outer)
+    b0, b1 = _edges(inner)
+    da = a1 - a0
+    la = np.linalg.norm(da, axis=1)
+    ta = da / np.maximum(la, 1e-12)[:, None]
+    na = np.stack([-ta[:, 1], ta[:, 0]], -1)
+    db = b1 - b0
+    tb = db / np.maximum(np.linalg.norm(db, axis=1), 1e-12)[:, None]
+    parallel = ta @ tb.T > 1.0 - 1e-7                                # (m, k)
+    off0 = np.einsum("id,ijd->ij", na, b0[None] - a0[:, None])
+    off1 = np.einsum("id,ijd->ij", na, b1[None] - a0[:, None])
+    at = (np.abs(off0 - spacing) < tol) & (np.abs(off1 - spacing) < tol)
+    s0 = np.einsum("id,ijd->ij", ta, b0[None] - a0[:, None])
+    s1 = np.einsum("id,ijd->ij", ta, b1[None] - a0[:, None])
+    overlap = (np.minimum(s1, la[:, None]) - np.maximum(s0, 0.0)) > 0
+    ok = parallel & at & overlap
+    best = np.where(ok.any(axis=1), np.argmax(ok, axis=1), -1)
+    # keep only one-to-one matches
+    used, counts = np.unique(best[best >= 0], return_counts=True)
+    dup = used[counts > 1]
+    best[np.isin(best, dup)] = -1
+    return best
+
+
+def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: float, head: Head,
+                      features: list[str], speeds: list[float], min_edge: float,
+                      u_start: float) -> tuple[list[Pass], float]:
+    """Print the parallel rings (ring j lies ``j * spacing`` inside ring 0) with one nozzle each.
+
+    ``rings[0]`` sets the edges; an edge of ring 0 at least ``min_edge`` long whose partners on
+    every other ring exist is printed by the whole group at once (the platform turned so that
+    nozzle ``nozzles[j]`` lies ``j * spacing`` left of ``nozzles[0]``); the rest of every ring is
+    printed by its own nozzle. Returns the passes and the last platform angle.
+    """
+    offsets = head.offsets
+    g = len(rings)
+    matches = [np.arange(len(rings[0]))]
+    for j in range(1, g):
+        mj = match_edges(rings[j - 1], rings[j], spacing)
+        prev = matches[-1]
+        matches.append(np.where(prev >= 0, mj[np.maximum(prev, 0)], -1))
+    m0 = matches[0]
+    a0, a1 = _edges(rings[0])
+    lengths = np.linalg.norm(a1 - a0, axis=1)
+    grouped = np.all(np.stack(matches) >= 0, axis=0) & (lengths >= min_edge)
+    # the group's geometry: nozzles[j] at lateral j*spacing from nozzles[0]
+    a, b = nozzles[0], nozzles[-1]
+    passes: list[Pass] = []
+    printed = [np.zeros(len(r), bool) for r in rings]
+    u = u_start
+    for i in np.flatnonzero(grouped):
+        t = (a1[i] - a0[i]) / lengths[i]
+        nrm = np.array([-t[1], t[0]])
+        phi = head.spacing_angle(a, b, (g - 1) * spacing, lead=False)
+        u = _nearest_angle(phi - math.degrees(math.atan2(t[1], t[0])), u)
+        lateral, _ = track_offsets(offsets, u, t)
+        base = a0[i] - lateral[a] * nrm
+        seg = []
+        for j in range(g):
+            e = matches[j][i]
+            p0, p1 = _edges(rings[j])
+            s = np.array([(p0[e] - base) @ t, (p1[e] - base) @ t])
+            seg.append((nozzles[j], s.min(), s.max()))
+            printed[j][e] = True
+        # one ;TYPE per pass: a group pass carries its outermost ring's feature
+        p = build_pass(features[0], u, t, base, seg, offsets, speeds[0])
+        if p is not None:
+            passes.append(p)
+    # everything not printed by the group: its own nozzle, contiguous runs chained
+    for j in range(g):
+        ring = rings[j]
+        todo = ~printed[j]
+        if not todo.any():
+            continue
+        if todo.all():
+            passes += single_loop_passes(ring, nozzles[j], u, offsets, features[j], speeds[j])
+            continue
+        start = int(np.flatnonzero(~todo)[-1]) + 1
+        order = (np.arange(len(ring)) + start) % len(ring)
+        run: list[int] = []
+        for e in list(order) + [None]:
+            if e is not None and todo[e]:
+                run.append(e)
+                continue
+            if run:
+                pts = np.vstack([ring[run], ring[(run[-1] + 1) % len(ring)]])
+                passes += _open_path_passes(pts, nozzles[j], u, offsets, features[j], speeds[j])
+                run = []
+    return passes, u
+
+
+def _open_path_passes(pts: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
+                      feature: str, speed: float) -> list[Pass]:
+    out: list[Pass] = []
+    for p0, p1 in zip(pts[:-1], pts[1:]):
+        d = p1 - p0
+        length = float(np.hypot(*d))
+        if length < 1e-6:
+            continue
+        t = d / length
+        lateral, _ = track_offsets(offsets, u, t)
+        base = p0 - lateral[nozzle] * np.array([-t[1], t[0]])
+        p = build_pass(feature, u, t, base, [(nozzle, 0.0, length)], offsets, speed, chain=bool(out))
+        if p is not None:
+            out.append(p)
+    return out
+
+
+def _nearest_angle(target: float, current: float) -> float:
+    """``target`` shifted by whole turns to lie within 180 degrees of ``current``."""
+    return target + 360.0 * round((current - target) / 360.0)

@@ -1,0 +1,277 @@
+"""Layer regions -> ordered passes (the multi-nozzle process plan).
+
+Strategies (``[print] strategy``):
+- ``thesis``: Mhatre 2019 as published — perimeters in pairs turning at every vertex,
+  uni-directional infill passes with all nozzles.
+- ``fast``: bi-directional (serpentine) infill bands, perimeter pairs only on edges long enough
+  to repay the stagger, and per layer the cheaper of the n-nozzle and the one-nozzle infill plan.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import shapely
+
+from mnslice.config import Config
+from mnslice.errors import PlanError
+from mnslice.frames import rotate
+from mnslice.slicer.model import LayerRegions, Loop
+
+from .head import Band, Head
+from .infill import band_passes, line_segments
+from .loops import _nearest_angle, group_loop_passes, rotate_to_start, single_loop_passes
+from .model import LayerPlan, Pass
+from .passes import pass_time
+
+
+@dataclass(frozen=True)
+class InfillGeometry:
+    band: Band       # nozzles laying parallel lines together
+    spacing: float   # line spacing actually used (divides the band pitch)
+
+
+def make_head(cfg: Config) -> Head:
+    return Head(cfg.head.offset_array(), cfg.head.layout)
+
+
+def infill_geometry(head: Head, spacing: float, layer_index: int, solid: bool) -> InfillGeometry:
+    """The band and the spacing for wanted line spacing ``spacing`` (eq. 7 / eq. 3-6, fig. 16)."""
+    if head.n == 1:
+        return InfillGeometry(head.band_at(0.0), spacing)
+    if head.is_collinear:
+        return InfillGeometry(head.linear_band(spacing), spacing)
+    bands = head.equal_spacing_bands
+    if not bands:
+        raise PlanError(f"this {head.n}-nozzle head has no direction in which all its nozzles "
+                        "lay equally spaced tracks; use a linear layout or a custom head")
+    # alternate the band per layer among the distinct orientations (thesis: sigma = p + m(pi - a))
+    distinct = [b for b in bands if b.phi_deg < 180.0 - 1e-6]
+    band = distinct[layer_index % len(distinct)]
+    ratio = band.pitch / spacing
+    m = max(1, math.ceil(ratio - 1e-9) if solid else round(ratio))
+    return InfillGeometry(band, band.pitch / m)
+
+
+def _fill_area_passes(area, feature: str, angle: float, spacing_wanted: float, solid: bool,
+                      head: Head, cfg: Config, layer_index: int, speed: float, serpentine: bool,
+                      u_now: float) -> list[Pass]:
+    if area is None or area.is_empty:
+        return []
+    geo = infill_geometry(head, spacing_wanted, layer_index, solid)
+    t = rotate(np.array([1.0, 0.0]), angle)
+    u = 0.0 if head.n == 1 else _nearest_angle(geo.band.phi_deg - angle, u_now)
+    band = geo.band
+    if head.n > 1:
+        # lateral/ahead for the actual part-frame direction at this u
+        from mnslice.frames import track_offsets
+        lat, ahead = track_offsets(head.offsets, u, t)
+        band = Band(band.phi_deg, band.pitch, lat, ahead)
+    if solid:
+        local = shapely.affinity.rotate(area, -angle, origin=(0, 0))
+        y0 = local.bounds[1] + geo.spacing / 2.0
+    else:
+        y0 = 0.0
+    segs = line_segments(area, angle, geo.spacing, y0)
+    return band_passes(segs, band, geo.spacing, y0, angle, u, head.offsets, feature, speed,
+                       serpentine)
+
+
+def _plan_cost(passes: list[Pass], travel_speed: float, rotation_speed: float) -> float:
+    cost = sum(pass_time(p) for p in passes)
+    for p, q in zip(passes[:-1], passes[1:]):
+        cost += float(np.hypot(*(q.origin - p.end))) / travel_speed
+        cost += abs(q.u - p.u) / rotation_speed
+    return cost
+
+
+class LayerPlanner:
+    """Plans one layer at a time; keeps the platform angle and the seam between layers."""
+
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+        self.head = make_head(cfg)
+        self.u = 0.0
+        self.cursor: np.ndarray | None = None
+
+    # ---------------------------------------------------------------- speeds
+    def _speed(self, name: str, layer_index: int) -> float:
+        if layer_index == 0:
+            return self.cfg.print.first_layer_speed
+        return getattr(self.cfg.print, name)
+
+    # ---------------------------------------------------------------- loops
+    def _loop_passes(self, loops: tuple[Loop, ...], layer_index: int) -> list[Pass]:
+        head, pc = self.head, self.cfg.print
+        w = pc.line_width
+        out: list[Pass] = []
+        groups = self._pair_loops(loops) if head.n > 1 else [[lp] for lp in loops]
+        if not pc.external_perimeter_first:
+            groups = sorted(groups, key=lambda g: (g[0].island, -g[0].depth))
+        for group in groups:
+            rings = [rotate_to_start(lp.points, self.cursor) for lp in group]
+            feats = ["External perimeter" if lp.depth == 0 else "Perimeter" for lp in group]
+            speeds = [self._speed("external_perimeter_speed" if lp.depth == 0 else "perimeter_speed",
+                                  layer_index) for lp in group]
+            if len(group) == 1:
+                nozzle = 0
+                passes = single_loop_passes(rings[0], nozzle, self.u, head.offsets, feats[0], speeds[0])
+            else:
+                a, b = head.perimeter_pair
+                stagger = float(np.linalg.norm(head.offsets[b] - head.offsets[a]))
+                min_edge = 1.0 if pc.strategy == "thesis" else stagger + 5.0
+                rings = [rings[0]] + [rotate_to_start(r, rings[0][0]) for r in rings[1:]]
+                passes, self.u = group_loop_passes(rings, [a, b], w, head, feats, speeds,
+                                                   min_edge, self.u)
+            if passes:
+                self.u = passes[-1].u
+                self.cursor = passes[-1].end
+            out += passes
+        return out
+
+    def _pair_loops(self, loops: tuple[Loop, ...]) -> list[list[Loop]]:
+        """Depth d and d+1 loops of one island and side, one-to-one: [[outer, inner], [single]...]."""
+        from .loops import match_edges
+
+        w = self.cfg.print.line_width
+        used: set[int] = set()
+        groups: list[list[Loop]] = []
+        for i, lp in enumerate(loops):
+            if i in used or lp.depth % 2:
+                continue
+            best, best_hits = None, 0
+            for j, other in enumerate(loops):
+                if j in used or other.depth != lp.depth + 1 or other.island != lp.island \
+                        or other.is_hole != lp.is_hole:
+                    continue
+                hits = int((match_edges(lp.points, other.points, w) >= 0).sum())
+                if hits > best_hits:
+                    best, best_hits = j, hits
+            used.add(i)
+            if best is not None:
+                used.add(best)
+                groups.append([lp, loops[best]])
+            else:
+                groups.append([lp])
+        groups += [[lp] for i, lp in enumerate(loops) if i not in used]
+        return groups
+
+    # ---------------------------------------------------------------- infill
+    def _infill_passes(self, reg: LayerRegions) -> list[Pass]:
+        pc, head = self.cfg.print, self.head
+        idx = reg.layer.index
+        angle = pc.infill_angle + (90.0 if idx % 2 else 0.0)
+        top = reg.top if reg.top is not None else shapely.MultiPolygon()
+        solid_inner = reg.solid.difference(top) if not top.is_empty else reg.solid
+        jobs = [(solid_inner, "Solid infill", pc.line_width, True, "solid_infill_speed"),
+                (top, "Top solid infill", pc.line_width, True, "top_solid_infill_speed")]
+        if pc.infill_density > 0 and reg.sparse is not None and not reg.sparse.is_empty:
+            if pc.infill_density >= 0.999:
+                jobs.append((reg.sparse, "Solid infill", pc.line_width, True, "solid_infill_speed"))
+            else:
+                jobs.append((reg.sparse, "Internal infill", pc.line_width / pc.infill_density,
+                             False, "infill_speed"))
+        out: list[Pass] = []
+        serpentine = pc.strategy == "fast"
+        for area, feature, spacing, solid, speed_name in jobs:
+            if area is None or area.is_empty:
+                continue
+            speed = self._speed(speed_name, idx)
+            if pc.infill_pattern == "concentric":
+                passes = self._concentric(area, feature, spacing, speed, idx)
+            else:
+                passes = _fill_area_passes(area, feature, angle, spacing, solid, head, self.cfg,
+                                           idx, speed, serpentine, self.u)
+                if pc.strategy == "fast" and head.n > 1:
+                    single = _fill_area_passes(area, feature, angle, spacing, solid, Head(head.offsets[:1]),
+                                               self.cfg, idx, speed, True, self.u)
+                    single = [Pass(p.feature, self.u, p.origin, p.direction, p.length, p.spans,
+                                   p.speed) for p in single]
+                    m = self.cfg.machine
+                    if _plan_cost(single, m.travel_speed, m.rotation_speed) < \
+                            _plan_cost(passes, m.travel_speed, m.rotation_speed):
+                        passes = single
+            if passes:
+                self.u = passes[-1].u
+                self.cursor = passes[-1].end
+            out += passes
+        return out
+
+    def _concentric(self, area, feature: str, spacing: float, speed: float, idx: int) -> list[Pass]:
+        """Rings of ``area`` every ``spacing`` (the first ``spacing/2`` inside), in nozzle groups."""
+        head = self.head
+        rings: list[list[np.ndarray]] = []
+        d = spacing / 2.0
+        while True:
+            shrunk = area.buffer(-d, join_style="mitre", mitre_limit=3.0)
+            if shrunk.is_empty:
+                break
+            level = []
+            for poly in getattr(shrunk, "geoms", [shrunk]):
+                poly = shapely.geometry.polygon.orient(poly, 1.0)
+                for ring in [poly.exterior, *poly.interiors]:
+                    pts = np.asarray(ring.coords)[:-1]
+                    if len(pts) >= 3:
+                        level.append(pts)
+            rings.append(level)
+            d += spacing
+        out: list[Pass] = []
+        g = head.n if head.is_collinear else 2
+        g = min(g, head.n)
+        # innermost-first would strand islands; go outside-in, grouping g consecutive levels
+        level_loops = [[Loop(r, k, False, 0) for r in lv] for k, lv in enumerate(rings)]
+        for k0 in range(0, len(level_loops), g):
+            for ring in level_loops[k0]:
+                chain = [ring.points]
+                for k in range(k0 + 1, min(k0 + g, len(level_loops))):
+                    cands = level_loops[k]
+                    from .loops import match_edges
+                    hits = [int((match_edges(chain[-1], c.points, spacing) >= 0).sum()) for c in cands]
+                    if not hits or max(hits) == 0:
+                        break
+                    chain.append(cands.pop(int(np.argmax(hits))).points)
+                if len(chain) == 1 or head.n == 1:
+                    for r in chain:
+                        out += single_loop_passes(rotate_to_start(r, self.cursor), 0, self.u,
+                                                  head.offsets, feature, speed)
+                else:
+                    nozzles = list(range(len(chain))) if head.is_collinear else [0, head.n - 1]
+                    chain = [rotate_to_start(chain[0], self.cursor)] + \
+                            [rotate_to_start(r, chain[0][0]) for r in chain[1:]]
+                    passes, self.u = group_loop_passes(chain, nozzles, spacing, head,
+                                                       [feature] * len(chain), [speed] * len(chain),
+                                                       1.0, self.u)
+                    out += passes
+                if out:
+                    self.cursor = out[-1].end
+            for k in range(k0 + 1, min(k0 + g, len(level_loops))):
+                for ring in level_loops[k]:  # leftovers that did not pair
+                    out += single_loop_passes(ring.points, 0, self.u, head.offsets, feature, speed)
+        return out
+
+    # ---------------------------------------------------------------- layer
+    def plan(self, reg: LayerRegions) -> LayerPlan:
+        idx = reg.layer.index
+        passes: list[Pass] = []
+        for ring in reg.skirt:
+            ring = rotate_to_start(np.asarray(ring, float), self.cursor)
+            passes += single_loop_passes(ring, 0, self.u, self.head.offsets, "Skirt/Brim",
+                                         self._speed("skirt_speed", idx))
+            if passes:
+                self.cursor = passes[-1].end
+        passes += self._loop_passes(reg.loops, idx)
+        passes += self._infill_passes(reg)
+        return LayerPlan(reg.layer, tuple(passes))
+
+
+def plan_layers(regions: list[LayerRegions], cfg: Config, progress=None) -> list[LayerPlan]:
+    """Plan every layer in order; ``progress`` is an optional callable run after each layer."""
+    planner = LayerPlanner(cfg)
+    plans = []
+    for reg in regions:
+        plans.append(planner.plan(reg))
+        if progress is not None:
+            progress()
+    return plans

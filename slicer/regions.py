@@ -1,0 +1,225 @@
+"""Layers -> what to print: perimeter loops, solid / top / sparse fill areas, skirt.
+
+All geometry is shapely 2, vectorised over the islands of a layer (one ``buffer`` call per
+perimeter depth on the whole island array); offsets use mitre joins so corners stay sharp.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+from mnslice.config import PrintConfig
+
+from .layers import _as_multipolygon
+from .model import Layer, LayerRegions, Loop
+
+MITRE_LIMIT = 5.0      # shapely's default: spikes sharper than ~23 deg get bevelled
+SIMPLIFY_TOL = 0.01    # mm: loop vertices closer than this to a straight line are dropped
+PRE_SIMPLIFY = 0.002  # mm: region simplification before offsetting (sections of dense meshes)
+MIN_RING_AREA = 1e-4   # mm^2: rings smaller than this are dropped
+NOISE = 1e-3           # mm: opening radius that removes numerical slivers from solid areas
+
+
+def _inset(geoms, d: float):
+    """Inward offset by ``d`` (>= 0) with mitre joins; vectorised over an array of geometries."""
+    if d <= 0:
+        return geoms
+    return shapely.buffer(geoms, -d, join_style="mitre", mitre_limit=MITRE_LIMIT)
+
+
+def _opening(geom, r: float):
+    return shapely.buffer(shapely.buffer(geom, -r, join_style="mitre", mitre_limit=MITRE_LIMIT),
+                          r, join_style="mitre", mitre_limit=MITRE_LIMIT)
+
+
+def _clean(geom) -> shapely.MultiPolygon:
+    """Polygon parts only, CCW shells / CW holes."""
+    mp = _as_multipolygon(geom)
+    if mp.is_empty:
+        return mp
+    return _as_multipolygon(shapely.orient_polygons(mp))
+
+
+def _simplified(region: shapely.MultiPolygon) -> shapely.MultiPolygon:
+    """The region without near-collinear vertices (``PRE_SIMPLIFY``): cheaper offsets."""
+    if region.is_empty:
+        return region
+    out = _clean(shapely.simplify(region, PRE_SIMPLIFY))
+    return out if not out.is_empty else region
+
+
+def perimeter_loops(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[Loop, ...]:
+    """``cfg.perimeters`` loops per island: depth d at (d + 1/2) w inside the boundary.
+
+    Each ring of each offset polygon is its own :class:`Loop` (loops that split give several,
+    loops that vanish give none). Outer rings CCW, hole rings CW. Ordered by island, depth,
+    then outer before holes, then by the ring's first-vertex position (lowest y, x).
+    """
+    if region.is_empty or cfg.perimeters == 0:
+        return ()
+    w = cfg.line_width
+    islands = np.asarray(region.geoms)
+    loops: list[tuple] = []
+    for d in range(cfg.perimeters):
+        off = _inset(islands, (d + 0.5) * w)
+        off = shapely.simplify(off, SIMPLIFY_TOL)
+        off = shapely.orient_polygons(off)
+        polys, isl = shapely.get_parts(off, return_index=True)
+        if len(polys) == 0:
+            break
+        polys = np.asarray(polys)
+        keep = shapely.get_type_id(polys) == 3  # Polygon
+        polys, isl = polys[keep], isl[keep]
+        rings, poly_idx = shapely.get_rings(polys, return_index=True)
+        if len(rings) == 0:
+            break
+        n_int = shapely.get_num_interior_rings(polys)
+        # position of a ring within its polygon: 0 = exterior
+        starts = np.r_[0, np.cumsum(n_int + 1)[:-1]]
+        pos = np.arange(len(rings)) - starts[poly_idx]
+        ring_area = shapely.area(shapely.polygons(rings))
+        coords, ring_of = shapely.get_coordinates(rings, return_index=True)
+        split = np.flatnonzero(np.diff(ring_of)) + 1
+        for k, pts in enumerate(np.split(coords, split)):
+            if ring_area[k] < MIN_RING_AREA:
+                continue
+            pts = pts[:-1]  # drop the closing repeat
+            if len(pts) < 3:
+                continue
+            is_hole = bool(pos[k] > 0)
+            j = int(np.lexsort((pts[:, 0], pts[:, 1]))[0])
+            loops.append((int(isl[poly_idx[k]]), d, int(is_hole),
+                          round(float(pts[j, 1]), 6), round(float(pts[j, 0]), 6),
+                          Loop(points=np.ascontiguousarray(pts), depth=d, is_hole=is_hole,
+                               island=int(isl[poly_idx[k]]))))
+    loops.sort(key=lambda t: t[:5])
+    return tuple(t[5] for t in loops)
+
+
+def fill_area(region: shapely.MultiPolygon, cfg: PrintConfig) -> shapely.MultiPolygon:
+    """Area inside the innermost perimeter bead: ``region`` inset by ``perimeters * w``."""
+    if region.is_empty:
+        return region
+    return _clean(_inset(region, cfg.perimeters * cfg.line_width))
+
+
+class _Coverage:
+    """Intersections of windows of consecutive regions, cached (bottom and top windows repeat).
+
+    ``get(lo, hi)`` is the intersection of ``regions[lo:hi]`` or ``None`` when it is empty or
+    reaches outside ``0..n-1`` (those layers count as empty). Identical consecutive regions
+    (prismatic parts) are detected with ``equals_exact`` and not intersected again.
+    """
+
+    def __init__(self, regions: list[shapely.MultiPolygon]):
+        self.regions = regions
+        self.cache: dict[tuple[int, int], object] = {}
+
+    def get(self, lo: int, hi: int):
+        if lo < 0 or hi > len(self.regions) or hi <= lo:
+            return None
+        key = (lo, hi)
+        if key not in self.cache:
+            acc = self.regions[lo]
+            prev = acc
+            for r in self.regions[lo + 1:hi]:
+                if acc.is_empty or r.is_empty:
+                    acc = shapely.MultiPolygon()
+                    break
+                if not shapely.equals_exact(r, prev, tolerance=0.0):
+                    acc = shapely.intersection(acc, r)
+                prev = r
+            self.cache[key] = None if acc.is_empty else acc
+        return self.cache[key]
+
+
+def _skin(fill, cov, fill_region, window_regions):
+    """``fill`` minus the coverage ``cov`` (``None`` = nothing covers it)."""
+    if cov is None:
+        return fill
+    if all(shapely.equals_exact(r, fill_region, tolerance=0.0) for r in window_regions):
+        return shapely.MultiPolygon()  # the same section all the way: fully covered
+    return shapely.difference(fill, cov)
+
+
+def _drop_tiny(geom, min_area: float) -> shapely.MultiPolygon:
+    mp = _clean(geom)
+    if mp.is_empty:
+        return mp
+    parts = np.asarray(mp.geoms)
+    parts = parts[shapely.area(parts) >= min_area]
+    return shapely.MultiPolygon(list(parts)) if len(parts) else shapely.MultiPolygon()
+
+
+def skirt_loops(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[np.ndarray, ...]:
+    """Closed skirt centrelines ``(m, 2)`` (no closing repeat, CCW) around the region's hull."""
+    if region.is_empty or cfg.skirt_loops == 0:
+        return ()
+    w = cfg.line_width
+    hull = shapely.convex_hull(region)
+    out = []
+    for j in range(cfg.skirt_loops):
+        g = shapely.buffer(hull, cfg.skirt_distance + w / 2.0 + j * w, quad_segs=8)
+        g = shapely.orient_polygons(shapely.simplify(g, SIMPLIFY_TOL))
+        out.append(np.asarray(g.exterior.coords)[:-1])
+    return tuple(out)
+
+
+def make_regions(layers: list[Layer], cfg: PrintConfig) -> list[LayerRegions]:
+    """Perimeters, solid/top/sparse fill areas and (layer 0) the skirt for every layer.
+
+    A layer's fill area is solid where it is not covered by the regions of every one of
+    the ``bottom_solid_layers`` layers below (bottom skin; layers below 0 are empty) or of
+    every one of the ``top_solid_layers`` layers above (top skin; ``top``). Solid pieces
+    smaller than w^2 go to sparse. With ``infill_density >= 0.999`` everything is solid.
+    ``fill = solid | sparse`` always (disjoint).
+    """
+    w = cfg.line_width
+    regions = [layer.region for layer in layers]
+    n = len(layers)
+    kb, kt = cfg.bottom_solid_layers, cfg.top_solid_layers
+    min_area = w * w
+    coverage = _Coverage(regions)
+    out: list[LayerRegions] = []
+    for i, layer in enumerate(layers):
+        region = layer.region
+        work = _simplified(region)
+        loops = perimeter_loops(work, cfg)
+        fill = fill_area(work, cfg)
+        empty = shapely.MultiPolygon()
+        if fill.is_empty:
+            solid = top = sparse = empty
+        elif cfg.infill_density >= 0.999:
+            solid, sparse = fill, empty
+            top = fill
+            if kt > 0:
+                cov = coverage.get(i + 1, i + 1 + kt)
+                top = _skin(fill, cov, region, regions[i + 1:i + 1 + kt])
+                top = _drop_tiny(_opening(top, NOISE), min_area)
+                top = _clean(shapely.intersection(top, fill)) if not top.is_empty else top
+        else:
+            top = empty
+            bottom = empty
+            if kt > 0:
+                cov = coverage.get(i + 1, i + 1 + kt)
+                top = _skin(fill, cov, region, regions[i + 1:i + 1 + kt])
+            if kb > 0:
+                cov = coverage.get(i - kb, i)
+                bottom = _skin(fill, cov, region, regions[max(i - kb, 0):i])
+            solid = shapely.union(top, bottom) if not top.is_empty else bottom
+            solid = _drop_tiny(_opening(solid, NOISE), min_area) if not solid.is_empty else solid
+            if solid.is_empty:
+                solid = top = empty
+                sparse = fill
+            else:
+                solid = _clean(shapely.intersection(solid, fill))
+                top = _clean(shapely.intersection(top, solid)) if not top.is_empty else empty
+                sparse = _drop_tiny(_opening(shapely.difference(fill, solid), NOISE), 1e-6)
+                if sparse.is_empty:  # solid == fill up to rounding: use fill exactly
+                    top = fill if abs(top.area - solid.area) < 1e-6 else top
+                    solid = fill
+        skirt = skirt_loops(region, cfg) if i == 0 else ()
+        out.append(LayerRegions(layer=layer, loops=loops, solid=_clean(solid), top=_clean(top),
+                                sparse=_clean(sparse), skirt=skirt))
+    return out
