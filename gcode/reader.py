@@ -12,6 +12,7 @@ A foreign program (no ``; mnslice:contract`` line) gets one nozzle at 0,0.
 
 from __future__ import annotations
 
+import gc
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -229,6 +230,16 @@ def read_program(source: str | Path, *, text: str | None = None) -> Program:
 
     Raises :class:`GcodeError` (with the 1-based line) for a malformed word or header.
     """
+    gc_was = gc.isenabled()
+    gc.disable()        # millions of small objects: the cyclic GC would rescan them over and over
+    try:
+        return _read(source, text)
+    finally:
+        if gc_was:
+            gc.enable()
+
+
+def _read(source, text) -> Program:
     name = ""
     if text is None:
         p = Path(source)

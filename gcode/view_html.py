@@ -32,20 +32,21 @@ from pathlib import Path
 import numpy as np
 
 from mnslice.errors import MnsliceError
-from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
+from mnslice.gcode.model import Deposits, Moves, ProgramHeader
 from mnslice.gcode.view_png import (
-    FEATURE_COLORS,
     NOZZLE_COLORS,
     LayerIndex,
+    default_feature_names,
+    feature_color,
     feature_times_from,
     layer_times_from,
+    _default_mode,
     naive_move_times,
     nozzle1_paths,
     travel_mask,
 )
 
 SCALE = 100  # integer coordinate units per mm (0.01 mm)
-OTHER = len(FEATURES)  # feature index for deposits outside any ;TYPE: run
 
 
 def _ints(a: np.ndarray, scale: float = SCALE) -> list[int]:
@@ -72,9 +73,12 @@ def _polylines(a: np.ndarray, b: np.ndarray, mv: np.ndarray) -> tuple[np.ndarray
 
 def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
                     layer_times: dict | None = None, feature_times: dict | None = None,
-                    move_times: np.ndarray | None = None, max_vertices: int = 2_000_000) -> dict:
+                    move_times: np.ndarray | None = None, max_vertices: int = 2_000_000,
+                    feature_names=None) -> dict:
     """The JSON-able payload that :func:`write_html` embeds (see the module docstring)."""
     index = LayerIndex(moves, deposits)
+    names = tuple(default_feature_names() if feature_names is None else feature_names)
+    OTHER = len(names)  # feature index for deposits outside any ;TYPE: run
     n = int(header.nozzles)
     naive = move_times is None
     mt = naive_move_times(moves) if naive else np.asarray(move_times, float)
@@ -86,10 +90,10 @@ def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
         layer_times = {int(k): float(v) for k, v in layer_times.items()}
         times_note = "" if layer_times else times_note
     if feature_times is None:
-        feature_times = feature_times_from(moves, mt)
+        feature_times = feature_times_from(moves, mt, names)
     nozzle_of = np.asarray(deposits.nozzle, dtype=np.int64)
     feat_of = np.asarray(deposits.feature, dtype=np.int64)
-    feat_of = np.where((feat_of >= 0) & (feat_of < len(FEATURES)), feat_of, OTHER)
+    feat_of = np.where((feat_of >= 0) & (feat_of < OTHER), feat_of, OTHER)
     dep_layer = np.asarray(deposits.layer, dtype=np.int64)
     a_all = np.asarray(deposits.a, float)
     b_all = np.asarray(deposits.b, float)
@@ -169,9 +173,9 @@ def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
         bbox, rmax = [-r, -r, r, r], r
     lengths = np.bincount(nozzle_of, weights=np.linalg.norm(b_all - a_all, axis=1), minlength=n)[:n] \
         if len(a_all) else np.zeros(n)
-    present = sorted(set(np.unique(feat_of).tolist()) | {FEATURES.index(f) for f in feature_times
-                                                         if f in FEATURES})
-    ft = [round(float(feature_times[FEATURES[f]]), 3) if f < len(FEATURES) and FEATURES[f] in feature_times
+    present = sorted(set(np.unique(feat_of).tolist()) | {names.index(f) for f in feature_times
+                                                         if f in names})
+    ft = [round(float(feature_times[names[f]]), 3) if f < OTHER and names[f] in feature_times
           else None for f in range(OTHER + 1)]
     total_time = float(sum(layer_times.values())) if layer_times else float(np.sum(mt))
     return {
@@ -183,8 +187,8 @@ def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
         "platform_radius": R,
         "scale": SCALE,
         "colors": [NOZZLE_COLORS[k % len(NOZZLE_COLORS)] for k in range(n)],
-        "features": list(FEATURES) + ["other"],
-        "feature_colors": list(FEATURE_COLORS) + ["#808080"],
+        "features": list(names) + ["other"],
+        "feature_colors": [feature_color(f) for f in names] + ["#808080"],
         "features_present": [int(f) for f in present],
         "feature_times": ft,
         "nozzle_length_mm": np.round(lengths, 1).tolist(),
@@ -210,18 +214,19 @@ def render_html(data: dict, title: str | None = None) -> str:
 def write_html(header: ProgramHeader, moves: Moves, deposits: Deposits, path, *,
                layer_times: dict | None = None, feature_times: dict | None = None,
                move_times: np.ndarray | None = None, max_vertices: int = 2_000_000,
-               title: str | None = None) -> Path:
+               feature_names=None, title: str | None = None) -> Path:
     """Write the interactive viewer to ``path`` (atomically); returns the path.
 
     ``layer_times``: ``{layer: seconds}``, ``feature_times``: ``{feature name: seconds}``
     (default: naive estimates from the moves); ``move_times`` ``(m,)`` seconds per move for the
     animation (default naive, rescaled per layer to ``layer_times`` when those are given).
+    ``feature_names`` maps ``feature`` indexes (default: the reader's ``FEATURE_NAMES``).
     """
     if len(moves) == 0:
         raise MnsliceError("program has no moves")
     data = build_view_data(header, moves, deposits, layer_times=layer_times,
                            feature_times=feature_times, move_times=move_times,
-                           max_vertices=max_vertices)
+                           max_vertices=max_vertices, feature_names=feature_names)
     if not data["layers"]:
         raise MnsliceError("program has no layers (no ;LAYER: markers and no deposits)")
     text = render_html(data, title)
@@ -231,6 +236,7 @@ def write_html(header: ProgramHeader, moves: Moves, deposits: Deposits, path, *,
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
+        _default_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -284,11 +290,11 @@ button{min-width:56px}
 </div>
 <div id="main">
 <div id="bar">
-<label>layer <input type="range" id="layer" min="0" max="0" value="0" step="1" style="width:240px"></label>
-<span id="layerLabel" style="min-width:170px"></span>
+<label>layer <input type="range" id="layer" min="0" max="0" value="0" step="1" style="width:200px"></label>
+<span id="layerLabel"></span>
 <button id="play">play</button>
 <label>speed <select id="speed"><option>1</option><option>2</option><option>5</option><option selected>10</option><option>20</option><option>50</option><option>100</option><option>500</option></select>&times;</label>
-<label>time <input type="range" id="time" min="0" max="1000" value="1000" style="width:200px"></label>
+<label>time <input type="range" id="time" min="0" max="1000" value="1000" style="width:160px"></label>
 <span id="timeLabel"></span>
 </div>
 <div id="wrap"><canvas id="cv"></canvas></div>
@@ -471,7 +477,7 @@ function draw() {
   var labels = [];
   if (h) {
     // machine +X direction in the part frame: R(-U) e_x (turns in the part-frame view)
-    var mxdir = [Math.cos(-h.u * DEG), Math.sin(-h.u * DEG)], ar = (R > 0 ? 0.3 * R : 30);
+    var mxdir = [Math.cos(-h.u * DEG), Math.sin(-h.u * DEG)], ar = 70 * px;
     ctx.strokeStyle = '#3a7'; ctx.lineWidth = 1.5 * px; ctx.beginPath(); ctx.moveTo(0, 0);
     ctx.lineTo(ar * mxdir[0], ar * mxdir[1]); ctx.stroke();
     labels.push({q: [ar * mxdir[0], ar * mxdir[1]], text: 'machine +X', color: '#3a7'});
@@ -564,7 +570,20 @@ window.addEventListener('mousemove', function (ev) {
 cv.addEventListener('dblclick', function () { fit(); draw(); });
 window.addEventListener('resize', function () { draw(); });
 
-setLayer(0, false);
+// optional URL hash: #layer=<program layer index>&t=<seconds>&machine=1&color=feature
+(function () {
+  var h = {}, li = 0;
+  (location.hash || '').replace(/^#/, '').split('&').forEach(function (kv) {
+    var p = kv.split('='); if (p[0]) h[decodeURIComponent(p[0])] = decodeURIComponent(p[1] || '');
+  });
+  if (h.machine === '1') $('cMachine').checked = true;
+  if (h.color === 'feature') $('colorBy').value = 'feature';
+  if (h.layer !== undefined) {
+    for (var i = 0; i < D.layers.length; i++) if (D.layers[i].i <= +h.layer) li = i;
+  }
+  setLayer(li, false);
+  if (h.t !== undefined) { st.t = Math.max(0, +h.t); draw(); }
+})();
 root.setAttribute('data-status', 'ok');
 root.setAttribute('data-layers', String(D.layers.length));
 })();

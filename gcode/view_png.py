@@ -32,6 +32,11 @@ NOZZLE_COLORS = (
 )
 # PrusaSlicer's G-code viewer colours per feature (same order as FEATURES).
 FEATURE_COLORS = ("#ff7d38", "#ffe64d", "#b03029", "#9654cc", "#f04040", "#00876e")
+_EXTRA_FEATURE_COLORS = {
+    "Overhang perimeter": "#0000ff", "Bridge infill": "#4d80ba", "Gap fill": "#aaaaaa",
+    "Support material": "#00c000", "Support material interface": "#008000",
+    "Wipe tower": "#b3e3ab", "Ironing": "#ff8c69", "Custom": "#5ed194",
+}
 TRAVEL_COLOR = "#9a9a9a"
 HEAD_COLOR = "#000000"
 PLATFORM_COLOR = "#4d4d4d"
@@ -45,8 +50,25 @@ def nozzle_color(k: int) -> str:
     return NOZZLE_COLORS[k % len(NOZZLE_COLORS)]
 
 
-def feature_name(f: int) -> str:
-    return FEATURES[f] if 0 <= f < len(FEATURES) else "unknown"
+def default_feature_names() -> tuple[str, ...]:
+    """Names for ``Moves.feature`` indexes: the reader's list when present (``FEATURES`` first)."""
+    try:
+        from mnslice.gcode.reader import FEATURE_NAMES
+
+        return tuple(FEATURE_NAMES)
+    except Exception:  # noqa: BLE001  reader absent or broken: the contract names suffice
+        return tuple(FEATURES)
+
+
+def feature_color(name: str) -> str:
+    if name in FEATURES:
+        return FEATURE_COLORS[FEATURES.index(name)]
+    return _EXTRA_FEATURE_COLORS.get(name, "#808080")
+
+
+def feature_name(f: int, names=None) -> str:
+    names = FEATURES if names is None else names
+    return names[f] if 0 <= f < len(names) else "other"
 
 
 # ----------------------------------------------------------------------------- data prep
@@ -178,12 +200,12 @@ def layer_times_from(moves: Moves, move_times: np.ndarray) -> dict[int, float]:
     return out
 
 
-def feature_times_from(moves: Moves, move_times: np.ndarray) -> dict[str, float]:
-    """Seconds per feature name (moves outside any ``;TYPE:`` run are left out), FEATURES order."""
+def feature_times_from(moves: Moves, move_times: np.ndarray, names=None) -> dict[str, float]:
+    """Seconds per feature name (moves outside any ``;TYPE:`` run are left out), names' order."""
     fe = np.asarray(moves.feature, dtype=np.int64)
     t = np.asarray(move_times, float)
     out: dict[str, float] = {}
-    for i, name in enumerate(FEATURES):
+    for i, name in enumerate(FEATURES if names is None else names):
         m = fe == i
         if m.any():
             out[name] = float(t[m].sum())
@@ -221,6 +243,13 @@ def _padded(bb, radius: float) -> tuple[float, float, float, float]:
     return x0 - pad, y0 - pad, x1 + pad, y1 + pad
 
 
+def _default_mode(path) -> None:
+    """Give a ``mkstemp`` file (0600) the mode a plain ``open`` would (0666 & ~umask)."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(path, 0o666 & ~mask)
+
+
 def _atomic_save(fig, path: Path, dpi: float) -> Path:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -228,6 +257,7 @@ def _atomic_save(fig, path: Path, dpi: float) -> Path:
     os.close(fd)
     try:
         fig.savefig(tmp, format="png", dpi=dpi, metadata={"Software": "mnslice"})
+        _default_mode(tmp)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -336,19 +366,28 @@ def _draw_layer_on(ax, fig, header, data: _LayerData, lim, *, travel: bool, head
 # ----------------------------------------------------------------------------- public API
 def layer_figure(header: ProgramHeader, moves: Moves, deposits: Deposits, layer: int, *,
                  head_at: int | None = None, title_extra: str = "", layer_time_s: float | None = None,
-                 figsize: tuple[float, float] = (9.0, 8.0), dpi: float = 100,
-                 extent: str = "part", travel: bool = True, _index: LayerIndex | None = None):
+                 figsize: tuple[float, float] = (10.0, 8.0), dpi: float = 100,
+                 extent: str = "auto", travel: bool = True, feature_names=None,
+                 _index: LayerIndex | None = None):
     """The matplotlib ``Figure`` that :func:`render_layer` saves (for tests and embedding)."""
     from matplotlib.lines import Line2D
 
     index = _index or LayerIndex(moves, deposits)
     index.check(layer)
     data = _layer_data(header, index, layer, head_at, with_travel=travel)
+    R = float(header.platform_radius or 0.0)
+    bb = _bbox(data.segs + ([data.head] if data.head is not None else []))
+    if extent not in ("part", "platform", "auto"):
+        raise MnsliceError(f"extent must be part, platform or auto, not {extent!r}")
+    if extent == "auto":  # whole platform when the layer spans at least half its radius
+        big = bb is not None and R > 0 and max(bb[2] - bb[0], bb[3] - bb[1]) >= 0.5 * R
+        extent = "platform" if (big or bb is None) else "part"
     if extent == "platform":
-        lim = _padded(None, float(header.platform_radius))
+        lim = _padded(None, R)
+        if bb is not None:  # and anything that sticks out of it
+            lim = (min(lim[0], bb[0]), min(lim[1], bb[1]), max(lim[2], bb[2]), max(lim[3], bb[3]))
     else:
-        lim = _padded(_bbox(data.segs + ([data.head] if data.head is not None else [])),
-                      float(header.platform_radius))
+        lim = _padded(bb, R)
     fig = _new_figure(figsize, dpi)
     ax = fig.add_axes((0.08, 0.07, 0.68, 0.84))
     _draw_layer_on(ax, fig, header, data, lim, travel=travel, head=True, labels=True)
@@ -373,7 +412,8 @@ def layer_figure(header: ProgramHeader, moves: Moves, deposits: Deposits, layer:
     fe = np.unique(np.concatenate(data.feats)) if data.feats else np.array([], int)
     if len(fe):
         lines.append("")
-        lines += [feature_name(int(f)) for f in fe]
+        names = default_feature_names() if feature_names is None else feature_names
+        lines += [feature_name(int(f), names) for f in fe]
     ax.text(1.02, 0.0, "\n".join(lines), transform=ax.transAxes, fontsize=7, va="bottom",
             ha="left", family="monospace")
     z = index.z(layer)
@@ -391,16 +431,17 @@ def layer_figure(header: ProgramHeader, moves: Moves, deposits: Deposits, layer:
 
 def render_layer(header: ProgramHeader, moves: Moves, deposits: Deposits, layer: int, path, *,
                  head_at: int | None = None, title_extra: str = "", layer_time_s: float | None = None,
-                 figsize: tuple[float, float] = (9.0, 8.0), dpi: float = 100, extent: str = "part",
-                 travel: bool = True, _index: LayerIndex | None = None) -> Path:
+                 figsize: tuple[float, float] = (10.0, 8.0), dpi: float = 100, extent: str = "auto",
+                 travel: bool = True, feature_names=None, _index: LayerIndex | None = None) -> Path:
     """Draw one layer in the part frame to a PNG (``figsize * dpi`` pixels); returns the path.
 
     ``head_at`` is a ``Moves`` row (default: the layer's first depositing move); the head is
-    drawn at the start of that move. ``extent`` is ``"part"`` (fit the layer) or ``"platform"``.
+    drawn at the start of that move. ``extent``: ``"part"`` (fit the layer), ``"platform"``
+    (the whole platform) or ``"auto"`` (platform when the layer spans >= half its radius).
     """
     fig = layer_figure(header, moves, deposits, layer, head_at=head_at, title_extra=title_extra,
                        layer_time_s=layer_time_s, figsize=figsize, dpi=dpi, extent=extent,
-                       travel=travel, _index=_index)
+                       travel=travel, feature_names=feature_names, _index=_index)
     return _atomic_save(fig, Path(path), dpi)
 
 
@@ -504,6 +545,16 @@ def preview_layer(index: LayerIndex) -> int:
     return int(index.layers[(len(index) - 1) // 2])
 
 
+def program_times(program) -> tuple[np.ndarray, str]:
+    """Per-move seconds of a read program: the time estimator when importable, else naive."""
+    try:
+        from mnslice.gcode.timing import estimate
+    except ImportError:
+        return naive_move_times(program.moves), "naive"
+    t = estimate(program)
+    return np.asarray(t.time, float), str(getattr(t, "model", "trapezoid"))
+
+
 def preview_for_program(gcode_path, png_path, layer: int | None = None) -> Path:
     """Read and simulate a program and draw one layer to ``png_path`` (``slice --preview``).
 
@@ -513,11 +564,12 @@ def preview_for_program(gcode_path, png_path, layer: int | None = None) -> Path:
     from mnslice.gcode.simulate import simulate
 
     program = read_program(Path(gcode_path))
-    sim = simulate(program)
+    times, _model = program_times(program)
+    sim = simulate(program, times=times)
     index = LayerIndex(program.moves, sim.deposits)
     if layer is None:
         layer = preview_layer(index)
-    times = layer_times_from(program.moves, naive_move_times(program.moves))
+    lt = layer_times_from(program.moves, times)
     return render_layer(program.header, program.moves, sim.deposits, layer, png_path,
-                        layer_time_s=times.get(layer), title_extra="(naive time)"
-                        if layer in times else "", _index=index)
+                        layer_time_s=lt.get(layer), feature_names=program.feature_names,
+                        _index=index)

@@ -50,13 +50,14 @@ class _Writer:
         self.pos = np.array([0.0, 0.0])      # machine X, Y of nozzle 1
         self.z = 0.0
         self.u = 0.0
-        self.primed = np.zeros(self.n, bool)
+        self.primed = np.ones(self.n, bool)  # nozzles start primed; the first travel retracts
         self.feature: str | None = None
         self.h = cfg.print.layer_height
         self.e_per_mm = cfg.e_per_mm(self.h)
         m = cfg.machine
         self.limits = (m.x_limits, m.y_limits)
         self.violation: str | None = None
+        self.prime_at_pass_start = cfg.print.strategy == "fast"
 
     # ------------------------------------------------------------ words
     def _e(self, values: np.ndarray) -> str:
@@ -129,6 +130,9 @@ class _Writer:
 
     # ------------------------------------------------------------ passes
     def write_pass(self, p: Pass, keep_primed_at_end: np.ndarray, short_hop: bool) -> None:
+        """One pass. ``thesis``: every nozzle primed at its start and retracted at its stop with
+        the head standing (thesis 3.2.4). ``fast``: the pass's nozzles primed together before
+        it moves, each retracted on the move right after its stop (no extra stops)."""
         start_machine = part_to_machine(p.origin, p.u)
         if not p.chain:
             if not short_hop:
@@ -137,27 +141,50 @@ class _Writer:
         self.set_feature(p.feature)
         spans = p.spans
         k = spans[:, 0].astype(int)
+        if self.prime_at_pass_start:
+            members = np.zeros(self.n, bool)
+            members[k] = True
+            self.prime(members)
         events = np.unique(np.round(np.concatenate([[0.0, p.length], spans[:, 1], spans[:, 2]]) / EPS) * EPS)
         events = events[(events >= -EPS) & (events <= p.length + EPS)]
         f = _num(p.speed * 60.0, 0)
+        r = self.cfg.machine.retract_length
         for s0, s1 in zip(events[:-1], events[1:]):
             mid = 0.5 * (s0 + s1)
             on = (spans[:, 1] <= mid) & (spans[:, 2] >= mid)
             depositing = np.zeros(self.n, bool)
             depositing[k[on]] = True
-            self.retract(self.primed & ~depositing)
-            self.prime(depositing)
+            later = np.zeros(self.n, bool)
+            later[k[spans[:, 1] >= mid]] = True
+            e = np.where(depositing, (s1 - s0) * self.e_per_mm, 0.0)
+            if self.prime_at_pass_start:
+                done = self.primed & ~depositing & ~later
+                if r > 0:
+                    e = np.where(done, -r, e)  # retract at once, on the move
+                self.primed &= ~done
+                self.prime(depositing)  # a nozzle that was not in the start set (chained)
+            else:
+                self.retract(self.primed & ~depositing)
+                self.prime(depositing)
             end = part_to_machine(p.point(s1), p.u)
             if depositing.any():
                 self._check_platform(self.pos, p.u, depositing)
                 self._check_platform(end, p.u, depositing)
-                e = np.where(depositing, (s1 - s0) * self.e_per_mm, 0.0)
+            if depositing.any() or (e != 0).any():
                 self.lines.append(f"G1 X{_num(end[0])} Y{_num(end[1])} {self._e(e)} F{f}")
             else:
                 self.lines.append(f"G0 X{_num(end[0])} Y{_num(end[1])} F{_num(self.cfg.machine.travel_speed * 60.0, 0)}")
             self._check(end)
             self.pos = end
         self.retract(self.primed & ~keep_primed_at_end)
+
+    def _short_hop(self, p: Pass, q: Pass, min_hop: float) -> bool:
+        """Pass ``q`` continues ``p``'s single nozzle after a hop shorter than ``min_hop``."""
+        if self.n > 1 and self.cfg.print.strategy == "thesis":
+            return False
+        one = p.nozzles
+        return (len(one) == 1 and np.array_equal(one, q.nozzles) and abs(q.u - p.u) < 1e-9
+                and float(np.hypot(*(q.origin - p.end))) < min_hop)
 
     def write_layer(self, plan: LayerPlan, first: bool) -> None:
         layer = plan.layer
@@ -179,12 +206,10 @@ class _Writer:
                 ending = p.spans[p.spans[:, 2] >= p.length - EPS, 0].astype(int)
                 starting = nxt.spans[nxt.spans[:, 1] <= EPS, 0].astype(int)
                 keep[np.intersect1d(ending, starting)] = True
-            elif nxt is not None and self.n == 1 and abs(nxt.u - p.u) < 1e-9 \
-                    and np.hypot(*(nxt.origin - p.end)) < min_hop:
+            elif nxt is not None and self._short_hop(p, nxt, min_hop):
                 keep[:] = True  # one nozzle, short hop: no retraction (as single-nozzle slicers)
             prev = passes[i - 1] if i else None
-            if prev is not None and self.n == 1 and not p.chain and abs(prev.u - p.u) < 1e-9 \
-                    and np.hypot(*(p.origin - prev.end)) < min_hop:
+            if prev is not None and not p.chain and self._short_hop(prev, p, min_hop):
                 short_hop = True
             self.write_pass(p, keep, short_hop)
 

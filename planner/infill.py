@@ -41,16 +41,18 @@ def line_segments(region, angle_deg: float, spacing: float, y0: float) -> dict[i
     shapely.prepare(local)
     clipped = shapely.intersection(lines, local)
     parts, owner = shapely.get_parts(clipped, return_index=True)
-    keep = shapely.get_type_id(parts) == 1  # LineString
+    keep = (shapely.get_type_id(parts) == 1) & ~shapely.is_empty(parts)  # LineStrings
     parts, owner = parts[keep], owner[keep]
     out: dict[int, np.ndarray] = {}
     if len(parts) == 0:
         return out
-    ends = shapely.get_coordinates(shapely.boundary(parts)).reshape(-1, 2, 2)[:, :, 0]
-    ends.sort(axis=1)
-    for line_no in np.unique(owner):
-        seg = ends[owner == line_no]
-        seg = seg[np.argsort(seg[:, 0])]
+    first = shapely.get_coordinates(shapely.get_point(parts, 0))[:, 0]
+    last = shapely.get_coordinates(shapely.get_point(parts, -1))[:, 0]
+    ends = np.sort(np.column_stack([first, last]), axis=1)
+    order = np.lexsort((ends[:, 0], owner))
+    owner, ends = owner[order], ends[order]
+    cuts = np.flatnonzero(np.diff(owner)) + 1
+    for line_no, seg in zip(owner[np.r_[0, cuts]], np.split(ends, cuts)):
         out[int(idx[line_no])] = seg
     return out
 

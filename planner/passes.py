@@ -46,6 +46,10 @@ def lateral_positions(offsets: np.ndarray, u: float, t: np.ndarray) -> np.ndarra
     return lateral
 
 
-def pass_time(p: Pass, stop_penalty_s: float = 0.15) -> float:
-    """Rough cost of a pass for planning choices: run time plus a penalty per on/off event."""
-    return p.length / p.speed + stop_penalty_s * (2 * len(p.spans))
+def pass_time(p: Pass, stop_penalty_s: float = 0.12, stops_per_span: bool = True) -> float:
+    """Rough cost of a pass for planning choices: run time plus a penalty per stop.
+
+    With ``stops_per_span`` every nozzle's prime and retraction stops the head (thesis); else
+    only the pass's start and end do (primes at the pass start, retractions on the move)."""
+    stops = 2 * len(p.spans) if stops_per_span else 2
+    return p.length / p.speed + stop_penalty_s * stops

@@ -10,14 +10,14 @@ Strategies (``[print] strategy``):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import shapely
 
 from mnslice.config import Config
 from mnslice.errors import PlanError
-from mnslice.frames import rotate
+from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
 from .head import Band, Head
@@ -37,53 +37,98 @@ def make_head(cfg: Config) -> Head:
     return Head(cfg.head.offset_array(), cfg.head.layout)
 
 
-def infill_geometry(head: Head, spacing: float, layer_index: int, solid: bool) -> InfillGeometry:
-    """The band and the spacing for wanted line spacing ``spacing`` (eq. 7 / eq. 3-6, fig. 16)."""
+def infill_candidates(head: Head, spacing: float, layer_index: int, solid: bool,
+                      strategy: str) -> list[InfillGeometry]:
+    """Bands that can lay lines ``spacing`` apart (eq. 7 / eq. 3-6 with fig. 16's interleave).
+
+    ``thesis``: one band — linear heads at adjacent-line spacing, polygon heads alternating
+    their equal-spacing directions per layer. ``fast``: every candidate worth costing — linear
+    heads may also put nozzle 2 ``j`` lines away (less stagger, interleaved passes), polygon
+    heads any of their directions.
+    """
     if head.n == 1:
-        return InfillGeometry(head.band_at(0.0), spacing)
+        return [InfillGeometry(head.band_at(0.0), spacing)]
     if head.is_collinear:
-        return InfillGeometry(head.linear_band(spacing), spacing)
+        if strategy == "thesis":
+            return [InfillGeometry(head.linear_band(spacing), spacing)]
+        reach = 0.97 * float(np.linalg.norm(head.offsets[1] - head.offsets[0]))
+        jmax = max(1, int(reach // spacing))
+        js = sorted({1, jmax, *[j for j in (2, 3, 4, 6, 8, 12, 16, 24, 32) if j < jmax],
+                     *[max(1, int(jmax * f)) for f in (0.5, 0.75, 0.9)]})
+        return [InfillGeometry(head.linear_band(j * spacing), spacing) for j in js]
     bands = head.equal_spacing_bands
     if not bands:
         raise PlanError(f"this {head.n}-nozzle head has no direction in which all its nozzles "
                         "lay equally spaced tracks; use a linear layout or a custom head")
-    # alternate the band per layer among the distinct orientations (thesis: sigma = p + m(pi - a))
     distinct = [b for b in bands if b.phi_deg < 180.0 - 1e-6]
-    band = distinct[layer_index % len(distinct)]
-    ratio = band.pitch / spacing
-    m = max(1, math.ceil(ratio - 1e-9) if solid else round(ratio))
-    return InfillGeometry(band, band.pitch / m)
+    chosen = [distinct[layer_index % len(distinct)]] if strategy == "thesis" else distinct
+    out = []
+    for band in chosen:
+        ratio = band.pitch / spacing
+        m = max(1, math.ceil(ratio - 1e-9) if solid else round(ratio))
+        out.append(InfillGeometry(band, band.pitch / m))
+    return out
+
+
+def _band_for(head: Head, geo: InfillGeometry, angle: float, u_now: float) -> tuple[Band, float]:
+    """The band's nozzle laterals for part-frame angle ``angle`` and the platform angle."""
+    if head.n == 1:
+        return geo.band, 0.0
+    t = rotate(np.array([1.0, 0.0]), angle)
+    u = _nearest_angle(geo.band.phi_deg - angle, u_now)
+    lat, ahead = track_offsets(head.offsets, u, t)
+    return Band(geo.band.phi_deg, geo.band.pitch, lat, ahead), u
 
 
 def _fill_area_passes(area, feature: str, angle: float, spacing_wanted: float, solid: bool,
-                      head: Head, cfg: Config, layer_index: int, speed: float, serpentine: bool,
+                      head: Head, cfg: Config, layer_index: int, speed: float,
                       u_now: float) -> list[Pass]:
+    """The cheapest plan over the candidate bands (and, in ``fast``, one nozzle alone)."""
     if area is None or area.is_empty:
         return []
-    geo = infill_geometry(head, spacing_wanted, layer_index, solid)
-    t = rotate(np.array([1.0, 0.0]), angle)
-    u = 0.0 if head.n == 1 else _nearest_angle(geo.band.phi_deg - angle, u_now)
-    band = geo.band
-    if head.n > 1:
-        # lateral/ahead for the actual part-frame direction at this u
-        from mnslice.frames import track_offsets
-        lat, ahead = track_offsets(head.offsets, u, t)
-        band = Band(band.phi_deg, band.pitch, lat, ahead)
-    if solid:
-        local = shapely.affinity.rotate(area, -angle, origin=(0, 0))
-        y0 = local.bounds[1] + geo.spacing / 2.0
-    else:
-        y0 = 0.0
-    segs = line_segments(area, angle, geo.spacing, y0)
-    return band_passes(segs, band, geo.spacing, y0, angle, u, head.offsets, feature, speed,
-                       serpentine)
+    strategy = cfg.print.strategy
+    serpentine = strategy == "fast"
+    cands = [(head, g) for g in infill_candidates(head, spacing_wanted, layer_index, solid, strategy)]
+    if strategy == "fast" and head.n > 1:
+        cands.append((Head(head.offsets[:1]), InfillGeometry(Head(head.offsets[:1]).band_at(0.0),
+                                                             spacing_wanted)))
+    segs_by_spacing: dict[float, tuple[dict, float]] = {}
+    best, best_cost = [], math.inf
+    for h, geo in cands:
+        key = round(geo.spacing, 9)
+        if key not in segs_by_spacing:
+            if solid:
+                local = shapely.affinity.rotate(area, -angle, origin=(0, 0))
+                y0 = local.bounds[1] + geo.spacing / 2.0
+            else:
+                y0 = 0.0
+            segs_by_spacing[key] = (line_segments(area, angle, geo.spacing, y0), y0)
+        segs, y0 = segs_by_spacing[key]
+        band, u = _band_for(h, geo, angle, u_now)
+        passes = band_passes(segs, band, geo.spacing, y0, angle, u, h.offsets, feature, speed,
+                             serpentine)
+        if h is not head:  # one nozzle alone: keep the platform where it is
+            passes = [replace(p, u=u_now) for p in passes]
+        if len(cands) == 1:
+            return passes
+        cost = _plan_cost(passes, cfg, u_now)
+        if cost < best_cost - 1e-9:
+            best, best_cost = passes, cost
+    return best
 
 
-def _plan_cost(passes: list[Pass], travel_speed: float, rotation_speed: float) -> float:
-    cost = sum(pass_time(p) for p in passes)
+def _plan_cost(passes: list[Pass], cfg: Config, u_now: float) -> float:
+    """Estimated seconds: passes, stops, travels and rotations (for choosing among plans)."""
+    if not passes:
+        return 0.0
+    m = cfg.machine
+    per_span = cfg.print.strategy == "thesis"
+    cost = sum(pass_time(p, stops_per_span=per_span) for p in passes)
+    cost += abs(passes[0].u - u_now) / m.rotation_speed
     for p, q in zip(passes[:-1], passes[1:]):
-        cost += float(np.hypot(*(q.origin - p.end))) / travel_speed
-        cost += abs(q.u - p.u) / rotation_speed
+        if not q.chain:
+            cost += float(np.hypot(*(q.origin - p.end))) / m.travel_speed + 0.1
+        cost += abs(q.u - p.u) / m.rotation_speed
     return cost
 
 
@@ -119,17 +164,37 @@ class LayerPlanner:
                 nozzle = 0
                 passes = single_loop_passes(rings[0], nozzle, self.u, head.offsets, feats[0], speeds[0])
             else:
-                a, b = head.perimeter_pair
-                stagger = float(np.linalg.norm(head.offsets[b] - head.offsets[a]))
-                min_edge = 1.0 if pc.strategy == "thesis" else stagger + 5.0
-                rings = [rings[0]] + [rotate_to_start(r, rings[0][0]) for r in rings[1:]]
-                passes, self.u = group_loop_passes(rings, [a, b], w, head, feats, speeds,
-                                                   min_edge, self.u)
+                passes = self._pair_passes(group, rings, feats, speeds)
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
             out += passes
         return out
+
+    def _pair_passes(self, group: list[Loop], rings: list[np.ndarray], feats: list[str],
+                     speeds: list[float]) -> list[Pass]:
+        """Two loops by the perimeter pair; ``fast`` costs pairing every edge, only long edges,
+        and no pairing (each loop by nozzle 1 without turning) and keeps the cheapest."""
+        head, pc = self.head, self.cfg.print
+        a, b = head.perimeter_pair
+        stagger = float(np.linalg.norm(head.offsets[b] - head.offsets[a]))
+        rings = [rings[0]] + [rotate_to_start(r, rings[0][0]) for r in rings[1:]]
+        options = [1.0] if pc.strategy == "thesis" else [1.0, stagger + 5.0, math.inf]
+        best, best_cost = [], math.inf
+        for min_edge in options:
+            if math.isinf(min_edge):
+                passes = []
+                for ring, f, v in zip(rings[::-1], feats[::-1], speeds[::-1]):
+                    passes += single_loop_passes(ring, 0, self.u, head.offsets, f, v)
+            else:
+                passes, _ = group_loop_passes(rings, [a, b], pc.line_width, head, feats, speeds,
+                                              min_edge, self.u)
+            if len(options) == 1:
+                return passes
+            cost = _plan_cost(passes, self.cfg, self.u)
+            if cost < best_cost - 1e-9:
+                best, best_cost = passes, cost
+        return best
 
     def _pair_loops(self, loops: tuple[Loop, ...]) -> list[list[Loop]]:
         """Depth d and d+1 loops of one island and side, one-to-one: [[outer, inner], [single]...]."""
@@ -174,7 +239,6 @@ class LayerPlanner:
                 jobs.append((reg.sparse, "Internal infill", pc.line_width / pc.infill_density,
                              False, "infill_speed"))
         out: list[Pass] = []
-        serpentine = pc.strategy == "fast"
         for area, feature, spacing, solid, speed_name in jobs:
             if area is None or area.is_empty:
                 continue
@@ -183,16 +247,7 @@ class LayerPlanner:
                 passes = self._concentric(area, feature, spacing, speed, idx)
             else:
                 passes = _fill_area_passes(area, feature, angle, spacing, solid, head, self.cfg,
-                                           idx, speed, serpentine, self.u)
-                if pc.strategy == "fast" and head.n > 1:
-                    single = _fill_area_passes(area, feature, angle, spacing, solid, Head(head.offsets[:1]),
-                                               self.cfg, idx, speed, True, self.u)
-                    single = [Pass(p.feature, self.u, p.origin, p.direction, p.length, p.spans,
-                                   p.speed) for p in single]
-                    m = self.cfg.machine
-                    if _plan_cost(single, m.travel_speed, m.rotation_speed) < \
-                            _plan_cost(passes, m.travel_speed, m.rotation_speed):
-                        passes = single
+                                           idx, speed, self.u)
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end

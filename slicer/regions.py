@@ -177,7 +177,6 @@ def make_regions(layers: list[Layer], cfg: PrintConfig) -> list[LayerRegions]:
     """
     w = cfg.line_width
     regions = [layer.region for layer in layers]
-    n = len(layers)
     kb, kt = cfg.bottom_solid_layers, cfg.top_solid_layers
     min_area = w * w
     coverage = _Coverage(regions)
@@ -214,7 +213,8 @@ def make_regions(layers: list[Layer], cfg: PrintConfig) -> list[LayerRegions]:
                 sparse = fill
             else:
                 solid = _clean(shapely.intersection(solid, fill))
-                top = _clean(shapely.intersection(top, solid)) if not top.is_empty else empty
+                if not top.is_empty:
+                    top = _drop_tiny(_opening(shapely.intersection(top, solid), NOISE), 1e-6)
                 sparse = _drop_tiny(_opening(shapely.difference(fill, solid), NOISE), 1e-6)
                 if sparse.is_empty:  # solid == fill up to rounding: use fill exactly
                     top = fill if abs(top.area - solid.area) < 1e-6 else top

@@ -140,3 +140,25 @@ def test_empty_middle_layer_and_determinism(models_dir):
         assert len(a.loops) == len(b.loops)
         for la, lb in zip(a.loops, b.loops):
             assert np.array_equal(la.points, lb.points)
+
+
+@pytest.mark.parametrize("name", ["20mm-xyz-cube.stl", "bolt_25x8_socket.stl"])
+def test_real_meshes_invariants(shared_models, name):
+    regs = make_regions(slice_part(load_part(shared_models / name), CFG), CFG)
+    for r in regs:
+        region = r.layer.region
+        fill_max = region.buffer(-CFG.perimeters * W + 0.01, join_style="mitre")
+        assert shapely.intersection(r.solid, r.sparse).area < 1e-6
+        assert shapely.difference(shapely.union(r.solid, r.sparse), fill_max).area < 1e-6
+        assert shapely.difference(r.top, r.solid).area < 1e-6
+        for lp in r.loops:
+            assert shapely.LinearRing(lp.points).is_ccw != lp.is_hole
+            d = shapely.distance(shapely.points(lp.points), region.boundary)
+            assert d.min() > (lp.depth + 0.5) * W - 0.01
+            assert 0 <= lp.island < len(region.geoms)
+    if name == "20mm-xyz-cube.stl":
+        # the engraved letter on top: the layer under it gets top skin exactly there
+        assert [len(g.interiors) for g in regs[-1].layer.region.geoms] == [1]
+        assert regs[-4].top.area == pytest.approx(22.0, abs=1.0)
+        assert regs[-3].top.area == pytest.approx(regs[-3].solid.area)
+        assert all(r.sparse.is_empty for r in regs[:3] + regs[-3:])

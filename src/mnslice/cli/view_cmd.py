@@ -1,1 +1,154 @@
-"""`mnslice view` (not yet implemented)."""
+"""`mnslice view PROGRAM.gcode [--layer N | --layers all|LIST] [--png F] [--html F] [--out-dir D]`.
+
+Reads the program (:func:`mnslice.gcode.reader.read_program`), simulates it
+(:func:`mnslice.gcode.simulate.simulate`) and draws it:
+
+- ``--png F``: one layer (``--layer N``, default the middle layer with infill), or with
+  ``--layers`` a contact sheet of those layers;
+- ``--out-dir D``: one PNG per layer (``--layers``, default all) as ``D/layer_0000.png``...;
+- ``--html F``: the interactive viewer (all layers);
+- nothing given: ``PROGRAM.html`` next to the program.
+
+Layers are the reader's layer numbers (``Moves.layer``, 0-based). ``--head-at LINE`` draws the
+head at the move on G-code line ``LINE`` (1-based; the first move at or after it), and selects
+that move's layer when ``--layer`` is not given.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from ..errors import MnsliceError
+from .app import app
+
+
+def parse_layers(text: str, available: list[int]) -> list[int]:
+    """``all`` | ``3`` | ``0,5,9`` | ``10-20`` | ``0-40:5`` (step) -> layer numbers, checked."""
+    s = text.strip().lower()
+    if s == "all":
+        return list(available)
+    have = set(available)
+    out: list[int] = []
+    for part in s.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        try:
+            step = 1
+            if ":" in part:
+                part, st = part.split(":", 1)
+                step = int(st)
+                if step < 1:
+                    raise ValueError
+            if "-" in part:
+                a, b = part.split("-", 1)
+                lo, hi = int(a), int(b)
+                out += [L for L in range(lo, hi + 1, step) if L in have]
+                if lo not in have and hi not in have:
+                    raise MnsliceError(f"--layers {text}: no layers in {lo}-{hi} "
+                                       f"(program has {len(available)} layers)")
+            else:
+                L = int(part)
+                if L not in have:
+                    raise MnsliceError(f"layer {L} out of range (program has {len(available)} layers)")
+                out.append(L)
+        except ValueError:
+            raise MnsliceError(f"--layers: expected 'all', N, N,M or N-M[:STEP], got {text!r}") from None
+    if not out:
+        raise MnsliceError(f"--layers {text}: no layers selected")
+    return sorted(dict.fromkeys(out))
+
+
+def _move_at_line(moves, line: int) -> int:
+    lines = moves.line
+    if len(lines) == 0:
+        raise MnsliceError("program has no moves")
+    import numpy as np
+
+    i = int(np.searchsorted(lines, line, side="left"))
+    if i >= len(lines):
+        raise MnsliceError(f"--head-at {line}: no move at or after line {line} "
+                           f"(last move is on line {int(lines[-1])})")
+    return i
+
+
+@app.command("view")
+def view_command(
+    program: Path = typer.Argument(..., help="G-code program (contract or 3-axis)"),
+    layer: Optional[int] = typer.Option(None, "--layer", "-l", help="layer to draw (0-based)"),
+    layers: Optional[str] = typer.Option(None, "--layers", help="all | N,M | N-M[:STEP]: contact sheet / one PNG each"),
+    png: Optional[Path] = typer.Option(None, "--png", help="PNG of one layer (contact sheet with --layers)"),
+    html: Optional[Path] = typer.Option(None, "--html", help="interactive HTML viewer (one file)"),
+    head_at: Optional[int] = typer.Option(None, "--head-at", help="draw the head at the move on this G-code line"),
+    out_dir: Optional[Path] = typer.Option(None, "--out-dir", help="one PNG per layer into this directory"),
+    max_layers: int = typer.Option(36, "--max-layers", help="contact sheet: thin to at most this many"),
+) -> None:
+    """Draw a program: one layer or a contact sheet as PNG, or the interactive HTML viewer."""
+    from mnslice.gcode import view_png as vp
+
+    if layer is not None and layers is not None:
+        raise MnsliceError("give --layer or --layers, not both")
+    if head_at is not None and layers is not None:
+        raise MnsliceError("--head-at needs a single layer (--layer), not --layers")
+    if not program.is_file():
+        raise MnsliceError(f"cannot read program {program}: no such file")
+    from mnslice.gcode.reader import read_program
+    from mnslice.gcode.simulate import simulate
+
+    prog = read_program(program)
+    times, model = vp.program_times(prog)
+    sim = simulate(prog, times=times)
+    header, moves, deposits = prog.header, prog.moves, sim.deposits
+    names = getattr(prog, "feature_names", None)
+    index = vp.LayerIndex(moves, deposits)
+    if len(index) == 0:
+        raise MnsliceError(f"{program}: program has no layers (no ;LAYER: markers and no deposits)")
+    available = [int(x) for x in index.layers]
+    layer_times = vp.layer_times_from(moves, times)
+    feature_times = vp.feature_times_from(moves, times, names)
+    note = "" if model != "naive" else "(naive time)"
+
+    head_row = None
+    if head_at is not None:
+        head_row = _move_at_line(moves, head_at)
+        if layer is None:
+            lay = int(moves.layer[head_row])
+            if lay < 0:
+                raise MnsliceError(f"--head-at {head_at}: that move is outside any layer; give --layer")
+            layer = lay
+    if layer is not None:
+        index.check(layer)
+    chosen = parse_layers(layers, available) if layers is not None else None
+
+    if png is None and html is None and out_dir is None:
+        html = program.with_suffix(".html")
+    written: list[Path] = []
+    if png is not None:
+        if chosen is not None:
+            written.append(vp.render_contact_sheet(header, moves, deposits, png, layers=chosen,
+                                                   max_layers=max_layers, layer_times=layer_times,
+                                                   _index=index))
+        else:
+            L = layer if layer is not None else vp.preview_layer(index)
+            written.append(vp.render_layer(header, moves, deposits, L, png, head_at=head_row,
+                                           layer_time_s=layer_times.get(L), title_extra=note,
+                                           feature_names=names, _index=index))
+    if out_dir is not None:
+        sel = chosen if chosen is not None else ([layer] if layer is not None else available)
+        paths = vp.render_all_layers(header, moves, deposits, out_dir, layers=sel,
+                                     layer_times=layer_times, feature_names=names,
+                                     title_extra=note,
+                                     **({"head_at": head_row} if head_row is not None else {}))
+        written += paths
+    if html is not None:
+        from mnslice.gcode.view_html import write_html
+
+        written.append(write_html(header, moves, deposits, html, layer_times=layer_times,
+                                  feature_times=feature_times, move_times=times, feature_names=names))
+    for p in written[:5]:
+        typer.echo(f"wrote {p}")
+    if len(written) > 5:
+        typer.echo(f"... and {len(written) - 5} more ({len(written)} files)")

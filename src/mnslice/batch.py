@@ -1,0 +1,376 @@
+"""Batch slicing: every part x every config, in worker processes or on a Dask cluster.
+
+:func:`plan_jobs` expands the inputs (files, folders, globs) into :class:`Job` s,
+:func:`run_job` is the one picklable job function (local pool and Dask run the same code; it
+never raises: failures become rows), :func:`run_jobs` runs them and :func:`finish_rows`
+orders the rows and adds the speed-up against the single-nozzle baseline.
+:func:`write_summary` writes ``summary.csv`` and ``summary.json``.
+
+Row keys (:data:`COLUMNS`): ``part, config, status`` (``ok`` / ``failed`` / ``skipped``),
+``nozzles, layers, rip, filament_mm`` (per nozzle; ``a;b;c`` in the CSV, a list in the JSON),
+``time_s`` (trapezoidal), ``time_naive_s`` (distance / feed), ``speedup`` and
+``speedup_naive`` (baseline time / this time, same part), ``output``, ``error`` (one line) and
+``wall_s`` (seconds the job took: the only field that depends on the run).
+"""
+
+from __future__ import annotations
+
+import csv
+import glob
+import io
+import json
+import math
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+from .config import load_config
+from .errors import ConfigError, MnsliceError
+
+MESH_SUFFIXES = (".stl", ".obj", ".3mf")
+COLUMNS = ("part", "config", "status", "nozzles", "layers", "rip", "filament_mm", "time_s",
+           "time_naive_s", "speedup", "speedup_naive", "output", "error", "wall_s")
+#: fields that depend on the run (timing of the batch itself), not on the G-code
+RUN_FIELDS = ("wall_s",)
+
+
+@dataclass(frozen=True)
+class Job:
+    part: str            # as the user named it (shown in the summary)
+    part_path: str       # absolute
+    config: str          # config stem (shown in the summary)
+    config_path: str     # absolute
+    config_index: int    # position among the --config options (row order)
+    output: str          # as shown in the summary
+    output_path: str     # absolute
+    scale: float = 1.0
+    units: str = "mm"
+    force: bool = False
+
+
+def one_line(err: BaseException) -> str:
+    """The message of ``err`` on one line (internal errors name their type)."""
+    text = str(err) if isinstance(err, MnsliceError) else f"internal error ({type(err).__name__}: {err})"
+    return " ".join(text.split()) or type(err).__name__
+
+
+def _is_mesh(p: Path) -> bool:
+    return p.is_file() and p.suffix.lower() in MESH_SUFFIXES
+
+
+def expand_inputs(inputs: Iterable[str | Path]) -> list[Path]:
+    """Files as given, meshes inside folders (sorted), glob matches; duplicates dropped.
+
+    Raises :class:`ConfigError` for an input that is neither a file, a folder nor a glob with
+    a match, and when nothing at all is found.
+    """
+    found: list[Path] = []
+    for item in inputs:
+        s = str(item)
+        p = Path(s)
+        if p.is_dir():
+            found.extend(sorted((q for q in p.iterdir() if _is_mesh(q)), key=lambda q: q.name))
+        elif p.is_file():
+            found.append(p)
+        elif glob.has_magic(s):
+            hits = sorted(Path(h) for h in glob.glob(s, recursive=True))
+            hits = [h for h in hits if _is_mesh(h)]
+            if not hits:
+                raise ConfigError(f"no mesh matches {s!r}")
+            found.extend(hits)
+        else:
+            raise ConfigError(f"input not found: {s}")
+    seen: set[str] = set()
+    out: list[Path] = []
+    for p in found:
+        key = str(p.resolve())
+        if key not in seen:
+            seen.add(key)
+            out.append(p)
+    if not out:
+        raise ConfigError("no mesh files found in the inputs")
+    return out
+
+
+def plan_jobs(inputs: Iterable[str | Path], configs: Sequence[str | Path], out_dir: str | Path, *,
+              scale: float = 1.0, units: str = "mm", force: bool = False) -> list[Job]:
+    """One job per part and config, sorted by part (name, then path) then config order.
+
+    Every config is loaded here so that a bad one is an error before any work starts.
+    """
+    if not configs:
+        raise ConfigError("--config: at least one config is needed")
+    if scale <= 0:
+        raise ConfigError("--scale: must be > 0")
+    out_dir = Path(out_dir)
+    cfg_paths = [Path(c) for c in configs]
+    for c in cfg_paths:
+        load_config(c)
+    stems = [c.stem for c in cfg_paths]
+    if len(set(stems)) != len(stems):
+        raise ConfigError("--config: two configs have the same file name stem "
+                          f"({', '.join(stems)}); output names would collide")
+    parts = sorted(expand_inputs(inputs), key=lambda p: (p.name.lower(), str(p)))
+    pstems = [p.stem for p in parts]
+    dup = sorted({s for s in pstems if pstems.count(s) > 1})
+    if dup:
+        raise ConfigError(f"two parts share the name {dup[0]!r}; output names would collide")
+    jobs = []
+    for p in parts:
+        for i, c in enumerate(cfg_paths):
+            name = f"{p.stem}__{c.stem}.gcode"
+            jobs.append(Job(part=str(p), part_path=str(p.resolve()), config=c.stem,
+                            config_path=str(c.resolve()), config_index=i,
+                            output=str(out_dir / name), output_path=str((out_dir / name).resolve()),
+                            scale=float(scale), units=units, force=force))
+    return jobs
+
+
+def _up_to_date(job: Job) -> bool:
+    out = Path(job.output_path)
+    try:
+        t_out = out.stat().st_mtime_ns
+    except FileNotFoundError:
+        return False
+    return all(t_out > Path(p).stat().st_mtime_ns for p in (job.part_path, job.config_path))
+
+
+def _stats_fields(stats: dict) -> dict:
+    return {
+        "nozzles": stats.get("nozzles"),
+        "layers": stats.get("layers"),
+        "rip": stats.get("rip"),
+        "filament_mm": [round(float(v), 4) for v in stats.get("filament_mm", [])],
+        "time_s": stats.get("time_s"),
+        "time_naive_s": stats.get("time_naive_s"),
+    }
+
+
+def empty_row(job: Job) -> dict:
+    row = {k: None for k in COLUMNS}
+    row.update(part=job.part, config=job.config, output=job.output, filament_mm=[], error="")
+    return row
+
+
+def run_job(job: Job) -> dict:
+    """Slice one part with one config (or re-read an up-to-date output); never raises."""
+    from mnslice.gcode.stats import summarize
+
+    t0 = time.perf_counter()
+    row = empty_row(job)
+    try:
+        cfg = load_config(job.config_path)
+        if not job.force and _up_to_date(job):
+            stats = summarize(job.output_path, machine=cfg.machine)
+            row["status"] = "skipped"
+        else:
+            from .pipeline import slice_file
+
+            res = slice_file(job.part_path, cfg, job.output_path, units=job.units, scale=job.scale)
+            stats = res.stats
+            row["status"] = "ok"
+        row.update(_stats_fields(stats))
+    except Exception as err:  # noqa: BLE001  a failing part is a row, the batch goes on
+        row.update(status="failed", error=one_line(err))
+    row["wall_s"] = round(time.perf_counter() - t0, 3)
+    return row
+
+
+def _temp_files(jobs: Sequence[Job]) -> list[Path]:
+    out = []
+    for j in jobs:
+        p = Path(j.output_path)
+        out.extend(p.parent.glob(f".{glob.escape(p.name)}.*.tmp"))
+    return out
+
+
+def remove_temp_files(jobs: Sequence[Job]) -> int:
+    """Delete left-over atomic-write temp files of ``jobs``; returns how many."""
+    n = 0
+    for t in _temp_files(jobs):
+        try:
+            t.unlink()
+            n += 1
+        except FileNotFoundError:
+            pass
+    return n
+
+
+def _mp_context():
+    import multiprocessing as mp
+    import threading
+
+    # fork is cheapest (workers inherit the imported modules) but unsafe once threads run
+    if threading.active_count() == 1 and "fork" in mp.get_all_start_methods():
+        return mp.get_context("fork")
+    ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
+    if ctx.get_start_method() == "forkserver":
+        ctx.set_forkserver_preload(["mnslice.pipeline", "mnslice.batch", "mnslice.gcode.stats"])
+    return ctx
+
+
+def run_local(jobs: Sequence[Job], workers: int | None = None,
+              on_done: Callable[[dict], None] | None = None, func: Callable = run_job) -> list:
+    """Run ``func`` over ``jobs`` in a process pool; results in job order.
+
+    On any interruption (Ctrl-C) the workers are terminated, pending jobs cancelled and the
+    temp files of half-written outputs deleted before the exception propagates.
+    """
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    if not jobs:
+        return []
+    workers = max(1, min(workers or os.cpu_count() or 1, len(jobs)))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context())
+    results: list = [None] * len(jobs)
+    try:
+        futs = {pool.submit(func, j): i for i, j in enumerate(jobs)}
+        for fut in as_completed(futs):
+            res = fut.result()
+            results[futs[fut]] = res
+            if on_done:
+                on_done(res)
+    except BaseException:
+        procs = list(getattr(pool, "_processes", {}).values())
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(timeout=5)
+        if func is run_job:
+            remove_temp_files(jobs)
+        raise
+    pool.shutdown(wait=True)
+    return results
+
+
+def run_dask(jobs: Sequence[Job], address: str, on_done: Callable[[dict], None] | None = None,
+             func: Callable = run_job) -> list:
+    """Run ``func`` over ``jobs`` on the Dask cluster at ``address``; results in job order."""
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:  # pragma: no cover
+        raise ConfigError("--scheduler needs dask[distributed] (pip install 'mnslice[dask]')") from None
+    if not jobs:
+        return []
+    try:
+        client = Client(address, timeout="20s", set_as_default=False)
+    except Exception as err:  # noqa: BLE001
+        raise MnsliceError(f"--scheduler: cannot connect to {address}: {one_line(err)}") from None
+    results: list = [None] * len(jobs)
+    futs = []
+    try:
+        futs = client.map(func, list(jobs), pure=False)
+        index = {f.key: i for i, f in enumerate(futs)}
+        for fut in as_completed(futs):
+            res = fut.result()
+            results[index[fut.key]] = res
+            if on_done:
+                on_done(res)
+    except BaseException:
+        client.cancel(futs)
+        if func is run_job:
+            remove_temp_files(jobs)
+        raise
+    finally:
+        client.close()
+    return results
+
+
+def finish_rows(rows: Sequence[dict], baseline: str | None) -> list[dict]:
+    """Rows (already in job order: part, then config) with ``speedup`` against config ``baseline``."""
+    rows = [dict(r) for r in rows]
+    base = {}
+    if baseline is not None:
+        for r in rows:
+            if r["config"] == baseline and r["status"] in ("ok", "skipped"):
+                base[r["part"]] = r
+    for r in rows:
+        b = base.get(r["part"])
+        for key, col in (("time_s", "speedup"), ("time_naive_s", "speedup_naive")):
+            r[col] = None
+            if b is not None and r["status"] != "failed" and r.get(key) and b.get(key):
+                r[col] = round(b[key] / r[key], 4)
+    return rows
+
+
+def _csv_value(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, list):
+        return ";".join(f"{x:.4f}" for x in v)
+    if isinstance(v, float):
+        return "" if math.isnan(v) else repr(round(v, 6))
+    return str(v)
+
+
+def rows_to_csv(rows: Sequence[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow([_csv_value(r.get(c)) for c in COLUMNS])
+    return buf.getvalue()
+
+
+def write_summary(out_dir: str | Path, rows: Sequence[dict], meta: dict | None = None) -> tuple[Path, Path]:
+    """``summary.csv`` and ``summary.json`` (``{"meta": ..., "rows": [...]}``), written atomically."""
+    from mnslice.gcode.writer import write_atomically
+
+    out_dir = Path(out_dir)
+    c = write_atomically(out_dir / "summary.csv", rows_to_csv(rows))
+    doc = {"meta": meta or {}, "columns": list(COLUMNS), "rows": list(rows)}
+    j = write_atomically(out_dir / "summary.json", json.dumps(doc, indent=1) + "\n")
+    return c, j
+
+
+def choose_baseline(configs: Sequence[str | Path], baseline: str | Path | None) -> tuple[list[Path], str | None]:
+    """The config list (``baseline`` appended when not among them) and the baseline stem.
+
+    Without ``baseline`` the first config whose head has one nozzle is the baseline (or none).
+    """
+    cfgs = [Path(c) for c in configs]
+    if baseline is not None:
+        b = Path(baseline)
+        load_config(b)
+        if b.resolve() not in [c.resolve() for c in cfgs]:
+            cfgs.append(b)
+        return cfgs, b.stem
+    for c in cfgs:
+        if load_config(c).head.nozzles == 1:
+            return cfgs, c.stem
+    return cfgs, None
+
+
+def run_batch(inputs, configs, out_dir, *, jobs: int | None = None, force: bool = False,
+              scheduler: str | None = None, baseline=None, scale: float = 1.0, units: str = "mm",
+              on_start: Callable[[int], None] | None = None,
+              on_done: Callable[[dict], None] | None = None) -> list[dict]:
+    """Plan, run, order and summarise a batch; returns the rows (also in ``out_dir``)."""
+    out_dir = Path(out_dir)
+    cfgs, base = choose_baseline(configs, baseline)
+    job_list = plan_jobs(inputs, cfgs, out_dir, scale=scale, units=units, force=force)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if on_start:
+        on_start(len(job_list))
+    t0 = time.perf_counter()
+    if scheduler:
+        rows = run_dask(job_list, scheduler, on_done=on_done)
+    else:
+        rows = run_local(job_list, jobs, on_done=on_done)
+    wall = time.perf_counter() - t0
+    rows = finish_rows(rows, base)
+    meta = {"baseline": base, "configs": [c.stem for c in cfgs], "jobs": len(job_list),
+            "workers": None if scheduler else max(1, min(jobs or os.cpu_count() or 1, len(job_list))),
+            "scheduler": scheduler, "wall_s": round(wall, 3),
+            "failed": sum(r["status"] == "failed" for r in rows),
+            "skipped": sum(r["status"] == "skipped" for r in rows)}
+    write_summary(out_dir, rows, meta)
+    return rows
+
+
+__all__ = ["Job", "COLUMNS", "RUN_FIELDS", "expand_inputs", "plan_jobs", "run_job", "run_local",
+           "run_dask", "finish_rows", "write_summary", "run_batch", "choose_baseline"]

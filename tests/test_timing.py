@@ -1,0 +1,86 @@
+import math
+
+import numpy as np
+import pytest
+
+from mnslice.config import MachineConfig
+from mnslice.gcode.reader import read_program
+from mnslice.gcode.timing import (estimate, estimate_naive, time_by_feature, time_by_layer,
+                                  time_by_nozzle)
+
+from _progs import DATA, header
+
+M0 = MachineConfig(accel_xy=1000, jerk_xy=0, jerk_z=0, jerk_u=0, jerk_e=0, max_speed_xy=200,
+                   max_speed_u=180, accel_u=720, accel_e=3000, max_speed_e=60)
+
+
+def _prog(body, n=1, offsets="0,0"):
+    return read_program("x", text=header(n, offsets) + body)
+
+
+def test_single_move_trapezoid_exact():
+    p = _prog("G1 X100 Y0 F6000\n")
+    t = estimate(p, M0).total
+    # 100 mm/s, a = 1000: 0.1 s up, 0.1 s down (5 mm each), 90 mm cruise at 100 mm/s
+    assert t == pytest.approx(0.1 + 0.1 + 0.9, rel=1e-12)
+    assert estimate_naive(p).total == pytest.approx(1.0, rel=1e-12)
+
+
+def test_single_move_with_jerk_start():
+    p = _prog("G1 X100 Y0 F6000\n")
+    t = estimate(p, M0.model_copy(update={"jerk_xy": 8.0})).total
+    d = (100**2 - 8**2) / 2000
+    assert t == pytest.approx(2 * 92 / 1000 + (100 - 2 * d) / 100, rel=1e-12)
+
+
+def test_triangle_profile():
+    p = _prog("G1 X4 Y0 F6000\n")           # too short to reach 100 mm/s
+    assert estimate(p, M0).total == pytest.approx(2 * math.sqrt(2 * 2 / 1000), rel=1e-12)
+
+
+def test_u_only_rotation():
+    p = _prog("G0 U90 F3600\n")             # 60 deg/s, 720 deg/s^2
+    assert estimate(p, M0).total == pytest.approx(2 * 60 / 720 + (90 - 5) / 60, rel=1e-12)
+    assert estimate_naive(p).total == pytest.approx(1.5)
+    fast = _prog("G0 U90 F60000\n")         # capped at 180 deg/s
+    assert estimate(fast, M0).total == pytest.approx(2 * 0.25 + 45 / 180, rel=1e-12)
+
+
+def test_xy_plus_u_slowed_by_u_limit():
+    m = M0.model_copy(update={"accel_xy": 1e7, "accel_u": 1e7, "max_speed_u": 45})
+    p = _prog("G1 X100 Y0 U90 F6000\n")     # U would need 90 deg/s: the move runs at half speed
+    assert estimate(p, m).total == pytest.approx(2.0, rel=1e-4)
+    assert estimate_naive(p).total == pytest.approx(1.0)
+
+
+def test_extruder_only_sum_of_drives():
+    p = _prog("G1 E-0.8:-0.8 F2100\n", n=2, offsets="0,0 20,0")
+    assert estimate_naive(p).total == pytest.approx(1.6 / 35)
+    t = estimate(p, M0).total           # 35 mm/s over 1.6 mm at 3000 mm/s^2 (per-drive rate 17.5)
+    assert t == pytest.approx(2 * 35 / 3000 + (1.6 - 35**2 / 3000) / 35, rel=1e-12)
+
+
+def test_junction_straight_line_keeps_speed():
+    one = estimate(_prog("G1 X100 Y0 F6000\n"), M0).total
+    two = estimate(_prog("G1 X50 Y0 F6000\nG1 X100 Y0\n"), M0).total
+    corner = estimate(_prog("G1 X50 Y0 F6000\nG1 X50 Y50\n"), M0).total
+    assert two == pytest.approx(one, rel=1e-12)
+    assert corner == pytest.approx(2 * (0.2 + 0.4), rel=1e-12)    # jerk 0: full stop
+
+
+def test_limits_from_program_override_machine():
+    p = _prog("M201 X500 Y500\nM204 P500 T500\nM566 X0 Y0\nG1 X100 Y0 F6000\n")
+    assert estimate(p, M0).total == pytest.approx(0.2 + 0.2 + 0.8, rel=1e-12)
+
+
+def test_dwell_and_sums():
+    p = read_program(DATA / "two_nozzle.gcode")
+    tm = estimate(p)
+    assert tm.time[-1] == pytest.approx(0.5)
+    by_f = time_by_feature(p, tm)
+    assert sum(by_f.values()) == pytest.approx(tm.total, rel=1e-3)
+    assert time_by_layer(p, tm).sum() == pytest.approx(tm.total, rel=1e-3)
+    per_noz = time_by_nozzle(p, tm)
+    dep_rows = [1, 5]
+    np.testing.assert_allclose(per_noz, [tm.time[dep_rows].sum()] * 2)
+    assert (tm.time >= 0).all() and tm.total > estimate_naive(p).total * 0.5

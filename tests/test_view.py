@@ -1,0 +1,389 @@
+"""The viewer: PNG layer / contact sheet / per-layer PNGs, the HTML viewer (also in a real
+headless browser when Debian's chromium is installed) and `mnslice view`."""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mnslice.frames import nozzle_part_positions
+from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
+from mnslice.gcode import view_png as vp
+from mnslice.gcode.view_html import build_view_data, write_html
+
+SOLID = FEATURES.index("Solid infill")
+EXT = FEATURES.index("External perimeter")
+OFFSETS = np.array([[0.0, 0.0], [40.0, 0.0]])
+
+
+def _header(n=2, offsets=OFFSETS, radius=150.0) -> ProgramHeader:
+    return ProgramHeader(
+        nozzles=n, offsets=np.asarray(offsets, float), nozzle_diameters=np.full(n, 0.4),
+        filament_diameter=1.75, line_width=0.45, layer_height=0.2, first_layer_height=0.2,
+        platform_radius=radius, travel_limits=((-150.0, 150.0), (-150.0, 150.0)),
+        transform=np.hstack([np.eye(3), np.zeros((3, 1))]), source="test.stl", contract=1)
+
+
+def _moves(rows) -> Moves:
+    """rows: (start XYZU, end XYZU, e per nozzle, layer, feature)."""
+    s = np.array([r[0] for r in rows], float)
+    e = np.array([r[1] for r in rows], float)
+    m = len(rows)
+    return Moves(start=s, end=e, e=np.array([r[2] for r in rows], float), feed=np.full(m, 1800.0),
+                 dwell=np.zeros(m), layer=np.array([r[3] for r in rows]),
+                 feature=np.array([r[4] for r in rows]), line=np.arange(1, m + 1) * 2,
+                 rapid=np.array([not np.any(np.asarray(r[2]) > 0) for r in rows]))
+
+
+def _deposits(header: ProgramHeader, moves: Moves, step_deg=2.0) -> Deposits:
+    """A small stand-in for the simulator: sample each depositing move of each nozzle."""
+    out = {k: [] for k in ("a", "b", "z", "nozzle", "move", "layer", "feature", "e")}
+    for i in range(len(moves)):
+        s, e = moves.start[i], moves.end[i]
+        du = abs(e[3] - s[3])
+        if not (np.any(s[:2] != e[:2]) or du > 0):
+            continue
+        pieces = max(1, math.ceil(du / step_deg))
+        t = np.linspace(0, 1, pieces + 1)[:, None]
+        p = s + t * (e - s)
+        q = nozzle_part_positions(p[:, :2], p[:, 3], header.offsets)  # (pieces+1, n, 2)
+        for k in range(header.nozzles):
+            if moves.e[i, k] <= 0:
+                continue
+            out["a"].append(q[:-1, k])
+            out["b"].append(q[1:, k])
+            for key, v in (("z", s[2]), ("nozzle", k), ("move", i), ("layer", moves.layer[i]),
+                           ("feature", moves.feature[i]), ("e", moves.e[i, k] / pieces)):
+                out[key].append(np.full(pieces, v))
+    return Deposits(a=np.concatenate(out["a"]), b=np.concatenate(out["b"]),
+                    z=np.concatenate(out["z"]), nozzle=np.concatenate(out["nozzle"]).astype(int),
+                    move=np.concatenate(out["move"]).astype(int),
+                    layer=np.concatenate(out["layer"]).astype(int),
+                    feature=np.concatenate(out["feature"]).astype(int), e=np.concatenate(out["e"]))
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    """Two layers, two nozzles 40 mm apart along X, U = 0 while depositing.
+
+    Layer 0: solid raster, nozzle 1 over x in [-40, -20], y in [-10, 10] (nozzle 2 over
+    x in [0, 20]), then a U-only travel 0 -> 90 deg. Layer 1: one perimeter square per nozzle.
+    """
+    rows = []
+    z = 0.2
+    rows.append(([0, 0, z, 0], [-40, -10, z, 0], [0, 0], 0, -1))  # travel to the start
+    ys = np.arange(-10, 10.001, 0.45)
+    for j, y in enumerate(ys):
+        x0, x1 = (-40, -20) if j % 2 == 0 else (-20, -40)
+        rows.append(([x0, y, z, 0], [x1, y, z, 0], [0.5, 0.5], 0, SOLID))
+        if j + 1 < len(ys):
+            rows.append(([x1, y, z, 0], [x1, ys[j + 1], z, 0], [0.01, 0.01], 0, SOLID))
+    rows.append(([x1, ys[-1], z, 0], [x1, ys[-1], z, 0], [-0.5, -0.5], 0, -1))  # retract
+    rows.append(([x1, ys[-1], z, 0], [-30, 0, z, 0], [0, 0], 0, -1))           # travel
+    rows.append(([-30, 0, z, 0], [-30, 0, z, 90], [0, 0], 0, -1))              # U-only travel
+    z = 0.4
+    rows.append(([-30, 0, 0.2, 90], [-30, -10, z, 0], [0, 0], 1, -1))
+    sq = [(-30, -10), (-20, -10), (-20, 10), (-30, 10), (-30, -10)]
+    for (xa, ya), (xb, yb) in zip(sq[:-1], sq[1:]):
+        rows.append(([xa, ya, z, 0], [xb, yb, z, 0], [0.5, 0.5], 1, EXT))
+    header = _header()
+    moves = _moves(rows)
+    return header, moves, _deposits(header, moves)
+
+
+def _color_mask(img: np.ndarray, hex_color: str, tol: float = 0.08) -> np.ndarray:
+    c = np.array([int(hex_color[i:i + 2], 16) / 255 for i in (1, 3, 5)])
+    return np.all(np.abs(img[..., :3] - c) < tol, axis=-1)
+
+
+# ----------------------------------------------------------------------------- helpers
+def test_layer_index_and_check(dataset):
+    header, moves, deps = dataset
+    idx = vp.LayerIndex(moves, deps)
+    assert idx.layers.tolist() == [0, 1]
+    assert idx.z(0) == pytest.approx(0.2) and idx.z(1) == pytest.approx(0.4)
+    assert np.all(moves.layer[idx.move_rows(1)] == 1)
+    with pytest.raises(vp.MnsliceError, match=r"^layer 99 out of range \(program has 2 layers\)$"):
+        idx.check(99)
+    assert vp.default_head_move(idx, 0) == 1  # first depositing move
+
+
+def test_travel_of_rotating_move_is_an_arc(dataset):
+    header, moves, _ = dataset
+    u_only = int(np.flatnonzero((moves.end[:, 3] - moves.start[:, 3]) == 90)[0])
+    assert vp.travel_mask(moves)[u_only]
+    (path,) = vp.nozzle1_paths(moves, [u_only])
+    assert len(path) >= 46  # sampled every 2 degrees
+    np.testing.assert_allclose(np.linalg.norm(path, axis=1), 30.0, atol=1e-9)
+    np.testing.assert_allclose(path[0], [-30, 0], atol=1e-9)
+    np.testing.assert_allclose(path[-1], [0, 30], atol=1e-9)  # R(-90)(-30, 0)
+
+
+def test_head_points_use_frames(dataset):
+    header, moves, _ = dataset
+    row = len(moves) - 5  # the layer-change move: start (-30, 0) at U = 90
+    h = vp.head_points(header, moves, row)
+    np.testing.assert_allclose(h, [[0, 30], [0, -10]], atol=1e-9)  # R(-90)((-30,0)+o_k)
+
+
+def test_naive_times(dataset):
+    _, moves, _ = dataset
+    t = vp.naive_move_times(moves)
+    assert t[1] == pytest.approx(20 / 30.0)  # 20 mm at 1800 mm/min
+    u_only = int(np.flatnonzero((moves.end[:, 3] - moves.start[:, 3]) == 90)[0])
+    assert t[u_only] == pytest.approx(90 / 30.0)  # degrees / (deg/s)
+    lt = vp.layer_times_from(moves, t)
+    assert set(lt) == {0, 1} and lt[1] == pytest.approx(t[moves.layer == 1].sum())
+
+
+# ----------------------------------------------------------------------------- PNG
+def test_render_layer_pixels_where_deposits_are(dataset, tmp_path):
+    from matplotlib.image import imread
+
+    header, moves, deps = dataset
+    kw = dict(figsize=(8.0, 7.0), dpi=100, extent="part", title_extra="test")
+    out = vp.render_layer(header, moves, deps, 0, tmp_path / "l0.png", layer_time_s=83.0, **kw)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    img = imread(out)
+    assert img.shape[:2] == (700, 800)
+    fig = vp.layer_figure(header, moves, deps, 0, layer_time_s=83.0, **kw)
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    assert "layer 0" in ax.get_title() and "Z = 0.200" in ax.get_title() and "1 min 23 s" in ax.get_title()
+    assert [t.get_text() for t in ax.get_legend().get_texts()][:2] == ["nozzle 1", "nozzle 2"]
+    H = img.shape[0]
+    centroids = []
+    for k, expect in enumerate([(-30.0, 0.0), (10.0, 0.0)]):
+        mask = _color_mask(img, vp.nozzle_color(k))
+        assert mask.sum() > 2000, f"nozzle {k + 1}: only {mask.sum()} pixels of its colour"
+        r, c = np.nonzero(mask)
+        cx, cy = c.mean(), r.mean()
+        ex, ey = ax.transData.transform(expect)
+        assert abs(cx - ex) < 12 and abs(cy - (H - ey)) < 12, (k, (cx, cy), (ex, H - ey))
+        # the colour stays inside that nozzle's band (plus the head dot of 3 px)
+        xs = ax.transData.inverted().transform(np.column_stack([c, H - r]))[:, 0]
+        assert np.quantile(xs, 0.99) < expect[0] + 11 and np.quantile(xs, 0.01) > expect[0] - 11
+        centroids.append(cx)
+    px_per_mm = (ax.transData.transform((1, 0)) - ax.transData.transform((0, 0)))[0]
+    assert centroids[1] - centroids[0] == pytest.approx(40 * px_per_mm, rel=0.05)  # nozzle 2 to the right
+    grey = _color_mask(img, vp.TRAVEL_COLOR, tol=0.12)  # travel drawn (faint)
+    assert grey.sum() > 0
+
+
+def test_render_layer_rejects_bad_input(dataset, tmp_path):
+    header, moves, deps = dataset
+    with pytest.raises(vp.MnsliceError, match="out of range"):
+        vp.render_layer(header, moves, deps, 5, tmp_path / "x.png")
+    with pytest.raises(vp.MnsliceError, match="move 10000 out of range"):
+        vp.render_layer(header, moves, deps, 0, tmp_path / "x.png", head_at=10000)
+    assert not list(tmp_path.iterdir())  # nothing half-written
+
+
+def test_contact_sheet_and_all_layers(dataset, tmp_path):
+    from matplotlib.image import imread
+
+    header, moves, deps = dataset
+    sheet = vp.render_contact_sheet(header, moves, deps, tmp_path / "sheet.png", dpi=80)
+    img = imread(sheet)
+    assert img.shape[0] > 100 and img.shape[1] > 300
+    for k in range(2):
+        assert _color_mask(img, vp.nozzle_color(k)).sum() > 50
+    paths = vp.render_all_layers(header, moves, deps, tmp_path / "layers", dpi=50, figsize=(6, 5))
+    assert [p.name for p in paths] == ["layer_0000.png", "layer_0001.png"]
+    assert all(imread(p).shape[:2] == (250, 300) for p in paths)
+    assert sorted(x.name for x in (tmp_path / "layers").iterdir()) == ["layer_0000.png", "layer_0001.png"]
+    assert vp.pick_layers(np.arange(100), 5) == [0, 25, 50, 74, 99]
+
+
+def test_preview_layer_prefers_infill(dataset):
+    _, moves, deps = dataset
+    assert vp.preview_layer(vp.LayerIndex(moves, deps)) == 0  # layer 1 has only a perimeter
+
+
+# ----------------------------------------------------------------------------- HTML
+def test_html_self_contained_and_deterministic(dataset, tmp_path):
+    header, moves, deps = dataset
+    p1 = write_html(header, moves, deps, tmp_path / "a.html", feature_times={"Solid infill": 30.0,
+                                                                            "External perimeter": 10.0})
+    p2 = write_html(header, moves, deps, tmp_path / "b.html", feature_times={"Solid infill": 30.0,
+                                                                            "External perimeter": 10.0})
+    text = p1.read_text()
+    assert p1.read_bytes() == p2.read_bytes()
+    assert not re.search(r"""(src|href)\s*=\s*["']?\s*(https?:)?//""", text, re.I)
+    assert "http://" not in text and "https://" not in text
+    assert "<link" not in text.lower()
+    m = re.search(r'<script id="mnslice-data" type="application/json">(.*?)</script>', text, re.S)
+    data = json.loads(m.group(1))
+    assert [L["i"] for L in data["layers"]] == [0, 1]
+    assert data["nozzles"] == 2 and data["scale"] == 100
+    L0 = data["layers"][0]
+    for k, x_range in enumerate([(-40, -20), (0, 20)]):
+        c = np.array(L0["n"][k]["c"]).reshape(-1, 2) / 100.0
+        assert c[:, 0].min() == pytest.approx(x_range[0]) and c[:, 0].max() == pytest.approx(x_range[1])
+        assert len(L0["n"][k]["s"]) == len(L0["n"][k]["f"]) == len(L0["n"][k]["k"])
+    assert data["feature_times"][SOLID] == 30.0
+    # travel includes the rotating move sampled as an arc of radius 30
+    tr = np.array(L0["tr"]["c"]).reshape(-1, 2) / 100.0
+    assert np.sum(np.abs(np.linalg.norm(tr, axis=1) - 30) < 0.02) >= 40
+    assert L0["key"]["u"][-1] == 9000 and len(L0["key"]["t"]) == np.sum(moves.layer == 0) + 1
+
+
+def test_html_thins_large_programs(dataset):
+    header, moves, deps = dataset
+    data = build_view_data(header, moves, deps, max_vertices=50)
+    assert "every" in data["note"] and [L["i"] for L in data["layers"]][-1] == 1
+
+
+def _chromium() -> str | None:
+    for name in ("chromium", "chromium-browser", "google-chrome"):
+        p = shutil.which(name)
+        if p:
+            return p
+    return None
+
+
+def _run_chromium(args: list[str], profile: Path) -> subprocess.CompletedProcess:
+    exe = _chromium()
+    base = [exe, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+            "--disable-background-networking", "--disable-component-update", "--disable-sync",
+            "--disable-dev-shm-usage", f"--user-data-dir={profile}", "--window-size=1200,900",
+            "--virtual-time-budget=3000"]
+    return subprocess.run(base + args, capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.skipif(_chromium() is None, reason="no chromium (apt-get install chromium)")
+def test_html_in_headless_browser(dataset, tmp_path):
+    from matplotlib.image import imread
+
+    header, moves, deps = dataset
+    page = write_html(header, moves, deps, tmp_path / "v.html")
+    url = page.resolve().as_uri()
+    for i, frag in enumerate(["", "#layer=0&t=20&machine=1&color=feature"]):
+        dom = _run_chromium(["--dump-dom", url + frag], tmp_path / f"prof{i}")
+        head = dom.stdout[:400]
+        assert 'data-status="ok"' in head, (head, dom.stderr[-2000:])
+    shot = tmp_path / "shot.png"
+    r = _run_chromium([f"--screenshot={shot}", url], tmp_path / "prof-shot")
+    assert shot.exists(), r.stderr[-2000:]
+    img = imread(shot)
+    assert img.shape[:2] == (900, 1200)
+    canvas = img[:, 320:]  # right of the sidebar
+    for k in range(2):
+        n = _color_mask(canvas, vp.nozzle_color(k), tol=0.1).sum()
+        assert n > 500, f"nozzle {k + 1}: {n} pixels in the browser screenshot"
+    # nozzle 2's pixels lie to the right of nozzle 1's (40 mm offset, part frame)
+    c1 = np.nonzero(_color_mask(canvas, vp.nozzle_color(0), tol=0.1))[1].mean()
+    c2 = np.nonzero(_color_mask(canvas, vp.nozzle_color(1), tol=0.1))[1].mean()
+    assert c2 > c1 + 100
+
+
+# ----------------------------------------------------------------------------- CLI
+PROGRAM = """\
+; mnslice:contract = 1
+; mnslice:nozzles = 2
+; mnslice:offsets = 0,0 20,0
+; mnslice:nozzle_diameters = 0.4 0.4
+; mnslice:filament_diameter = 1.75
+; mnslice:line_width = 0.45
+; mnslice:layer_height = 0.2
+; mnslice:first_layer_height = 0.2
+; mnslice:platform_radius = 60
+; mnslice:travel_limits = -150,150 -150,150
+; mnslice:transform = 1 0 0 0 0 1 0 0 0 0 1 0
+; mnslice:source = hand.stl
+G90
+M83
+;LAYER_CHANGE
+;Z:0.2
+;HEIGHT:0.2
+;LAYER:0
+G0 Z0.2 F600
+G0 X-30 Y-10 U0 F6000
+;TYPE:External perimeter
+G1 X-10 Y-10 E0.7:0.7 F1800
+G1 X-10 Y10 E0.7:0.7
+G1 X-30 Y10 E0.7:0.7
+G1 X-30 Y-10 E0.7:0.7
+G1 E-0.5:-0.5
+G0 X-28 Y-8 F6000
+G1 E0.5:0.5
+;TYPE:Solid infill
+G1 X-12 Y-8 E0.5:0.5 F2400
+G1 X-12 Y-7.55 E0.01:0.01
+G1 X-28 Y-7.55 E0.5:0.5
+G1 E-0.5:-0.5
+G0 X-30 Y0 F6000
+G0 U90 F7200
+G1 E0.5:0.5
+;TYPE:Perimeter
+G1 X-30 Y0 U180 E1.5:0 F1800
+G1 E-0.5:-0.5
+;LAYER_CHANGE
+;Z:0.4
+;HEIGHT:0.2
+;LAYER:1
+G0 Z0.4 U0 F600
+G0 X-30 Y-10 F6000
+G1 E0.5:0.5
+;TYPE:External perimeter
+G1 X-10 Y-10 E0.7:0.7 F1800
+G1 X-10 Y10 E0.7:0.7
+G1 X-30 Y10 E0.7:0.7
+G1 X-30 Y-10 E0.7:0.7
+G1 E-0.5:-0.5
+"""
+
+
+@pytest.fixture()
+def program_file(tmp_path):
+    pytest.importorskip("mnslice.gcode.reader", reason="gcode/reader.py not written yet")
+    pytest.importorskip("mnslice.gcode.simulate", reason="gcode/simulate.py not written yet")
+    p = tmp_path / "hand.gcode"
+    p.write_text(PROGRAM)
+    return p
+
+
+def test_cli_bad_layer_is_one_line_exit_2(program_file, tmp_path, capsys):
+    from mnslice.cli import main
+
+    rc = main(["view", str(program_file), "--layer", "99", "--png", str(tmp_path / "x.png")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err == "error: layer 99 out of range (program has 2 layers)\n"
+    assert not (tmp_path / "x.png").exists()
+    assert main(["view", str(tmp_path / "missing.gcode")]) == 2
+    assert main(["view", str(program_file), "--layers", "0-x", "--png", str(tmp_path / "s.png")]) == 2
+    assert main(["view", str(program_file), "--head-at", "100000", "--png", str(tmp_path / "s.png")]) == 2
+
+
+def test_cli_outputs(program_file, tmp_path, capsys):
+    from matplotlib.image import imread
+
+    from mnslice.cli import main
+
+    png, html, sheet, d = tmp_path / "l.png", tmp_path / "v.html", tmp_path / "sheet.png", tmp_path / "d"
+    assert main(["view", str(program_file), "--layer", "0", "--png", str(png), "--html", str(html)]) == 0
+    img = imread(png)
+    assert _color_mask(img, vp.nozzle_color(0)).sum() > 100 and _color_mask(img, vp.nozzle_color(1)).sum() > 100
+    assert 'id="mnslice-data"' in html.read_text()
+    assert main(["view", str(program_file), "--layers", "all", "--png", str(sheet)]) == 0
+    assert sheet.exists()
+    assert main(["view", str(program_file), "--layers", "all", "--out-dir", str(d)]) == 0
+    assert sorted(p.name for p in d.iterdir()) == ["layer_0000.png", "layer_0001.png"]
+    # --head-at LINE picks that move's layer; default output is PROGRAM.html
+    assert main(["view", str(program_file), "--head-at", "36", "--png", str(tmp_path / "h.png")]) == 0
+    assert main(["view", str(program_file)]) == 0
+    assert program_file.with_suffix(".html").exists()
+    assert not [p for p in tmp_path.rglob("*.tmp")]
+
+
+def test_preview_for_program(program_file, tmp_path):
+    out = vp.preview_for_program(program_file, tmp_path / "p.png")
+    assert out.exists() and out.read_bytes()[:4] == b"\x89PNG"
