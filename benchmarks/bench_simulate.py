@@ -69,6 +69,8 @@ def generate(path: Path, n_lines: int, seed: int = 1) -> int:
             lines = [f";TYPE:{t}", f"G0 X{xy[0, 0]:.3f} Y{xy[0, 1]:.3f} Z{z:.3f} F7200",
                      "G1 E" + ":".join("0.8" if a else "0" for a in active) + " F2100"]
             for j in range(k):
+                if d[j] < 0.01 and j:   # clipping repeated a point: E there would be a prime
+                    continue
                 ev = ":".join(f"{d[j] * e_mm:.5f}" if a else "0" for a in active)
                 if j % 50 == 49:      # a curved piece: U turns while extruding
                     u += 3.0

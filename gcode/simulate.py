@@ -109,7 +109,8 @@ def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
         qb = nozzle_part_positions(p1[:, :2], p1[:, 3], offs)
         seg = np.linalg.norm(qb - qa, axis=2)                     # (tot, n)
         lens = np.zeros((len(ur), n))
-        np.add.at(lens, np.searchsorted(ur, rid), seg)
+        lens = np.stack([np.bincount(np.searchsorted(ur, rid), weights=seg[:, q],
+                                     minlength=len(ur)) for q in range(n)], axis=1)
         dsel = dep[rid]                                           # (tot, n)
         pr, pk = np.nonzero(dsel)
         urow = np.searchsorted(ur, rid[pr])
@@ -126,7 +127,8 @@ def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
     b = np.concatenate(B)
     mvr = np.concatenate(MV)
     nz = np.concatenate(NZ)
-    order = np.lexsort((nz, mvr))          # file order, then nozzle
+    # each part is already in (row, nozzle) order: a stable sort by row merges them
+    order = np.argsort(mvr, kind="stable") if len(MV) > 1 else np.arange(len(mvr))
     mvr = mvr[order]
     return Deposits(a=a[order], b=b[order], z=np.concatenate(Z)[order], nozzle=nz[order],
                     move=mvr, layer=mv.layer[mvr], feature=mv.feature[mvr],
@@ -221,8 +223,9 @@ def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) ->
     lay_fil = np.zeros((nl, n))
     ok = deposits.layer >= 0
     if nl:
-        np.add.at(lay_dep, (deposits.layer[ok], deposits.nozzle[ok]), length[ok])
-        np.add.at(lay_fil, (deposits.layer[ok], deposits.nozzle[ok]), deposits.e[ok])
+        key = deposits.layer[ok] * n + deposits.nozzle[ok]
+        lay_dep = np.bincount(key, weights=length[ok], minlength=nl * n)[:nl * n].reshape(nl, n)
+        lay_fil = np.bincount(key, weights=deposits.e[ok], minlength=nl * n)[:nl * n].reshape(nl, n)
     return Simulation(program=program, deposits=deposits, deposited_mm=deposited,
                       filament_mm=filament, filament_total_mm=fil_total,
                       retracted_mm=retracted, primed_mm=primed, final_retraction_mm=final,

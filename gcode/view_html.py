@@ -500,7 +500,7 @@ function draw() {
   ctx.fillStyle = '#222'; ctx.font = '13px system-ui,sans-serif';
   var end = layerEnd(L);
   var hud = 'layer ' + L.i + '   Z ' + (L.z === null ? '?' : L.z.toFixed(3)) + ' mm   t ' + fmtTime(Math.min(st.t, end)) +
-    ' / ' + fmtTime(end) + (h ? '   U ' + h.u.toFixed(1) + '\u00b0   X ' + h.x.toFixed(2) + '  Y ' + h.y.toFixed(2) : '') +
+    ' / ' + fmtTime(end) + (h ? '   U ' + h.u.toFixed(1) + '\u00b0' + (Math.abs(h.u) >= 360 ? ' (' + (((h.u % 360) + 360) % 360).toFixed(1) + '\u00b0 mod 360)' : '') + '   X ' + h.x.toFixed(2) + '  Y ' + h.y.toFixed(2) : '') +
     ($('cMachine').checked ? '   [machine frame]' : '   [part frame]');
   ctx.fillText(hud, 10, 18);
   $('layerLabel').textContent = 'layer ' + L.i + ' (' + (st.li + 1) + '/' + D.layers.length + ')  Z ' +

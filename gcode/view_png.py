@@ -212,6 +212,14 @@ def feature_times_from(moves: Moves, move_times: np.ndarray, names=None) -> dict
     return out
 
 
+def format_angle(u: float) -> str:
+    """``-4318.7°`` -> ``-4318.7° (= 1.3° mod 360)``; small angles as they are."""
+    s = f"{u:.1f}\N{DEGREE SIGN}"
+    if abs(u) >= 360:
+        s += f" (= {u % 360.0:.1f}\N{DEGREE SIGN} mod 360)"
+    return s
+
+
 def format_seconds(t: float | None) -> str:
     if t is None or not np.isfinite(t):
         return ""
@@ -400,7 +408,7 @@ def layer_figure(header: ProgramHeader, moves: Moves, deposits: Deposits, layer:
         handles.append(Line2D([], [], color=TRAVEL_COLOR, lw=1, alpha=0.6, label="travel (nozzle 1)"))
     if data.head is not None:
         handles.append(Line2D([], [], color=HEAD_COLOR, lw=1, marker="o", mfc="white",
-                              label=f"head (U = {data.head_u:.1f}\N{DEGREE SIGN})"))
+                              label=f"head (U = {format_angle(data.head_u)})"))
     handles.append(Line2D([], [], color=PLATFORM_COLOR, lw=1, ls="--", label="platform"))
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8,
               frameon=False, borderaxespad=0.0)

@@ -121,7 +121,7 @@ class _Writer:
             words.append(f"F{_num(self.cfg.machine.rotation_speed * 60.0, 0)}")
         self.lines.append(" ".join(words))
         self._check(xy)
-        self.pos, self.u = xy, u
+        self.pos, self.u = np.round(xy, 3), u
 
     def set_feature(self, feature: str) -> None:
         if feature != self.feature:
@@ -156,7 +156,9 @@ class _Writer:
             depositing[k[on]] = True
             later = np.zeros(self.n, bool)
             later[k[spans[:, 1] >= mid]] = True
-            e = np.where(depositing, (s1 - s0) * self.e_per_mm, 0.0)
+            end = np.round(part_to_machine(p.point(s1), p.u), 3)  # as written
+            run = float(np.hypot(*(end - self.pos)))  # E from the written geometry
+            e = np.where(depositing, run * self.e_per_mm, 0.0)
             if self.prime_at_pass_start:
                 done = self.primed & ~depositing & ~later
                 if r > 0:
@@ -166,7 +168,6 @@ class _Writer:
             else:
                 self.retract(self.primed & ~depositing)
                 self.prime(depositing)
-            end = part_to_machine(p.point(s1), p.u)
             if depositing.any():
                 self._check_platform(self.pos, p.u, depositing)
                 self._check_platform(end, p.u, depositing)

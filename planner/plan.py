@@ -65,7 +65,7 @@ def infill_candidates(head: Head, spacing: float, layer_index: int, solid: bool,
     out = []
     for band in chosen:
         ratio = band.pitch / spacing
-        m = max(1, math.ceil(ratio - 1e-9) if solid else round(ratio))
+        m = max(1, round(ratio))  # nearest spacing: solid beads overlap or gap by < 3%
         out.append(InfillGeometry(band, band.pitch / m))
     return out
 

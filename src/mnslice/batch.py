@@ -71,7 +71,7 @@ def expand_inputs(inputs: Iterable[str | Path]) -> list[Path]:
         s = str(item)
         p = Path(s)
         if p.is_dir():
-            found.extend(sorted((q for q in p.iterdir() if _is_mesh(q)), key=lambda q: q.name))
+            found.extend(sorted((q for q in p.iterdir() if _is_mesh(q)), key=lambda q: (q.name.lower(), q.name)))
         elif p.is_file():
             found.append(p)
         elif glob.has_magic(s):
@@ -257,7 +257,7 @@ def run_dask(jobs: Sequence[Job], address: str, on_done: Callable[[dict], None] 
     if not jobs:
         return []
     try:
-        client = Client(address, timeout="20s", set_as_default=False)
+        client = Client(address, timeout="20s")
     except Exception as err:  # noqa: BLE001
         raise MnsliceError(f"--scheduler: cannot connect to {address}: {one_line(err)}") from None
     results: list = [None] * len(jobs)
@@ -281,7 +281,7 @@ def run_dask(jobs: Sequence[Job], address: str, on_done: Callable[[dict], None] 
 
 
 def finish_rows(rows: Sequence[dict], baseline: str | None) -> list[dict]:
-    """Rows (already in job order: part, then config) with ``speedup`` against config ``baseline``."""
+    """Copies of ``rows`` (job order: part, then config) with ``speedup`` vs config ``baseline``."""
     rows = [dict(r) for r in rows]
     base = {}
     if baseline is not None:

@@ -1,1 +1,60 @@
-"""`mnslice batch` (not yet implemented)."""
+"""`mnslice batch INPUTS... --config A.toml [--config B.toml] --out DIR`: many parts x configs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from .app import app
+from .slice_cmd import Units
+
+
+@app.command("batch")
+def batch_command(
+    inputs: List[str] = typer.Argument(..., help="mesh files, folders (their .stl/.obj/.3mf) or globs"),
+    config: List[Path] = typer.Option(..., "--config", "-c", help="TOML config; repeat for several"),
+    out: Path = typer.Option(..., "--out", "-o", help="output folder (created)"),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="worker processes (default: CPUs)"),
+    force: bool = typer.Option(False, "--force", help="re-slice parts whose output is up to date"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler",
+                                            help="Dask scheduler address (tcp://host:8786) instead of local workers"),
+    baseline: Optional[Path] = typer.Option(None, "--baseline",
+                                            help="config the speed-up is measured against (default: the 1-nozzle one)"),
+    scale: float = typer.Option(1.0, "--scale", help="uniform scale factor for every part"),
+    units: Units = typer.Option(Units.mm, "--units", help="units of the mesh files"),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """Slice every part with every config in parallel; writes OUT/summary.csv and summary.json.
+
+    Exit status 1 when any part failed (its one-line error is in the summary), 0 otherwise.
+    """
+    from ..batch import run_batch
+
+    err = Console(stderr=True)
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TimeElapsedColumn(), console=err, transient=True, disable=quiet) as bar:
+        task = bar.add_task("batch", total=None)
+
+        def on_start(n: int) -> None:
+            bar.update(task, total=n)
+
+        def on_done(row: dict) -> None:
+            bar.update(task, advance=1, description=f"{row['part']} x {row['config']}: {row['status']}")
+
+        rows = run_batch(inputs, config, out, jobs=jobs, force=force, scheduler=scheduler,
+                         baseline=baseline, scale=scale, units=units.value,
+                         on_start=on_start, on_done=on_done)
+    failed = [r for r in rows if r["status"] == "failed"]
+    for r in failed:
+        err.print(f"failed: {r['part']} x {r['config']}: {r['error']}", highlight=False, markup=False)
+    if not quiet:
+        n_ok = sum(r["status"] == "ok" for r in rows)
+        n_skip = sum(r["status"] == "skipped" for r in rows)
+        Console().print(f"{len(rows)} jobs: {n_ok} sliced, {n_skip} up to date, {len(failed)} failed; "
+                        f"summary: {out / 'summary.csv'}", highlight=False, markup=False)
+    if failed:
+        raise typer.Exit(1)

@@ -1,0 +1,194 @@
+"""The multi-nozzle planner, verified by reading the written program back (contract frames)."""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+import shapely
+
+from mnslice.config import load_config
+from mnslice.frames import nozzle_part_positions, polygon_offsets, track_offsets
+from mnslice.gcode.check import deposition_check, load_part_mesh
+from mnslice.gcode.reader import read_program
+from mnslice.gcode.simulate import simulate
+from mnslice.gcode.timing import estimate
+from mnslice.pipeline import slice_to_text
+from mnslice.planner.head import Head, thesis_polygon_angles
+from mnslice.planner.model import FEATURES
+from mnslice.slicer.layers import section_polygons
+
+ROOT = Path(__file__).resolve().parents[1]
+W = 0.45
+FAST = {"layer_height": 0.4, "first_layer_height": 0.4, "bottom_solid_layers": 2,
+        "top_solid_layers": 2}
+
+
+# ------------------------------------------------------------------ head geometry (eq. 3-9)
+@pytest.mark.parametrize("n", [3, 4])
+def test_polygon_equal_spacing_matches_thesis(n):
+    head = Head(polygon_offsets(n, 20.0), "polygon")
+    a, p, dp = thesis_polygon_angles(n, 20.0)
+    bands = head.equal_spacing_bands
+    assert bands, "no equal-spacing direction found"
+    for b in bands:
+        assert b.pitch == pytest.approx(dp, abs=1e-6)
+        gaps = np.diff(np.sort(b.lateral))
+        assert np.allclose(gaps, dp, atol=1e-6)
+    ours = np.array([b.phi_deg for b in bands])
+    for m in range(n):  # eq. 5: sigma = p + m (pi - a) is among our directions
+        sigma = math.degrees(p + m * (math.pi - a)) % 360.0
+        assert np.min(np.abs((ours - sigma + 180) % 360 - 180)) < 1e-3
+    if n == 4:
+        assert dp == pytest.approx(20 / math.sqrt(5), abs=1e-9)  # Kraken: 8.944 mm
+
+
+@pytest.mark.parametrize("spacing", [0.45, 2.25, 10.0, 19.0])
+def test_linear_spacing_angle_is_eq7(spacing):
+    head = Head(np.array([[0, 0], [20, 0], [40, 0]], float), "linear")
+    band = head.linear_band(spacing)
+    # eq. 7: the head runs at T_d = pi/2 - acos(do/dx) to the nozzle line
+    assert abs(math.sin(math.radians(band.phi_deg))) == pytest.approx(spacing / 20.0, abs=1e-12)
+    assert np.allclose(np.sort(band.lateral), [0, spacing, 2 * spacing], atol=1e-9)
+
+
+def test_track_offsets_frame_free():
+    offs = np.array([[0, 0], [0, 20], [-20, 20], [-20, 0]], float)
+    c, l = track_offsets(offs, 30.0, np.array([1.0, 0.0]))
+    r = nozzle_part_positions(np.zeros((1, 2)), 30.0, offs)[0]
+    assert np.allclose(c, r[:, 1]) and np.allclose(l, r[:, 0])
+
+
+# ------------------------------------------------------------------ programs read back
+@lru_cache(maxsize=None)
+def _program(preset: str, model: str, strategy: str = "fast"):
+    cfg = load_config(ROOT / "configs" / f"{preset}.toml", {"print": dict(FAST, strategy=strategy)})
+    text, _, _ = slice_to_text(ROOT / "models" / f"{model}.stl", cfg)
+    return cfg, text
+
+
+def _read(tmp_path_factory, preset, model, strategy="fast"):
+    cfg, text = _program(preset, model, strategy)
+    path = tmp_path_factory.mktemp("g") / f"{preset}_{model}.gcode"
+    path.write_text(text)
+    prog = read_program(path)
+    tm = estimate(prog, cfg.machine)
+    return cfg, text, prog, simulate(prog, times=tm.time), tm
+
+
+CASES = [(p, m) for p in ("linear2", "triangle3", "square4")
+         for m in ("square_25", "square_50", "spear", "star", "ring")]
+
+
+@pytest.mark.parametrize("preset,model", CASES)
+def test_deposits_inside_and_solid_covered(tmp_path_factory, preset, model):
+    cfg, text, prog, sim, _ = _read(tmp_path_factory, preset, model)
+    mesh = load_part_mesh(ROOT / "models" / f"{model}.stl", prog.header.transform)
+    chk = deposition_check(sim, mesh)
+    assert chk["outside_share"] < 1e-4, chk["outside_mm"]
+    assert chk["coverage_min"] >= 0.97
+    assert chk["overlap_max"] <= 0.03
+    assert chk["flow_error_max"] <= 0.01
+    assert sim.retract_balance_ok
+    assert sim.violation_counts()["deposit_retracted"] == 0
+    # every nozzle position on every move within the travel limits
+    (x0, x1), (y0, y1) = prog.header.travel_limits
+    pts = prog.moves.end[:, None, :2] + prog.header.offsets[None]
+    assert pts[..., 0].min() >= x0 and pts[..., 0].max() <= x1
+    assert pts[..., 1].min() >= y0 and pts[..., 1].max() <= y1
+    assert prog.header.nozzles == cfg.head.nozzles
+    assert len(np.unique(sim.deposits.nozzle)) == cfg.head.nozzles  # every nozzle works
+
+
+@pytest.mark.parametrize("preset", ["linear2", "triangle3", "square4"])
+@pytest.mark.parametrize("strategy", ["thesis", "fast"])
+def test_perimeters_sit_w2_and_3w2_inside(tmp_path_factory, preset, strategy):
+    cfg, text, prog, sim, _ = _read(tmp_path_factory, preset, "square_50", strategy)
+    d = sim.deposits
+    per = np.isin(d.feature, [FEATURES.index("External perimeter"), FEATURES.index("Perimeter")])
+    layer = 3
+    sel = per & (d.layer == layer)
+    z = prog.layers[layer][1] - prog.layers[layer][2] / 2
+    region = section_polygons(load_part_mesh(ROOT / "models" / "square_50.stl",
+                                             prog.header.transform), np.array([z]))[0]
+    pts = np.vstack([d.a[sel], d.b[sel], 0.5 * (d.a[sel] + d.b[sel])])
+    dist = shapely.distance(region.boundary, shapely.points(pts))
+    near = np.minimum(np.abs(dist - W / 2), np.abs(dist - 1.5 * W))
+    assert near.max() < 0.05
+    assert (np.abs(dist - W / 2) < 0.05).any() and (np.abs(dist - 1.5 * W) < 0.05).any()
+    if strategy == "thesis":  # the pair prints both loops at once: two nozzles on perimeters
+        assert len(np.unique(d.nozzle[sel])) == 2
+
+
+@pytest.mark.parametrize("preset", ["linear2", "triangle3", "square4"])
+def test_infill_line_spacing(tmp_path_factory, preset):
+    cfg, text, prog, sim, _ = _read(tmp_path_factory, preset, "square_50")
+    d = sim.deposits
+    head = Head(prog.header.offsets, cfg.head.layout)
+    for feature, wanted in (("Solid infill", W), ("Internal infill", W / cfg.print.infill_density)):
+        sel = (d.feature == FEATURES.index(feature))
+        layers = np.unique(d.layer[sel])
+        assert len(layers)
+        lay = layers[len(layers) // 2]
+        s = sel & (d.layer == lay)
+        v = d.b[s] - d.a[s]
+        t = v[np.argmax(np.linalg.norm(v, axis=1))]
+        t = t / np.linalg.norm(t)
+        nrm = np.array([-t[1], t[0]])
+        lat = np.unique(np.round(((d.a[s] + d.b[s]) / 2) @ nrm, 3))
+        gaps = np.diff(lat)
+        gaps = gaps[gaps > 0.01]
+        if head.is_collinear:
+            expect = wanted
+        else:
+            dp = head.equal_spacing_bands[0].pitch
+            m = round(dp / wanted)
+            expect = dp / m
+        assert np.median(gaps) == pytest.approx(expect, abs=0.02)
+        assert np.abs(gaps - expect).max() < 0.02
+
+
+@pytest.mark.parametrize("preset,minimum", [("linear2", 1.4), ("triangle3", 2.1), ("square4", 2.3)])
+def test_infill_concurrency_on_100mm_square(tmp_path_factory, preset, minimum):
+    cfg, text, prog, sim, tm = _read(tmp_path_factory, preset, "square_100")
+    d = sim.deposits
+    sel = d.feature == FEATURES.index("Internal infill")
+    pairs = np.unique(np.column_stack([d.move[sel], d.nozzle[sel]]), axis=0)
+    moves, count = np.unique(pairs[:, 0], return_counts=True)
+    conc = float(np.sum(count * tm.time[moves]) / np.sum(tm.time[moves]))
+    assert conc >= minimum
+
+
+def test_multi_nozzle_faster_than_one_on_100mm_square(tmp_path_factory):
+    times = {p: _read(tmp_path_factory, p, "square_100")[4].total
+             for p in ("single", "linear2", "square4")}
+    assert times["linear2"] < times["single"]
+    assert times["square4"] < 0.6 * times["single"]
+
+
+def test_e_per_mm_and_relative_extrusion():
+    cfg, text = _program("square4", "square_25")
+    assert "M83" in text.split(";LAYER_CHANGE")[0]
+    e_mm = cfg.print.line_width * 0.4 / (math.pi * (cfg.head.filament_diameter / 2) ** 2)
+    line = next(ln for ln in text.splitlines() if ln.startswith("G1 X") and " E" in ln
+                and ln.split(" E")[1].split()[0].count(":") == 3 and "-" not in ln.split(" E")[1])
+    assert e_mm == pytest.approx(cfg.e_per_mm(0.4))
+
+
+def test_deterministic_output():
+    _program.cache_clear()
+    a = _program("square4", "star")[1]
+    _program.cache_clear()
+    assert _program("square4", "star")[1] == a
+
+
+def test_overtravel_that_does_not_fit_is_refused():
+    from mnslice.errors import PlanError
+
+    cfg = load_config(ROOT / "configs" / "linear2.toml",
+                      {"print": FAST, "machine": {"x_limits": [-40.0, 40.0], "y_limits": [-40.0, 40.0]}})
+    with pytest.raises(PlanError, match="travel limits"):
+        slice_to_text(ROOT / "models" / "square_50.stl", cfg)
