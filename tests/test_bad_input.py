@@ -242,10 +242,6 @@ def test_inch_warning_is_one_line(tmp_path, meshes):
     assert len(lines) == 1 and lines[0].startswith("warning:") and "--units inch" in lines[0], se
 
 
-@pytest.mark.xfail(reason="planner/infill.py line_segments: an EMPTY LineString from the clip "
-                          "is kept (type id 1), shapely.boundary gives no points, the reshape of "
-                          "`ends` no longer matches `owner` -> IndexError (internal error, exit 1)",
-                   strict=False)
 @pytest.mark.parametrize("units", ["mm", "inch"])
 def test_featuretype_in_inches(units, tmp_path, capsys):
     """featuretype.STL is 5 x 2.5 x 1.4 inches: in mm it warns (exit 0), with --units inch it fits."""
@@ -261,10 +257,9 @@ def test_featuretype_in_inches(units, tmp_path, capsys):
         assert "warning" not in se
 
 
-@pytest.mark.xfail(reason="planner/infill.py line_segments: empty LineString pieces not dropped "
-                          "(IndexError)", strict=False)
 def test_line_segments_empty_piece():
-    """Exact region (layer 0 of featuretype.STL at --layer-height 0.4, mm) that crashes the clip."""
+    """Regression: layer 0 of featuretype.STL (--layer-height 0.4) clipped to an EMPTY LineString,
+    which made ``line_segments`` raise IndexError (fixed in 8c6c26c)."""
     import shapely
 
     from mnslice.planner.infill import line_segments

@@ -7,7 +7,7 @@ from typing import List, Optional
 
 import typer
 from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
 from .app import app
 from .slice_cmd import Units
@@ -35,15 +35,17 @@ def batch_command(
     from ..batch import run_batch
 
     err = Console(stderr=True)
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeElapsedColumn(), console=err, transient=True, disable=quiet) as bar:
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=err, transient=True, disable=quiet,
+                  auto_refresh=False) as bar:  # no refresh thread: workers can fork
         task = bar.add_task("batch", total=None)
 
         def on_start(n: int) -> None:
             bar.update(task, total=n)
+            bar.refresh()
 
         def on_done(row: dict) -> None:
             bar.update(task, advance=1, description=f"{row['part']} x {row['config']}: {row['status']}")
+            bar.refresh()
 
         rows = run_batch(inputs, config, out, jobs=jobs, force=force, scheduler=scheduler,
                          baseline=baseline, scale=scale, units=units.value,
