@@ -248,7 +248,12 @@ def _read(source, text) -> Program:
             text = p.read_text(encoding="utf-8", errors="replace")
         except OSError as err:
             raise GcodeError(f"cannot read program {p}: {err.strerror or err}") from None
+    if "\x00" in text[:4096] or "\ufffd" in text[:4096] or text.lstrip().startswith("solid "):
+        raise GcodeError(f"not a G-code program: {name or 'text'} (binary or mesh data)")
     lines = text.split("\n")
+    if "; mnslice:" not in text[:20000] and \
+            not any(ln.lstrip()[:1] in ("G", "g", "M", "m", "T", "t") for ln in lines[:20000]):
+        raise GcodeError(f"not a G-code program: {name or 'text'} (no G, M or T commands)")
 
     # --- header first: the nozzle count decides how E words parse
     keys: dict = {}

@@ -209,9 +209,6 @@ def test_opposite_faces_removed_is_repaired(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ slice: without -q
-@pytest.mark.xfail(reason="slice_cmd: the transient rich progress bar leaves an empty line on "
-                          "stderr before the error line when stderr is not a terminal",
-                   strict=False)
 def test_error_is_one_line_without_quiet(tmp_path, meshes):
     out = tmp_path / "part.gcode"
     rc, so, se = run_sub([meshes["open"], *FAST, "-o", out], tmp_path)
@@ -232,8 +229,6 @@ def test_tiny_part_warns_about_inches(tmp_path, meshes, capsys):
     assert "--units inch" in flat, se
 
 
-@pytest.mark.xfail(reason="slice_cmd prints warnings with a rich Console that wraps them at the "
-                          "terminal width (80): the warning becomes two lines", strict=False)
 def test_inch_warning_is_one_line(tmp_path, meshes):
     out = tmp_path / "tiny.gcode"
     rc, so, se = run_sub([meshes["tiny"], *FAST, "-q", "-o", out], tmp_path)
@@ -321,9 +316,6 @@ def test_output_folder_not_writable(tmp_path, meshes, capsys):
         ro.chmod(0o755)
 
 
-@pytest.mark.xfail(reason="gcode/writer.py write_atomically: OSError from mkstemp (EACCES/ENOENT "
-                          "on a read-only file system such as /sys) is not turned into a "
-                          "MnsliceError -> 'internal error', exit 1", strict=False)
 def test_output_on_unwritable_filesystem(meshes, capsys):
     """/sys refuses new files even for root: a real 'cannot write' case."""
     if not Path("/sys").is_dir():
@@ -332,9 +324,6 @@ def test_output_on_unwritable_filesystem(meshes, capsys):
     assert_user_error(rc, so, se, "/sys")
 
 
-@pytest.mark.xfail(reason="gcode/writer.py write_atomically: os.replace onto an existing "
-                          "directory raises IsADirectoryError -> 'internal error', exit 1",
-                   strict=False)
 def test_output_is_a_directory(tmp_path, meshes, capsys):
     out = tmp_path / "dir.gcode"
     out.mkdir()
@@ -441,9 +430,6 @@ def test_view_garbage(tmp_path, meshes, capsys):
         assert not png.exists()
 
 
-@pytest.mark.xfail(reason="simulate_cmd / gcode.reader: random bytes (or an STL) given as a "
-                          "program read as an empty program: exit 0 with a table of zeros "
-                          "instead of 'error: ... not a G-code program'", strict=False)
 @pytest.mark.parametrize("name", sorted(GARBAGE))
 def test_simulate_garbage(name, tmp_path, meshes, capsys):
     path = garbage_programs(tmp_path, meshes)[name]

@@ -62,7 +62,7 @@ def slice_command(
     cfg = load_config(config, overrides)
     out = output if output is not None else part.with_suffix(".gcode")
     err = Console(stderr=True)
-    if quiet:
+    if quiet or not err.is_terminal:
         result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate)
     else:
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
@@ -75,7 +75,7 @@ def slice_command(
             result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate,
                                 progress=progress)
     for w in result.warnings:
-        err.print(f"warning: {w}", highlight=False)
+        typer.echo(f"warning: {w}", err=True)
     if preview:
         from mnslice.gcode.view_png import preview_for_program
 

@@ -1,0 +1,305 @@
+"""The thesis' Rip study (Mhatre 2019, section 4.1-4.2, Table 6 and Fig. 41), reproduced.
+
+Squares of 25-200 mm (``models/square_<size>.stl``, 10 mm tall) are sliced with 1, 2, 3 and 4
+nozzles (``configs/rip/{single,linear2,triangle3,square4}.toml``: 20 mm pitch, a 160 mm
+platform, the thesis simulator's speeds: 1000 mm/min printing, 2400 mm/min travel,
+600 mm/min Z) with both planner strategies. Each (size, nozzles, strategy) is sliced once; the
+``first_layer`` scope takes layer 0 of that program (its deposits and per-layer times), the
+``part`` scope the whole program.
+
+``rip`` = infill length / perimeter length of the deposits in the scope (the thesis' Rip is
+that of the first layer). Times: ``time_naive_s`` (distance / feed, the thesis' simulator)
+and ``time_s`` (trapezoidal, look-ahead). ``speedup`` = t(1 nozzle) / t(n nozzles) for the
+same size, scope, strategy and time model; ``ideal_ratio`` = t(n) / (t(1) / n) (1 = ideal,
+larger = further from ideal; trapezoidal; ``ideal_ratio_naive`` for the naive model).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Sequence
+
+ROOT = Path(__file__).resolve().parents[2]
+MODELS = ROOT / "models"
+CONFIGS = ROOT / "configs" / "rip"
+PRESETS = {1: "single", 2: "linear2", 3: "triangle3", 4: "square4"}
+SIZES = (25, 50, 100, 150, 200)
+SCOPES = ("first_layer", "part")
+STRATEGIES = ("thesis", "fast")
+
+#: Table 6: size -> (Rip, {nozzles: minutes}) for the first layer, 20 mm pitch
+THESIS = {
+    25: (2.97, {2: 1.74, 3: 1.77, 4: 1.79}),
+    50: (6.15, {2: 4.85, 3: 4.44, 4: 4.23}),
+    100: (12.52, {2: 15.39, 3: 12.65, 4: 11.28}),
+    150: (18.88, {2: 31.78, 3: 24.75, 4: 21.28}),
+    200: (25.45, {2: 53.96, 3: 40.76, 4: 34.24}),
+}
+
+COLUMNS = ("size_mm", "nozzles", "scope", "strategy", "rip", "rip_thesis", "rip_error",
+           "layers", "time_naive_s", "time_s", "speedup", "speedup_naive", "ideal_ratio",
+           "ideal_ratio_naive", "thesis_min", "infill_mm", "perimeter_mm", "slice_s")
+
+_INFILL = ("Internal infill", "Solid infill", "Top solid infill")
+_PERIM = ("External perimeter", "Perimeter")
+
+
+@dataclass(frozen=True)
+class RipJob:
+    size: int
+    nozzles: int
+    strategy: str
+    scopes: tuple[str, ...]
+    model: str
+    config: str
+    overrides: tuple[tuple[str, str, object], ...] = ()   # (section, key, value)
+
+
+def _lengths(prog, sim, layer: int | None) -> tuple[float, float]:
+    import numpy as np
+
+    d = sim.deposits
+    names = list(prog.feature_names)
+    length = d.length
+    mask = np.ones(len(length), bool) if layer is None else d.layer == layer
+    inf_ids = [names.index(f) for f in _INFILL if f in names]
+    per_ids = [names.index(f) for f in _PERIM if f in names]
+    inf = float(length[mask & np.isin(d.feature, inf_ids)].sum())
+    per = float(length[mask & np.isin(d.feature, per_ids)].sum())
+    return inf, per
+
+
+def run_rip_job(job: RipJob) -> list[dict]:
+    """Slice one square with one head and strategy; one row per scope."""
+    import time
+
+    from mnslice.config import load_config
+    from mnslice.gcode.reader import read_program
+    from mnslice.gcode.simulate import simulate
+    from mnslice.gcode.timing import estimate, estimate_naive, time_by_layer
+    from mnslice.pipeline import slice_to_text
+
+    over: dict = {}
+    for sec, key, val in job.overrides:
+        over.setdefault(sec, {})[key] = val
+    over.setdefault("print", {})["strategy"] = job.strategy
+    cfg = load_config(job.config, over)
+    t0 = time.perf_counter()
+    text, n_layers, _ = slice_to_text(job.model, cfg)
+    prog = read_program(f"square_{job.size}.gcode", text=text)
+    tm = estimate(prog, cfg.machine)
+    tn = estimate_naive(prog)
+    sim = simulate(prog, times=tm.time)
+    slice_s = time.perf_counter() - t0
+    rows = []
+    for scope in job.scopes:
+        if scope == "first_layer":
+            inf, per = _lengths(prog, sim, 0)
+            t_s = float(time_by_layer(prog, tm)[0])
+            t_n = float(time_by_layer(prog, tn)[0])
+            layers = 1
+        else:
+            inf, per = _lengths(prog, sim, None)
+            t_s, t_n, layers = float(tm.total), float(tn.total), n_layers
+        rip = inf / per if per > 0 else math.nan
+        rip_t = THESIS.get(job.size, (math.nan, {}))[0]
+        rows.append({
+            "size_mm": job.size, "nozzles": job.nozzles, "scope": scope, "strategy": job.strategy,
+            "rip": round(rip, 4), "rip_thesis": rip_t,
+            "rip_error": round(rip / rip_t - 1.0, 4) if scope == "first_layer" and rip_t == rip_t else None,
+            "layers": layers, "time_naive_s": round(t_n, 3), "time_s": round(t_s, 3),
+            "thesis_min": THESIS.get(job.size, (0, {}))[1].get(job.nozzles) if scope == "first_layer" else None,
+            "infill_mm": round(inf, 2), "perimeter_mm": round(per, 2), "slice_s": round(slice_s, 2),
+        })
+    return rows
+
+
+def plan_study(sizes: Sequence[int] = SIZES, scopes: Sequence[str] = SCOPES,
+               strategies: Sequence[str] = STRATEGIES, nozzles: Sequence[int] = (1, 2, 3, 4),
+               config_dir: Path = CONFIGS, models_dir: Path = MODELS,
+               overrides: dict | None = None) -> list[RipJob]:
+    from .errors import ConfigError
+
+    for s in scopes:
+        if s not in SCOPES:
+            raise ConfigError(f"--scope: unknown scope {s!r} (first_layer | part | both)")
+    for s in strategies:
+        if s not in STRATEGIES:
+            raise ConfigError(f"--strategy: unknown strategy {s!r} (thesis | fast | both)")
+    over = tuple((sec, k, v) for sec, kv in sorted((overrides or {}).items()) for k, v in sorted(kv.items()))
+    jobs = []
+    for size in sizes:
+        model = Path(models_dir) / f"square_{size}.stl"
+        if not model.is_file():
+            raise ConfigError(f"--sizes: no model {model} (sizes with a models/square_<size>.stl)")
+        for strat in strategies:
+            for n in nozzles:
+                cfg = Path(config_dir) / f"{PRESETS[n]}.toml"
+                jobs.append(RipJob(int(size), n, strat, tuple(scopes), str(model), str(cfg), over))
+    return jobs
+
+
+def finish(rows: list[dict]) -> list[dict]:
+    """Sort and add speed-ups against 1 nozzle (same size, scope, strategy) and ideal ratios."""
+    rows = sorted(rows, key=lambda r: (SCOPES.index(r["scope"]), STRATEGIES.index(r["strategy"]),
+                                       r["size_mm"], r["nozzles"]))
+    one = {(r["size_mm"], r["scope"], r["strategy"]): r for r in rows if r["nozzles"] == 1}
+    for r in rows:
+        b = one.get((r["size_mm"], r["scope"], r["strategy"]))
+        for key, sp, ir in (("time_s", "speedup", "ideal_ratio"),
+                            ("time_naive_s", "speedup_naive", "ideal_ratio_naive")):
+            if b is None or not r[key]:
+                r[sp] = r[ir] = None
+                continue
+            r[sp] = round(b[key] / r[key], 4)
+            r[ir] = round(r[key] / (b[key] / r["nozzles"]), 4)
+    return [{c: r.get(c) for c in COLUMNS} for r in rows]
+
+
+def run_study(out_dir: str | Path, *, sizes: Sequence[int] = SIZES, scopes: Sequence[str] = SCOPES,
+              strategies: Sequence[str] = STRATEGIES, jobs: int | None = None,
+              config_dir: Path = CONFIGS, models_dir: Path = MODELS, overrides: dict | None = None,
+              on_start: Callable[[int], None] | None = None,
+              on_done: Callable[[object], None] | None = None) -> list[dict]:
+    """Run the study in worker processes; writes ``rip.csv``, ``rip.md``, ``rip.png`` in ``out_dir``."""
+    from .batch import run_local
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plan = plan_study(sizes, scopes, strategies, config_dir=config_dir, models_dir=models_dir,
+                      overrides=overrides)
+    # biggest first: better load balance
+    order = sorted(range(len(plan)), key=lambda i: (-plan[i].size, -plan[i].nozzles))
+    if on_start:
+        on_start(len(plan))
+    res = run_local([plan[i] for i in order], jobs, on_done=on_done, func=run_rip_job)
+    rows = finish([r for rr in res for r in rr])
+    write_csv(out / "rip.csv", rows)
+    write_markdown(out / "rip.md", rows)
+    write_plot(out / "rip.png", rows)
+    return rows
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return "" if math.isnan(v) else repr(v)
+    return str(v)
+
+
+def write_csv(path: Path, rows: list[dict]) -> Path:
+    from mnslice.gcode.writer import write_atomically
+
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(COLUMNS)
+    for r in rows:
+        w.writerow([_fmt(r[c]) for c in COLUMNS])
+    return write_atomically(path, buf.getvalue())
+
+
+def _m(v) -> str:
+    return "" if v is None else f"{v / 60.0:.2f}"
+
+
+def markdown(rows: list[dict]) -> str:
+    """Table 6 layout: per size, Rip (thesis / ours) and minutes for 1-4 nozzles."""
+    lines = ["# Rip study (thesis Table 6 reproduced)", "",
+             "Squares 10 mm tall, 20 mm nozzle pitch/side; 1000 mm/min printing, 2400 mm/min travel, "
+             "600 mm/min Z (`configs/rip/*.toml`). Rip = infill / perimeter length. The first layer is "
+             "sparse (`bottom_solid_layers = 0`) with 2 perimeters and `infill_density = 0.48` "
+             "(line spacing 0.45 / 0.48 = 0.94 mm): that reproduces the thesis' Rip (Rip ~ size / "
+             "(4 perimeters-count x spacing)). Times in minutes: naive = distance / feed (the thesis' "
+             "simulator), trap. = trapezoidal with acceleration. Speed-up = t(1) / t(n); "
+             "ideal ratio = t(n) / (t(1) / n), 1 = ideal.", ""]
+    groups = {}
+    for r in rows:
+        groups.setdefault((r["scope"], r["strategy"]), []).append(r)
+    for (scope, strat), rs in groups.items():
+        lines += [f"## scope `{scope}`, strategy `{strat}`", ""]
+        head = "| size (mm) | Rip thesis | Rip ours |"
+        sep = "|---:|---:|---:|"
+        for n in (2, 3, 4):
+            if scope == "first_layer":
+                head += f" {n} noz. thesis |"
+                sep += "---:|"
+            head += f" {n} noz. naive | {n} noz. trap. | {n} speed-up naive / trap. |"
+            sep += "---:|---:|---:|"
+        head += " 1 noz. naive | 1 noz. trap. |"
+        sep += "---:|---:|"
+        lines += [head, sep]
+        by = {(r["size_mm"], r["nozzles"]): r for r in rs}
+        for size in sorted({r["size_mm"] for r in rs}):
+            rip_ours = "/".join(f"{by[(size, n)]['rip']:.2f}" for n in (1, 2, 3, 4) if (size, n) in by)
+            rip_t = THESIS.get(size, (math.nan,))[0]
+            cells = [str(size), f"{rip_t:.2f}" if scope == "first_layer" else "", rip_ours]
+            for n in (2, 3, 4):
+                r = by.get((size, n))
+                if scope == "first_layer":
+                    t = THESIS.get(size, (0, {}))[1].get(n)
+                    cells.append("" if t is None else f"{t:.2f}")
+                if r is None:
+                    cells += ["", "", ""]
+                    continue
+                cells += [_m(r["time_naive_s"]), _m(r["time_s"]),
+                          f"{r['speedup_naive']:.2f} / {r['speedup']:.2f}"]
+            r1 = by.get((size, 1))
+            cells += [_m(r1["time_naive_s"]) if r1 else "", _m(r1["time_s"]) if r1 else ""]
+            lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += ["Rip ours: for 1/2/3/4 nozzles (the heads lay the infill lines on slightly different "
+              "grids). Thesis minutes: Table 6 (first layer, MATLAB simulator).", ""]
+    return "\n".join(lines)
+
+
+def write_markdown(path: Path, rows: list[dict]) -> Path:
+    from mnslice.gcode.writer import write_atomically
+
+    return write_atomically(path, markdown(rows))
+
+
+def write_plot(path: Path, rows: list[dict]) -> Path:
+    """Print time (min) against Rip, one line per nozzle count and strategy (Fig. 41)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    scopes = [s for s in SCOPES if any(r["scope"] == s for r in rows)]
+    fig = Figure(figsize=(6.5 * len(scopes), 4.8), dpi=100)
+    FigureCanvasAgg(fig)
+    colors = {1: "tab:gray", 2: "tab:blue", 3: "tab:orange", 4: "tab:green"}
+    styles = {"thesis": "-", "fast": "--"}
+    for i, scope in enumerate(scopes):
+        ax = fig.add_subplot(1, len(scopes), i + 1)
+        for strat in STRATEGIES:
+            for n in (1, 2, 3, 4):
+                rs = sorted((r for r in rows if r["scope"] == scope and r["strategy"] == strat
+                             and r["nozzles"] == n), key=lambda r: r["size_mm"])
+                if rs:
+                    ax.plot([r["rip"] for r in rs], [r["time_naive_s"] / 60 for r in rs],
+                            styles[strat], marker="o", ms=3, color=colors[n],
+                            label=f"{n} nozzle{'s' if n > 1 else ''}, {strat}")
+        if scope == "first_layer":
+            for n, mk in ((2, "s"), (3, "^"), (4, "D")):
+                xs = [THESIS[s][0] for s in sorted(THESIS)]
+                ys = [THESIS[s][1][n] for s in sorted(THESIS)]
+                sizes = {r["size_mm"] for r in rows if r["scope"] == scope}
+                pts = [(x, y) for s, x, y in zip(sorted(THESIS), xs, ys) if s in sizes]
+                if pts:
+                    ax.plot(*zip(*pts), ":", marker=mk, ms=4, color=colors[n], alpha=0.7,
+                            label=f"{n} nozzles, thesis Table 6")
+        ax.set_xlabel("Rip (infill / perimeter length)")
+        ax.set_ylabel("print time, naive model (min)")
+        ax.set_title(f"Rip vs print time ({scope.replace('_', ' ')})")
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    fig.savefig(tmp, format="png")
+    tmp.replace(path)
+    return path
