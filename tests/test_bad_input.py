@@ -426,7 +426,7 @@ def test_view_garbage(tmp_path, meshes, capsys):
     for name, path in garbage_programs(tmp_path, meshes).items():
         png = tmp_path / f"{name}.png"
         rc, so, se = run_inproc(capsys, ["view", path, "--png", png])
-        assert_user_error(rc, so, se, "no layers")
+        assert_user_error(rc, so, se, "not a G-code program")
         assert not png.exists()
 
 
