@@ -19,11 +19,15 @@ from .model import Pass
 from .passes import build_pass
 
 
-def line_segments(region, angle_deg: float, spacing: float, y0: float) -> dict[int, np.ndarray]:
+def line_segments(region, angle_deg: float, spacing: float, y0: float,
+                  bead_width: float = 0.0) -> dict[int, np.ndarray]:
     """Clip the grid lines at ``angle_deg`` to ``region`` (vectorised ray/region intersection).
 
     Returns ``{line index: (j, 2) float}``: the pieces ``[a, b]`` along ``t`` of each line,
     measured in the frame rotated by ``-angle_deg`` (t = +x, left normal = +y).
+    With ``bead_width`` w, an end that meets the boundary at a slant alpha is pulled back by
+    ``min(w/4, (w/8) cot alpha)``: a flat bead end there half overlaps the perimeter bead
+    and half leaves a gap; pulling back cuts the overlap to about a half.
     """
     if region is None or region.is_empty:
         return {}
@@ -49,6 +53,9 @@ def line_segments(region, angle_deg: float, spacing: float, y0: float) -> dict[i
     first = shapely.get_coordinates(shapely.get_point(parts, 0))[:, 0]
     last = shapely.get_coordinates(shapely.get_point(parts, -1))[:, 0]
     ends = np.sort(np.column_stack([first, last]), axis=1)
+    if bead_width > 0:
+        ends = _pull_back(local.boundary, ends, shapely.get_coordinates(shapely.get_point(parts, 0))[:, 1],
+                          bead_width)
     order = np.lexsort((ends[:, 0], owner))
     owner, ends = owner[order], ends[order]
     cuts = np.flatnonzero(np.diff(owner)) + 1
@@ -57,13 +64,29 @@ def line_segments(region, angle_deg: float, spacing: float, y0: float) -> dict[i
     return out
 
 
+def _pull_back(boundary, ends: np.ndarray, y: np.ndarray, w: float) -> np.ndarray:
+    """Shorten ``ends (k, 2)`` (pieces on lines at heights ``y (k,)``) where they meet the
+    ``boundary`` obliquely; never by more than a quarter of the piece."""
+    pts = shapely.points(np.column_stack([ends.reshape(-1), np.repeat(y, 2)]))
+    d = shapely.line_locate_point(boundary, pts)
+    eps = 1e-3
+    p0 = shapely.get_coordinates(shapely.line_interpolate_point(boundary, np.maximum(d - eps, 0)))
+    p1 = shapely.get_coordinates(shapely.line_interpolate_point(boundary, d + eps))
+    tx, ty = np.abs(p1[:, 0] - p0[:, 0]), np.abs(p1[:, 1] - p0[:, 1])
+    cot = np.where(ty > 1e-12, tx / np.maximum(ty, 1e-12), np.inf)
+    delta = np.minimum(w / 4.0, 0.125 * w * cot).reshape(-1, 2)
+    delta = np.minimum(delta, 0.25 * (ends[:, 1:2] - ends[:, 0:1]))
+    return np.column_stack([ends[:, 0] + delta[:, 0], ends[:, 1] - delta[:, 1]])
+
+
 def band_passes(segments: dict[int, np.ndarray], band: Band, spacing: float, y0: float,
                 angle_deg: float, u: float, offsets: np.ndarray, feature: str, speed: float,
-                serpentine: bool) -> list[Pass]:
+                serpentine: bool, phase: int = 0) -> list[Pass]:
     """Group the lines into passes of ``band`` and build them in lateral order.
 
     ``band.lateral`` are the nozzles' track offsets (left of nozzle 1) for direction ``t``;
     they must be multiples of ``spacing``. ``serpentine`` alternates the travel direction.
+    ``phase`` shifts the grouping of lines into blocks of ``n * m`` (not the lines themselves).
     """
     if not segments:
         return []
@@ -73,7 +96,7 @@ def band_passes(segments: dict[int, np.ndarray], band: Band, spacing: float, y0:
     m = int(rank[1]) if len(rank) > 1 else 1
     n = len(members)
     lines = np.array(sorted(segments))
-    q = (lines // m) % n
+    q = ((lines - phase) // m) % n
     i0 = lines - q * m
     t = rotate(np.array([1.0, 0.0]), angle_deg)
     nrm = rotate(np.array([0.0, 1.0]), angle_deg)

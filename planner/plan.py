@@ -102,18 +102,23 @@ def _fill_area_passes(area, feature: str, angle: float, spacing_wanted: float, s
                 y0 = local.bounds[1] + geo.spacing / 2.0
             else:
                 y0 = 0.0
-            segs_by_spacing[key] = (line_segments(area, angle, geo.spacing, y0), y0)
+            segs_by_spacing[key] = (line_segments(area, angle, geo.spacing, y0,
+                                                  cfg.print.line_width if solid else 0.0), y0)
         segs, y0 = segs_by_spacing[key]
         band, u = _band_for(h, geo, angle, u_now)
-        passes = band_passes(segs, band, geo.spacing, y0, angle, u, h.offsets, feature, speed,
-                             serpentine)
-        if h is not head:  # one nozzle alone: keep the platform where it is
-            passes = [replace(p, u=u_now) for p in passes]
-        if len(cands) == 1:
-            return passes
-        cost = _plan_cost(passes, cfg, u_now)
-        if cost < best_cost - 1e-9:
-            best, best_cost = passes, cost
+        # where the blocks of n*m lines start matters at the area's edges: cost a few phases
+        block = h.n * max(1, round(geo.band.pitch / geo.spacing)) if h.n > 1 else 1
+        tries = 1 if strategy == "thesis" else (4 if solid else 16)
+        for phase in range(0, block, max(1, -(-block // tries))):
+            passes = band_passes(segs, band, geo.spacing, y0, angle, u, h.offsets, feature,
+                                 speed, serpentine, phase)
+            if h is not head:  # one nozzle alone: keep the platform where it is
+                passes = [replace(p, u=u_now) for p in passes]
+            if len(cands) == 1 and block == 1:
+                return passes
+            cost = _plan_cost(passes, cfg, u_now)
+            if cost < best_cost - 1e-9:
+                best, best_cost = passes, cost
     return best
 
 
@@ -130,6 +135,13 @@ def _plan_cost(passes: list[Pass], cfg: Config, u_now: float) -> float:
             cost += float(np.hypot(*(q.origin - p.end))) / m.travel_speed + 0.1
         cost += abs(q.u - p.u) / m.rotation_speed
     return cost
+
+
+def _drop_slivers(area, w: float):
+    """The polygons of ``area`` that are more than rounding debris (area >= w^2 / 10)."""
+    parts = shapely.get_parts(area)
+    parts = parts[shapely.get_type_id(parts) == 3]
+    return shapely.MultiPolygon(list(parts[shapely.area(parts) >= 0.1 * w * w]))
 
 
 class LayerPlanner:
@@ -229,7 +241,8 @@ class LayerPlanner:
         idx = reg.layer.index
         angle = pc.infill_angle + (90.0 if idx % 2 else 0.0)
         top = reg.top if reg.top is not None else shapely.MultiPolygon()
-        solid_inner = reg.solid.difference(top) if not top.is_empty else reg.solid
+        solid_inner = _drop_slivers(reg.solid.difference(top), pc.line_width) if not top.is_empty \
+            else reg.solid
         jobs = [(solid_inner, "Solid infill", pc.line_width, True, "solid_infill_speed"),
                 (top, "Top solid infill", pc.line_width, True, "top_solid_infill_speed")]
         if pc.infill_density > 0 and reg.sparse is not None and not reg.sparse.is_empty:

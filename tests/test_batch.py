@@ -125,10 +125,13 @@ def test_skip_and_force(cfgs, tmp_path):
     rows3 = run_batch(parts, cfgs[:1], tmp_path, jobs=1, force=True)
     assert [r["status"] for r in rows3] == ["ok"]
     assert g.stat().st_mtime_ns > t1
+    # another --scale re-slices
+    assert [r["status"] for r in run_batch(parts, cfgs[:1], tmp_path, jobs=1, scale=0.9)] == ["ok"]
+    assert [r["status"] for r in run_batch(parts, cfgs[:1], tmp_path, jobs=1, scale=0.9)] == ["skipped"]
     # a config edited after the output was written makes the output stale
     time.sleep(0.01)
     os.utime(cfgs[0])
-    assert [r["status"] for r in run_batch(parts, cfgs[:1], tmp_path, jobs=1)] == ["ok"]
+    assert [r["status"] for r in run_batch(parts, cfgs[:1], tmp_path, jobs=1, scale=0.9)] == ["ok"]
 
 
 def test_inputs_folder_glob_and_errors(tmp_path):

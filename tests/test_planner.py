@@ -151,15 +151,21 @@ def test_infill_line_spacing(tmp_path_factory, preset):
         assert np.abs(gaps - expect).max() < 0.02
 
 
-@pytest.mark.parametrize("preset,minimum", [("linear2", 1.4), ("triangle3", 2.1), ("square4", 2.3)])
-def test_infill_concurrency_on_100mm_square(tmp_path_factory, preset, minimum):
+@pytest.mark.parametrize("preset", ["linear2", "triangle3", "square4"])
+def test_infill_concurrency_on_100mm_square(tmp_path_factory, preset):
+    """On the 100 mm square's sparse infill at least 0.7 n nozzles deposit at once on average
+    along the head's path (and >= 0.65 n weighted by time, where accelerations count)."""
     cfg, text, prog, sim, tm = _read(tmp_path_factory, preset, "square_100")
+    n = cfg.head.nozzles
     d = sim.deposits
     sel = d.feature == FEATURES.index("Internal infill")
     pairs = np.unique(np.column_stack([d.move[sel], d.nozzle[sel]]), axis=0)
     moves, count = np.unique(pairs[:, 0], return_counts=True)
-    conc = float(np.sum(count * tm.time[moves]) / np.sum(tm.time[moves]))
-    assert conc >= minimum
+    run = np.linalg.norm(prog.moves.end[moves, :2] - prog.moves.start[moves, :2], axis=1)
+    by_distance = float(np.sum(count * run) / np.sum(run))
+    by_time = float(np.sum(count * tm.time[moves]) / np.sum(tm.time[moves]))
+    assert by_distance >= 0.7 * n
+    assert by_time >= 0.65 * n
 
 
 def test_multi_nozzle_faster_than_one_on_100mm_square(tmp_path_factory):

@@ -314,3 +314,21 @@ def test_plain_square_is_checked():
              Layer(1, 0.4, 0.2, _multipolygon(shapely.box(-10, -10, 10, 10)))]
     with pytest.raises(pytest.fail.Exception, match="outside the region"):
         check_program(text, small, cfg)
+
+
+WEDGE = "MULTIPOLYGON (((-4 0, 6 -0.109375, 6 0.109375, -4 0)))"
+
+
+@pytest.mark.xfail(reason="slicer/regions + planner/plan: on a thin wedge `top` loses the tip "
+                          "(opening + drop_tiny) while `solid` keeps it, `solid - top` is a "
+                          "near-degenerate 8e-5 mm^2 spike polygon, and GEOS clips 45-degree "
+                          "lines to it as pieces up to 5 mm long: Solid infill deposited up to "
+                          "~2 mm outside the part", strict=False)
+@pytest.mark.parametrize("head", HEADS)
+def test_thin_wedge_solid_infill_stays_inside(head):
+    """Found by the property test (square4): exact region and settings."""
+    cfg = _config(head, {"print": {"skirt_loops": 0, "perimeters": 0, "top_solid_layers": 3,
+                                   "bottom_solid_layers": 3, "infill_density": 1.0,
+                                   "infill_angle": 45.0, "strategy": "fast"}})
+    layers = [Layer(0, 0.2, 0.2, shapely.from_wkt(WEDGE))]
+    check_program(run_pipeline(layers, cfg), layers, cfg)

@@ -134,7 +134,18 @@ def _up_to_date(job: Job) -> bool:
         t_out = out.stat().st_mtime_ns
     except FileNotFoundError:
         return False
-    return all(t_out > Path(p).stat().st_mtime_ns for p in (job.part_path, job.config_path))
+    if not all(t_out > Path(p).stat().st_mtime_ns for p in (job.part_path, job.config_path)):
+        return False
+    # the per-job options are in the header: another --scale / --units means re-slicing
+    keys: dict[str, str] = {}
+    with open(out, encoding="utf-8", errors="replace") as fh:
+        for _, line in zip(range(200), fh):
+            if line.startswith("; mnslice:") and "=" in line:
+                k, v = line[len("; mnslice:"):].split("=", 1)
+                keys[k.strip()] = v.strip()
+            elif keys and not line.startswith(";"):
+                break
+    return keys.get("units") == job.units and keys.get("scale") == f"{job.scale:g}"
 
 
 def _stats_fields(stats: dict) -> dict:
@@ -345,6 +356,30 @@ def choose_baseline(configs: Sequence[str | Path], baseline: str | Path | None) 
     return cfgs, None
 
 
+def job_cost(job: Job) -> float:
+    """A rough cost estimate to start the big jobs first (mesh file size x scale^2)."""
+    try:
+        size = Path(job.part_path).stat().st_size
+    except OSError:
+        size = 0
+    return size * job.scale ** 2
+
+
+def run_unordered(job_list: Sequence[Job], *, jobs: int | None = None, scheduler: str | None = None,
+                  on_done: Callable[[dict], None] | None = None) -> list[dict]:
+    """Run the jobs biggest first (better load balance); rows come back in ``job_list`` order."""
+    order = sorted(range(len(job_list)), key=lambda i: (-job_cost(job_list[i]), i))
+    todo = [job_list[i] for i in order]
+    if scheduler:
+        res = run_dask(todo, scheduler, on_done=on_done)
+    else:
+        res = run_local(todo, jobs, on_done=on_done)
+    rows: list = [None] * len(job_list)
+    for k, i in enumerate(order):
+        rows[i] = res[k]
+    return rows
+
+
 def run_batch(inputs, configs, out_dir, *, jobs: int | None = None, force: bool = False,
               scheduler: str | None = None, baseline=None, scale: float = 1.0, units: str = "mm",
               on_start: Callable[[int], None] | None = None,
@@ -357,10 +392,7 @@ def run_batch(inputs, configs, out_dir, *, jobs: int | None = None, force: bool 
     if on_start:
         on_start(len(job_list))
     t0 = time.perf_counter()
-    if scheduler:
-        rows = run_dask(job_list, scheduler, on_done=on_done)
-    else:
-        rows = run_local(job_list, jobs, on_done=on_done)
+    rows = run_unordered(job_list, jobs=jobs, scheduler=scheduler, on_done=on_done)
     wall = time.perf_counter() - t0
     rows = finish_rows(rows, base)
     meta = {"baseline": base, "configs": [c.stem for c in cfgs], "jobs": len(job_list),
@@ -373,4 +405,4 @@ def run_batch(inputs, configs, out_dir, *, jobs: int | None = None, force: bool 
 
 
 __all__ = ["Job", "COLUMNS", "RUN_FIELDS", "expand_inputs", "plan_jobs", "run_job", "run_local",
-           "run_dask", "finish_rows", "write_summary", "run_batch", "choose_baseline"]
+           "run_dask", "run_unordered", "finish_rows", "write_summary", "run_batch", "choose_baseline"]

@@ -7,8 +7,11 @@ platform, the thesis simulator's speeds: 1000 mm/min printing, 2400 mm/min trave
 ``first_layer`` scope takes layer 0 of that program (its deposits and per-layer times), the
 ``part`` scope the whole program.
 
-``rip`` = infill length / perimeter length of the deposits in the scope (the thesis' Rip is
-that of the first layer). Times: ``time_naive_s`` (distance / feed, the thesis' simulator)
+``rip_head`` = infill length / perimeter length of the deposits in the scope for that head;
+``rip`` = the part's Rip, i.e. ``rip_head`` of the 1-nozzle program (same size, scope and
+strategy): the thesis takes Rip from the 3-axis toolpath of the first layer, a property of the
+part. Multi-nozzle heads lay the infill on a grid compatible with their pitch, so their
+``rip_head`` differs by a few percent. Times: ``time_naive_s`` (distance / feed, the thesis' simulator)
 and ``time_s`` (trapezoidal, look-ahead). ``speedup`` = t(1 nozzle) / t(n nozzles) for the
 same size, scope, strategy and time model; ``ideal_ratio`` = t(n) / (t(1) / n) (1 = ideal,
 larger = further from ideal; trapezoidal; ``ideal_ratio_naive`` for the naive model).
@@ -40,7 +43,7 @@ THESIS = {
     200: (25.45, {2: 53.96, 3: 40.76, 4: 34.24}),
 }
 
-COLUMNS = ("size_mm", "nozzles", "scope", "strategy", "rip", "rip_thesis", "rip_error",
+COLUMNS = ("size_mm", "nozzles", "scope", "strategy", "rip", "rip_thesis", "rip_error", "rip_head",
            "layers", "time_naive_s", "time_s", "speedup", "speedup_naive", "ideal_ratio",
            "ideal_ratio_naive", "thesis_min", "infill_mm", "perimeter_mm", "slice_s")
 
@@ -109,8 +112,7 @@ def run_rip_job(job: RipJob) -> list[dict]:
         rip_t = THESIS.get(job.size, (math.nan, {}))[0]
         rows.append({
             "size_mm": job.size, "nozzles": job.nozzles, "scope": scope, "strategy": job.strategy,
-            "rip": round(rip, 4), "rip_thesis": rip_t,
-            "rip_error": round(rip / rip_t - 1.0, 4) if scope == "first_layer" and rip_t == rip_t else None,
+            "rip_head": round(rip, 4), "rip_thesis": rip_t if scope == "first_layer" else None,
             "layers": layers, "time_naive_s": round(t_n, 3), "time_s": round(t_s, 3),
             "thesis_min": THESIS.get(job.size, (0, {}))[1].get(job.nozzles) if scope == "first_layer" else None,
             "infill_mm": round(inf, 2), "perimeter_mm": round(per, 2), "slice_s": round(slice_s, 2),
@@ -144,12 +146,15 @@ def plan_study(sizes: Sequence[int] = SIZES, scopes: Sequence[str] = SCOPES,
 
 
 def finish(rows: list[dict]) -> list[dict]:
-    """Sort and add speed-ups against 1 nozzle (same size, scope, strategy) and ideal ratios."""
+    """Sort; add the part's Rip, speed-ups against 1 nozzle (same size, scope, strategy), ideal ratios."""
     rows = sorted(rows, key=lambda r: (SCOPES.index(r["scope"]), STRATEGIES.index(r["strategy"]),
                                        r["size_mm"], r["nozzles"]))
     one = {(r["size_mm"], r["scope"], r["strategy"]): r for r in rows if r["nozzles"] == 1}
     for r in rows:
         b = one.get((r["size_mm"], r["scope"], r["strategy"]))
+        r["rip"] = b["rip_head"] if b is not None else None
+        r["rip_error"] = (round(r["rip"] / r["rip_thesis"] - 1.0, 4)
+                          if r["rip"] is not None and r.get("rip_thesis") else None)
         for key, sp, ir in (("time_s", "speedup", "ideal_ratio"),
                             ("time_naive_s", "speedup_naive", "ideal_ratio_naive")):
             if b is None or not r[key]:
@@ -212,8 +217,8 @@ def markdown(rows: list[dict]) -> str:
     lines = ["# Rip study (thesis Table 6 reproduced)", "",
              "Squares 10 mm tall, 20 mm nozzle pitch/side; 1000 mm/min printing, 2400 mm/min travel, "
              "600 mm/min Z (`configs/rip/*.toml`). Rip = infill / perimeter length. The first layer is "
-             "sparse (`bottom_solid_layers = 0`) with 2 perimeters and `infill_density = 0.48` "
-             "(line spacing 0.45 / 0.48 = 0.94 mm): that reproduces the thesis' Rip (Rip ~ size / "
+             "sparse (`bottom_solid_layers = 0`) with 2 perimeters and `infill_density = 0.47` "
+             "(line spacing 0.45 / 0.47 = 0.957 mm): that reproduces the thesis' Rip (Rip ~ size / "
              "(4 perimeters-count x spacing)). Times in minutes: naive = distance / feed (the thesis' "
              "simulator), trap. = trapezoidal with acceleration. Speed-up = t(1) / t(n); "
              "ideal ratio = t(n) / (t(1) / n), 1 = ideal.", ""]
@@ -235,7 +240,8 @@ def markdown(rows: list[dict]) -> str:
         lines += [head, sep]
         by = {(r["size_mm"], r["nozzles"]): r for r in rs}
         for size in sorted({r["size_mm"] for r in rs}):
-            rip_ours = "/".join(f"{by[(size, n)]['rip']:.2f}" for n in (1, 2, 3, 4) if (size, n) in by)
+            any_r = next(by[(size, n)] for n in (1, 2, 3, 4) if (size, n) in by)
+            rip_ours = "" if any_r["rip"] is None else f"{any_r['rip']:.2f}"
             rip_t = THESIS.get(size, (math.nan,))[0]
             cells = [str(size), f"{rip_t:.2f}" if scope == "first_layer" else "", rip_ours]
             for n in (2, 3, 4):
@@ -252,8 +258,12 @@ def markdown(rows: list[dict]) -> str:
             cells += [_m(r1["time_naive_s"]) if r1 else "", _m(r1["time_s"]) if r1 else ""]
             lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
-    lines += ["Rip ours: for 1/2/3/4 nozzles (the heads lay the infill lines on slightly different "
-              "grids). Thesis minutes: Table 6 (first layer, MATLAB simulator).", ""]
+    heads = [r["rip_head"] / r["rip"] - 1.0 for r in rows if r["rip"] and r["rip_head"]]
+    spread = f"{min(heads) * 100:+.1f}% .. {max(heads) * 100:+.1f}%" if heads else "n/a"
+    lines += ["Rip ours: the part's Rip, from the 1-nozzle program (as the thesis takes it from the "
+              "3-axis toolpath); the multi-nozzle programs' own Rip (`rip_head` in rip.csv) differs "
+              f"by {spread} because their infill lines sit on a grid that fits the nozzle pitch. "
+              "Thesis minutes: Table 6 (first layer, MATLAB simulator, 2-4 nozzles only).", ""]
     return "\n".join(lines)
 
 
@@ -280,7 +290,7 @@ def write_plot(path: Path, rows: list[dict]) -> Path:
                 rs = sorted((r for r in rows if r["scope"] == scope and r["strategy"] == strat
                              and r["nozzles"] == n), key=lambda r: r["size_mm"])
                 if rs:
-                    ax.plot([r["rip"] for r in rs], [r["time_naive_s"] / 60 for r in rs],
+                    ax.plot([r["rip_head"] for r in rs], [r["time_naive_s"] / 60 for r in rs],
                             styles[strat], marker="o", ms=3, color=colors[n],
                             label=f"{n} nozzle{'s' if n > 1 else ''}, {strat}")
         if scope == "first_layer":
