@@ -133,59 +133,156 @@ class _Writer:
         """One pass. ``thesis``: every nozzle primed at its start and retracted at its stop with
         the head standing (thesis 3.2.4). ``fast``: the pass's nozzles primed together before
         it moves, each retracted on the move right after its stop (no extra stops)."""
-        start_machine = part_to_machine(p.origin, p.u)
         if not p.chain:
             if not short_hop:
                 self.retract(self.primed.copy())
-            self.travel(start_machine, p.u)
+            self.travel(part_to_machine(p.origin, p.u), p.u)
         self.set_feature(p.feature)
         spans = p.spans
         k = spans[:, 0].astype(int)
+        n = self.n
         if self.prime_at_pass_start:
-            members = np.zeros(self.n, bool)
+            members = np.zeros(n, bool)
             members[k] = True
             self.prime(members)
-        events = np.unique(np.round(np.concatenate([[0.0, p.length], spans[:, 1], spans[:, 2]]) / EPS) * EPS)
-        events = events[(events >= -EPS) & (events <= p.length + EPS)]
-        f = _num(p.speed * 60.0, 0)
+        if len(spans) == 1 and spans[0, 1] <= EPS and spans[0, 2] >= p.length - EPS:
+            events = np.array([0.0, p.length])  # one nozzle over the whole pass
+        else:
+            events = np.unique(np.round(np.concatenate([[0.0, p.length], spans[:, 1], spans[:, 2]]) / EPS) * EPS)
+            events = events[(events >= -EPS) & (events <= p.length + EPS)]
+        mid = 0.5 * (events[:-1] + events[1:])
+        on = (spans[None, :, 1] <= mid[:, None]) & (spans[None, :, 2] >= mid[:, None])   # (m, j)
+        starts_later = spans[None, :, 1] >= mid[:, None]
+        dep = np.zeros((len(mid), n), bool)
+        later = np.zeros((len(mid), n), bool)
+        for c, kc in enumerate(k):
+            dep[:, kc] |= on[:, c]
+            later[:, kc] |= starts_later[:, c]
+        pts = np.round(part_to_machine(p.origin + events[:, None] * p.direction, p.u), 3)
+        pts[0] = self.pos  # the head stands at the written start
+        run = np.hypot(*np.diff(pts, axis=0).T)   # E from the written geometry
+        self._check_points(pts)
+        self._check_platform_pass(pts, p.u, dep)
+        xs = [_num(v) for v in pts[1:, 0]]
+        ys = [_num(v) for v in pts[1:, 1]]
+        e_dep = [_num(v, 5) for v in (run * self.e_per_mm)]
+        f = "F" + _num(p.speed * 60.0, 0)
+        f_travel = "F" + _num(self.cfg.machine.travel_speed * 60.0, 0)
         r = self.cfg.machine.retract_length
-        for s0, s1 in zip(events[:-1], events[1:]):
-            mid = 0.5 * (s0 + s1)
-            on = (spans[:, 1] <= mid) & (spans[:, 2] >= mid)
-            depositing = np.zeros(self.n, bool)
-            depositing[k[on]] = True
-            later = np.zeros(self.n, bool)
-            later[k[spans[:, 1] >= mid]] = True
-            end = np.round(part_to_machine(p.point(s1), p.u), 3)  # as written
-            run = float(np.hypot(*(end - self.pos)))  # E from the written geometry
-            e = np.where(depositing, run * self.e_per_mm, 0.0)
-            if self.prime_at_pass_start:
-                done = self.primed & ~depositing & ~later
-                if r > 0:
-                    e = np.where(done, -r, e)  # retract at once, on the move
-                self.primed &= ~done
-                self.prime(depositing)  # a nozzle that was not in the start set (chained)
+        neg_r = _num(-r, 5)
+        fast = self.prime_at_pass_start
+        lines = self.lines
+        for i, (d_row, l_row) in enumerate(zip(dep.tolist(), later.tolist())):
+            primed = self.primed
+            if fast:
+                done = [pr and not d and not la for pr, d, la in zip(primed.tolist(), d_row, l_row)]
+                if any(done):
+                    self.primed = primed & ~np.array(done)
+                if not all(pr or not d for pr, d in zip(self.primed.tolist(), d_row)):
+                    self.prime(np.array(d_row))  # a chained nozzle outside the start set
             else:
-                self.retract(self.primed & ~depositing)
-                self.prime(depositing)
-            if depositing.any():
-                self._check_platform(self.pos, p.u, depositing)
-                self._check_platform(end, p.u, depositing)
-            if depositing.any() or (e != 0).any():
-                self.lines.append(f"G1 X{_num(end[0])} Y{_num(end[1])} {self._e(e)} F{f}")
+                done = [False] * n
+                d_arr = np.array(d_row)
+                self.retract(primed & ~d_arr)
+                self.prime(d_arr)
+            words = [e_dep[i] if d else (neg_r if (dn and r > 0) else "0")
+                     for d, dn in zip(d_row, done)]
+            if any(d_row) or (r > 0 and any(done)):
+                lines.append(f"G1 X{xs[i]} Y{ys[i]} E{':'.join(words)} {f}")
             else:
-                self.lines.append(f"G0 X{_num(end[0])} Y{_num(end[1])} F{_num(self.cfg.machine.travel_speed * 60.0, 0)}")
-            self._check(end)
-            self.pos = end
+                lines.append(f"G0 X{xs[i]} Y{ys[i]} {f_travel}")
+        self.pos = pts[-1]
         self.retract(self.primed & ~keep_primed_at_end)
+
+    def _check_points(self, pts: np.ndarray) -> None:
+        """Every nozzle inside the travel limits at the machine points ``pts (m, 2)``."""
+        if self.violation:
+            return
+        lo = pts.min(axis=0)[None, :] + self.offsets
+        hi = pts.max(axis=0)[None, :] + self.offsets
+        (x0, x1), (y0, y1) = self.limits
+        if lo[:, 0].min() < x0 - 1e-6 or hi[:, 0].max() > x1 + 1e-6 or \
+                lo[:, 1].min() < y0 - 1e-6 or hi[:, 1].max() > y1 + 1e-6:
+            for q in pts:
+                self._check(q)
+                if self.violation:
+                    return
+
+    def _check_platform_pass(self, pts: np.ndarray, u: float, dep: np.ndarray) -> None:
+        """Depositing nozzles over the platform at both ends of each interval."""
+        if self.violation or not dep.any():
+            return
+        ends = np.stack([pts[:-1], pts[1:]], axis=1)                 # (m, 2, 2)
+        q = machine_to_part(ends[:, :, None, :] + self.offsets[None, None], u)  # (m, 2, n, 2)
+        rad = np.hypot(q[..., 0], q[..., 1]).max(axis=1)             # (m, n)
+        rad = np.where(dep, rad, 0.0)
+        worst = float(rad.max())
+        if worst > self.cfg.machine.platform_radius + 1e-6:
+            self.violation = (f"a nozzle would deposit {worst:.1f} mm from the platform axis, beyond "
+                              f"the platform radius {self.cfg.machine.platform_radius:g} mm")
 
     def _short_hop(self, p: Pass, q: Pass, min_hop: float) -> bool:
         """Pass ``q`` continues ``p``'s single nozzle after a hop shorter than ``min_hop``."""
         if self.n > 1 and self.cfg.print.strategy == "thesis":
             return False
-        one = p.nozzles
-        return (len(one) == 1 and np.array_equal(one, q.nozzles) and abs(q.u - p.u) < 1e-9
-                and float(np.hypot(*(q.origin - p.end))) < min_hop)
+        a, b = p.spans[:, 0], q.spans[:, 0]
+        if a.min() != a.max() or b.min() != b.max() or a[0] != b[0] or q.u != p.u:
+            return False
+        dx, dy = q.origin - p.end
+        return dx * dx + dy * dy < min_hop * min_hop
+
+    def _keep_and_hop(self, passes, i: int, min_hop: float) -> tuple[np.ndarray, bool]:
+        """Which nozzles stay primed after pass ``i``; whether pass ``i`` starts after a short hop."""
+        p = passes[i]
+        nxt = passes[i + 1] if i + 1 < len(passes) else None
+        keep = np.zeros(self.n, bool)
+        if nxt is not None and nxt.chain:
+            ending = p.spans[p.spans[:, 2] >= p.length - EPS, 0].astype(int)
+            starting = nxt.spans[nxt.spans[:, 1] <= EPS, 0].astype(int)
+            keep[np.intersect1d(ending, starting)] = True
+        elif nxt is not None and self._short_hop(p, nxt, min_hop):
+            keep[:] = True  # one nozzle, short hop: no retraction (as single-nozzle slicers)
+        prev = passes[i - 1] if i else None
+        short_hop = prev is not None and not p.chain and self._short_hop(prev, p, min_hop)
+        return keep, short_hop
+
+    @staticmethod
+    def _simple(p: Pass) -> bool:
+        """One nozzle depositing over the whole pass (a polyline edge)."""
+        sp = p.spans
+        return len(sp) == 1 and sp[0, 1] <= EPS and sp[0, 2] >= p.length - EPS
+
+    def _write_run(self, run: list[Pass], keep_end: np.ndarray, short_hop: bool) -> None:
+        """Chained one-nozzle edges (a loop or polyline at fixed U), written in one go."""
+        first = run[0]
+        if not first.chain:
+            if not short_hop:
+                self.retract(self.primed.copy())
+            self.travel(part_to_machine(first.origin, first.u), first.u)
+        self.set_feature(first.feature)
+        k = int(first.spans[0, 0])
+        mask = np.zeros(self.n, bool)
+        mask[k] = True
+        self.retract(self.primed & ~mask)
+        self.prime(mask)
+        origins = np.array([p.origin for p in run] + [run[-1].end])
+        pts = np.round(part_to_machine(origins, first.u), 3)
+        pts[0] = self.pos
+        seg = np.hypot(*np.diff(pts, axis=0).T)
+        dep = np.zeros((len(run), self.n), bool)
+        dep[:, k] = True
+        self._check_points(pts)
+        self._check_platform_pass(pts, first.u, dep)
+        pre, post = ":".join(["0"] * k), ":".join(["0"] * (self.n - k - 1))
+        pre = pre + ":" if pre else ""
+        post = ":" + post if post else ""
+        speeds = np.array([p.speed for p in run]) * 60.0
+        lines = self.lines
+        for x, y, e, f in zip(pts[1:, 0].tolist(), pts[1:, 1].tolist(),
+                              (seg * self.e_per_mm).tolist(), speeds.tolist()):
+            lines.append(f"G1 X{_num(x)} Y{_num(y)} E{pre}{_num(e, 5)}{post} F{_num(f, 0)}")
+        self.pos = pts[-1]
+        self.retract(self.primed & ~keep_end)
 
     def write_layer(self, plan: LayerPlan, first: bool) -> None:
         layer = plan.layer
@@ -199,20 +296,22 @@ class _Writer:
         self.feature = None
         passes = plan.passes
         min_hop = self.cfg.machine.retract_min_travel
-        for i, p in enumerate(passes):
-            nxt = passes[i + 1] if i + 1 < len(passes) else None
-            keep = np.zeros(self.n, bool)
-            short_hop = False
-            if nxt is not None and nxt.chain:
-                ending = p.spans[p.spans[:, 2] >= p.length - EPS, 0].astype(int)
-                starting = nxt.spans[nxt.spans[:, 1] <= EPS, 0].astype(int)
-                keep[np.intersect1d(ending, starting)] = True
-            elif nxt is not None and self._short_hop(p, nxt, min_hop):
-                keep[:] = True  # one nozzle, short hop: no retraction (as single-nozzle slicers)
-            prev = passes[i - 1] if i else None
-            if prev is not None and not p.chain and self._short_hop(prev, p, min_hop):
-                short_hop = True
-            self.write_pass(p, keep, short_hop)
+        i = 0
+        while i < len(passes):
+            p = passes[i]
+            j = i + 1
+            if self._simple(p):
+                while j < len(passes) and passes[j].chain and self._simple(passes[j]) \
+                        and passes[j].u == p.u and passes[j].feature == p.feature \
+                        and passes[j].spans[0, 0] == p.spans[0, 0]:
+                    j += 1
+            _, short_hop = self._keep_and_hop(passes, i, min_hop)
+            keep, _ = self._keep_and_hop(passes, j - 1, min_hop)
+            if j - i > 1:
+                self._write_run(list(passes[i:j]), keep, short_hop)
+            else:
+                self.write_pass(p, keep, short_hop)
+            i = j
 
 
 def header_lines(cfg: Config, offsets: np.ndarray, info: ProgramInfo) -> list[str]:

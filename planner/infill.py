@@ -16,7 +16,7 @@ from mnslice.frames import rotate
 
 from .head import Band
 from .model import Pass
-from .passes import build_pass
+from .passes import MIN_SPAN
 
 
 def line_segments(region, angle_deg: float, spacing: float, y0: float,
@@ -67,58 +67,76 @@ def line_segments(region, angle_deg: float, spacing: float, y0: float,
 def _pull_back(boundary, ends: np.ndarray, y: np.ndarray, w: float) -> np.ndarray:
     """Shorten ``ends (k, 2)`` (pieces on lines at heights ``y (k,)``) where they meet the
     ``boundary`` obliquely; never by more than a quarter of the piece."""
+    parts = shapely.get_parts(boundary)
+    edges = []
+    for part in parts:  # one ring at a time: its consecutive vertices are its edges
+        c = shapely.get_coordinates(part)
+        edges.append(np.stack([c[:-1], c[1:]], axis=1))
+    edges = np.concatenate(edges) if edges else np.zeros((0, 2, 2))
+    tree = shapely.STRtree(shapely.linestrings(edges))
     pts = shapely.points(np.column_stack([ends.reshape(-1), np.repeat(y, 2)]))
-    d = shapely.line_locate_point(boundary, pts)
-    eps = 1e-3
-    p0 = shapely.get_coordinates(shapely.line_interpolate_point(boundary, np.maximum(d - eps, 0)))
-    p1 = shapely.get_coordinates(shapely.line_interpolate_point(boundary, d + eps))
-    tx, ty = np.abs(p1[:, 0] - p0[:, 0]), np.abs(p1[:, 1] - p0[:, 1])
+    hit = tree.query_nearest(pts, return_distance=False, all_matches=False)[1]
+    tvec = edges[hit, 1] - edges[hit, 0]
+    tx, ty = np.abs(tvec[:, 0]), np.abs(tvec[:, 1])
     cot = np.where(ty > 1e-12, tx / np.maximum(ty, 1e-12), np.inf)
     delta = np.minimum(w / 4.0, 0.125 * w * cot).reshape(-1, 2)
     delta = np.minimum(delta, 0.25 * (ends[:, 1:2] - ends[:, 0:1]))
     return np.column_stack([ends[:, 0] + delta[:, 0], ends[:, 1] - delta[:, 1]])
 
 
-def band_passes(segments: dict[int, np.ndarray], band: Band, spacing: float, y0: float,
+def flatten_segments(segments: dict[int, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """``{line: (j, 2)}`` -> ``(line (k,) int, ends (k, 2) float)``, sorted by line then start."""
+    if not segments:
+        return np.zeros(0, int), np.zeros((0, 2))
+    lines = sorted(segments)
+    idx = np.concatenate([np.full(len(segments[i]), i) for i in lines])
+    return idx, np.vstack([segments[i] for i in lines])
+
+
+def band_passes(segments: tuple[np.ndarray, np.ndarray], band: Band, spacing: float, y0: float,
                 angle_deg: float, u: float, offsets: np.ndarray, feature: str, speed: float,
                 serpentine: bool, phase: int = 0) -> list[Pass]:
-    """Group the lines into passes of ``band`` and build them in lateral order.
+    """Group the line pieces into passes of ``band`` and build them in lateral order.
 
-    ``band.lateral`` are the nozzles' track offsets (left of nozzle 1) for direction ``t``;
-    they must be multiples of ``spacing``. ``serpentine`` alternates the travel direction.
-    ``phase`` shifts the grouping of lines into blocks of ``n * m`` (not the lines themselves).
+    ``segments`` is :func:`flatten_segments`' output. ``band.lateral``/``band.ahead`` are the
+    nozzles' offsets (left of / ahead of nozzle 1) for direction ``t`` at platform angle ``u``;
+    the laterals must be multiples of ``spacing``. ``serpentine`` alternates the travel
+    direction. ``phase`` shifts the grouping of lines into blocks of ``n * m`` lines.
     """
-    if not segments:
+    line, ends = segments
+    if len(line) == 0:
         return []
     members = band.members
     lat = band.lateral[members]
     rank = np.rint((lat - lat[0]) / spacing).astype(int)     # 0, m, 2m, ...
     m = int(rank[1]) if len(rank) > 1 else 1
     n = len(members)
-    lines = np.array(sorted(segments))
-    q = ((lines - phase) // m) % n
-    i0 = lines - q * m
+    q = ((line - phase) // m) % n
+    i0 = line - q * m
+    nozzle = members[q]
+    ahead = band.ahead
     t = rotate(np.array([1.0, 0.0]), angle_deg)
     nrm = rotate(np.array([0.0, 1.0]), angle_deg)
+    order = np.lexsort((ends[:, 0], i0))
+    i0, nozzle, ends = i0[order], nozzle[order], ends[order]
+    cuts = np.flatnonzero(np.diff(i0)) + 1
     passes: list[Pass] = []
     forward = True
-    for start in np.unique(i0):
-        rows = []
-        for line_no in lines[i0 == start]:
-            nozzle = members[int(((line_no - start) // m))]
-            for a, b in segments[int(line_no)]:
-                rows.append((nozzle, a, b))
-        seg = np.array(rows, dtype=float)
-        # nozzle 1's line: the band's first member lies on line `start`
-        y1 = y0 + start * spacing - lat[0]
-        base = y1 * nrm
+    for start, k, ab in zip(i0[np.r_[0, cuts]], np.split(nozzle, cuts), np.split(ends, cuts)):
+        base = (y0 + start * spacing - lat[0]) * nrm   # nozzle 1's line: the first member is on `start`
+        lead = ahead[k]
         if forward:
-            p = build_pass(feature, u, t, base, seg, offsets, speed)
-        else:
-            rev = np.column_stack([seg[:, 0], -seg[:, 2], -seg[:, 1]])
-            p = build_pass(feature, u, -t, base, rev, offsets, speed)
-        if p is not None:
-            passes.append(p)
+            s_on, s_off, d = ab[:, 0] - lead, ab[:, 1] - lead, t
+        else:  # the same line laid backwards: positions along -t, the lead flips sign
+            s_on, s_off, d = -ab[:, 1] + lead, -ab[:, 0] + lead, -t
+        keep = (s_off - s_on) > MIN_SPAN
+        if keep.any():
+            k, s_on, s_off = k[keep], s_on[keep], s_off[keep]
+            s0 = float(s_on.min())
+            o = np.lexsort((k, s_on))
+            spans = np.column_stack([k[o], s_on[o] - s0, s_off[o] - s0])
+            passes.append(Pass(feature, float(u), base + s0 * d, d, float(s_off.max()) - s0,
+                               spans, float(speed)))
         if serpentine:
             forward = not forward
     return passes

@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from mnslice.frames import track_offsets
+from mnslice.frames import rotate, track_offsets
 
 from .head import Head
 from .model import Pass
@@ -31,24 +31,30 @@ def rotate_to_start(points: np.ndarray, near: np.ndarray | None) -> np.ndarray:
     return np.roll(points, -i, axis=0)
 
 
+def polyline_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
+                    feature: str, speed: float, closed: bool = True) -> list[Pass]:
+    """Nozzle ``nozzle`` prints the polyline ``points (m, 2)`` (a ring when ``closed``) at a
+    fixed ``u``: one chained pass per edge. Nozzle 1 runs ``r_k = R(-u) o_k`` behind it."""
+    pts = np.asarray(points, dtype=float)
+    a, b = (_edges(pts) if closed else (pts[:-1], pts[1:]))
+    d = b - a
+    length = np.hypot(d[:, 0], d[:, 1])
+    keep = length > 1e-6
+    a, d, length = a[keep], d[keep], length[keep]
+    if len(a) == 0:
+        return []
+    t = d / length[:, None]
+    r = rotate(np.asarray(offsets, float)[nozzle], -u)
+    origins = a - r
+    spans = [np.array([[nozzle, 0.0, float(L)]]) for L in length]
+    return [Pass(feature, float(u), o, tt, float(L), sp, float(speed), chain=i > 0)
+            for i, (o, tt, L, sp) in enumerate(zip(origins, t, length, spans))]
+
+
 def single_loop_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
                        feature: str, speed: float) -> list[Pass]:
     """Nozzle ``nozzle`` prints the closed ring ``points (m, 2)`` at fixed ``u``: chained passes."""
-    a, b = _edges(points)
-    out: list[Pass] = []
-    for p0, p1 in zip(a, b):
-        d = p1 - p0
-        length = float(np.hypot(*d))
-        if length < 1e-6:
-            continue
-        t = d / length
-        lateral, _ = track_offsets(offsets, u, t)
-        nrm = np.array([-t[1], t[0]])
-        base = p0 - lateral[nozzle] * nrm
-        p = build_pass(feature, u, t, base, [(nozzle, 0.0, length)], offsets, speed, chain=bool(out))
-        if p is not None:
-            out.append(p)
-    return out
+    return polyline_passes(points, nozzle, u, offsets, feature, speed, closed=True)
 
 
 def match_edges(outer: np.ndarray, inner: np.ndarray, spacing: float, tol: float = 2e-3) -> np.ndarray:
@@ -147,19 +153,7 @@ def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: floa
 
 def _open_path_passes(pts: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
                       feature: str, speed: float) -> list[Pass]:
-    out: list[Pass] = []
-    for p0, p1 in zip(pts[:-1], pts[1:]):
-        d = p1 - p0
-        length = float(np.hypot(*d))
-        if length < 1e-6:
-            continue
-        t = d / length
-        lateral, _ = track_offsets(offsets, u, t)
-        base = p0 - lateral[nozzle] * np.array([-t[1], t[0]])
-        p = build_pass(feature, u, t, base, [(nozzle, 0.0, length)], offsets, speed, chain=bool(out))
-        if p is not None:
-            out.append(p)
-    return out
+    return polyline_passes(pts, nozzle, u, offsets, feature, speed, closed=False)
 
 
 def _nearest_angle(target: float, current: float) -> float:

@@ -21,7 +21,7 @@ from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
 from .head import Band, Head
-from .infill import band_passes, line_segments
+from .infill import band_passes, flatten_segments, line_segments
 from .loops import _nearest_angle, group_loop_passes, rotate_to_start, single_loop_passes
 from .model import LayerPlan, Pass
 from .passes import pass_time
@@ -102,13 +102,13 @@ def _fill_area_passes(area, feature: str, angle: float, spacing_wanted: float, s
                 y0 = local.bounds[1] + geo.spacing / 2.0
             else:
                 y0 = 0.0
-            segs_by_spacing[key] = (line_segments(area, angle, geo.spacing, y0,
-                                                  cfg.print.line_width if solid else 0.0), y0)
+            segs_by_spacing[key] = (flatten_segments(line_segments(
+                area, angle, geo.spacing, y0, cfg.print.line_width if solid else 0.0)), y0)
         segs, y0 = segs_by_spacing[key]
         band, u = _band_for(h, geo, angle, u_now)
         # where the blocks of n*m lines start matters at the area's edges: cost a few phases
         block = h.n * max(1, round(geo.band.pitch / geo.spacing)) if h.n > 1 else 1
-        tries = 1 if strategy == "thesis" else (4 if solid else 16)
+        tries = 1 if strategy == "thesis" else (4 if solid else 8)
         for phase in range(0, block, max(1, -(-block // tries))):
             passes = band_passes(segs, band, geo.spacing, y0, angle, u, h.offsets, feature,
                                  speed, serpentine, phase)

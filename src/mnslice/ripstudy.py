@@ -5,7 +5,8 @@ nozzles (``configs/rip/{single,linear2,triangle3,square4}.toml``: 20 mm pitch, a
 platform, the thesis simulator's speeds: 1000 mm/min printing, 2400 mm/min travel,
 600 mm/min Z) with both planner strategies. Each (size, nozzles, strategy) is sliced once; the
 ``first_layer`` scope takes layer 0 of that program (its deposits and per-layer times), the
-``part`` scope the whole program.
+``part`` scope the whole program. A first-layer-only run slices the part cut just above the
+first layer (the same layer-0 G-code, as the study configs have no top skin).
 
 ``rip_head`` = infill length / perimeter length of the deposits in the scope for that head;
 ``rip`` = the part's Rip, i.e. ``rip_head`` of the 1-nozzle program (same size, scope and
@@ -92,7 +93,22 @@ def run_rip_job(job: RipJob) -> list[dict]:
     over.setdefault("print", {})["strategy"] = job.strategy
     cfg = load_config(job.config, over)
     t0 = time.perf_counter()
-    text, n_layers, _ = slice_to_text(job.model, cfg)
+    if tuple(job.scopes) == ("first_layer",) and cfg.print.top_solid_layers == 0:
+        # only layer 0 is wanted: slice the part cut at 1.5 first-layer heights. Layer 0 is the
+        # same G-code (no top skin in the study configs; checked), 10-25x faster.
+        import tempfile
+
+        import trimesh
+
+        mesh = trimesh.load(job.model, force="mesh")
+        z_cut = float(mesh.bounds[0][2]) + 1.5 * cfg.print.first_layer_height
+        cut = trimesh.intersections.slice_mesh_plane(mesh, [0.0, 0.0, -1.0], [0.0, 0.0, z_cut], cap=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            model = Path(tmp) / Path(job.model).name
+            cut.export(model)
+            text, n_layers, _ = slice_to_text(model, cfg)
+    else:
+        text, n_layers, _ = slice_to_text(job.model, cfg)
     prog = read_program(f"square_{job.size}.gcode", text=text)
     tm = estimate(prog, cfg.machine)
     tn = estimate_naive(prog)

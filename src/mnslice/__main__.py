@@ -1,0 +1,5 @@
+import sys
+
+from mnslice.cli import main
+
+sys.exit(main())
