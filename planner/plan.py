@@ -185,12 +185,18 @@ class LayerPlanner:
 
     def _pair_passes(self, group: list[Loop], rings: list[np.ndarray], feats: list[str],
                      speeds: list[float]) -> list[Pass]:
-        """Two loops by the perimeter pair; ``fast`` costs pairing every edge, only long edges,
-        and no pairing (each loop by nozzle 1 without turning) and keeps the cheapest."""
-        head, pc = self.head, self.cfg.print
-        a, b = head.perimeter_pair
-        stagger = float(np.linalg.norm(head.offsets[b] - head.offsets[a]))
+        """Two perimeter loops by the perimeter pair (see :meth:`_group_passes`)."""
         rings = [rings[0]] + [rotate_to_start(r, rings[0][0]) for r in rings[1:]]
+        return self._group_passes(rings, list(self.head.perimeter_pair), self.cfg.print.line_width,
+                                  feats, speeds)
+
+    def _group_passes(self, rings: list[np.ndarray], nozzles: list[int], spacing: float,
+                      feats: list[str], speeds: list[float]) -> list[Pass]:
+        """Parallel rings by a nozzle group. ``thesis`` groups every edge; ``fast`` costs
+        grouping every edge, only edges longer than the stagger, and no grouping (each ring by
+        nozzle 1 without turning), and keeps the cheapest."""
+        head, pc = self.head, self.cfg.print
+        stagger = float(np.linalg.norm(head.offsets[nozzles[-1]] - head.offsets[nozzles[0]]))
         options = [1.0] if pc.strategy == "thesis" else [1.0, stagger + 5.0, math.inf]
         best, best_cost = [], math.inf
         for min_edge in options:
@@ -199,7 +205,7 @@ class LayerPlanner:
                 for ring, f, v in zip(rings[::-1], feats[::-1], speeds[::-1]):
                     passes += single_loop_passes(ring, 0, self.u, head.offsets, f, v)
             else:
-                passes, _ = group_loop_passes(rings, [a, b], pc.line_width, head, feats, speeds,
+                passes, _ = group_loop_passes(rings, nozzles, spacing, head, feats, speeds,
                                               min_edge, self.u)
             if len(options) == 1:
                 return passes
@@ -308,9 +314,10 @@ class LayerPlanner:
                     nozzles = list(range(len(chain))) if head.is_collinear else [0, head.n - 1]
                     chain = [rotate_to_start(chain[0], self.cursor)] + \
                             [rotate_to_start(r, chain[0][0]) for r in chain[1:]]
-                    passes, self.u = group_loop_passes(chain, nozzles, spacing, head,
-                                                       [feature] * len(chain), [speed] * len(chain),
-                                                       1.0, self.u)
+                    passes = self._group_passes(chain, nozzles, spacing, [feature] * len(chain),
+                                                [speed] * len(chain))
+                    if passes:
+                        self.u = passes[-1].u
                     out += passes
                 if out:
                     self.cursor = out[-1].end
