@@ -1,14 +1,14 @@
 """Bad input end to end: every user mistake is one ``error:`` line on stderr and exit status 2.
 
-Each case runs the CLI in process (``mnslice.cli.main``) and a selection also through the
-``mnslice`` console script in a subprocess (``python -m mnslice.cli`` is not runnable: the CLI
-package has no ``__main__``). For every failing case: no traceback, nothing written (no output
+Each case runs the CLI in process (``mnslice.cli.main``) and a selection also in a subprocess
+(``python -m mnslice.cli``; the ``mnslice`` console script when that is not runnable). For every failing case: no traceback, nothing written (no output
 file, no temporary left over), and an output file that existed before is byte-identical after.
 Bad inputs are generated in ``tmp_path``; the real-world ones come from ``../shared/models``.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import subprocess
 import sys
@@ -43,12 +43,20 @@ def run_inproc(capsys, args: list[str]) -> tuple[int, str, str]:
     return rc, cap.out, cap.err
 
 
-def run_sub(args: list[str], cwd: Path) -> tuple[int, str, str]:
+@functools.lru_cache(maxsize=1)
+def _cli_command() -> tuple[str, ...]:
+    probe = subprocess.run([sys.executable, "-m", "mnslice.cli", "--help"], capture_output=True)
+    if probe.returncode == 0:
+        return (sys.executable, "-m", "mnslice.cli")
     if not MNSLICE.exists():
-        pytest.skip(f"console script not found at {MNSLICE}")
+        pytest.skip(f"neither `python -m mnslice.cli` nor the console script {MNSLICE} runs")
+    return (str(MNSLICE),)
+
+
+def run_sub(args: list[str], cwd: Path) -> tuple[int, str, str]:
     env = dict(os.environ, COLUMNS="80")
     env.pop("MNSLICE_DEBUG", None)
-    r = subprocess.run([str(MNSLICE), *map(str, args)], capture_output=True, text=True,
+    r = subprocess.run([*_cli_command(), *map(str, args)], capture_output=True, text=True,
                        cwd=cwd, env=env, timeout=120)
     return r.returncode, r.stdout, r.stderr
 

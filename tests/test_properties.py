@@ -319,14 +319,11 @@ def test_plain_square_is_checked():
 WEDGE = "MULTIPOLYGON (((-4 0, 6 -0.109375, 6 0.109375, -4 0)))"
 
 
-@pytest.mark.xfail(reason="slicer/regions + planner/plan: on a thin wedge `top` loses the tip "
-                          "(opening + drop_tiny) while `solid` keeps it, `solid - top` is a "
-                          "near-degenerate 8e-5 mm^2 spike polygon, and GEOS clips 45-degree "
-                          "lines to it as pieces up to 5 mm long: Solid infill deposited up to "
-                          "~2 mm outside the part", strict=False)
 @pytest.mark.parametrize("head", HEADS)
 def test_thin_wedge_solid_infill_stays_inside(head):
-    """Found by the property test (square4): exact region and settings."""
+    """Regression (found by the property test on square4): on this wedge `solid - top` was an
+    8e-5 mm^2 spike polygon that GEOS clipped 45-degree lines to as pieces up to 5 mm long, so
+    Solid infill went ~2 mm outside the part (fixed by the planner's sliver filter, aef8d14)."""
     cfg = _config(head, {"print": {"skirt_loops": 0, "perimeters": 0, "top_solid_layers": 3,
                                    "bottom_solid_layers": 3, "infill_density": 1.0,
                                    "infill_angle": 45.0, "strategy": "fast"}})

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import sys
 
-import click
+import typer
 
 from ..errors import MnsliceError
 from .app import app
@@ -31,22 +31,26 @@ def main(argv: list[str] | None = None) -> int:
     if args and not args[0].startswith("-") and args[0] not in cmd.commands:
         args.insert(0, "slice")
     try:
-        cmd.main(args=args, prog_name="mnslice", standalone_mode=False)
+        rc = cmd.main(args=args, prog_name="mnslice", standalone_mode=False)
     except MnsliceError as err:
-        click.echo(f"error: {err}", err=True)
+        typer.echo(f"error: {err}", err=True)
         return 2
-    except click.exceptions.Exit as err:
+    except typer.Exit as err:
         return err.exit_code
-    except click.ClickException as err:
-        err.show()
-        return err.exit_code
-    except (click.Abort, KeyboardInterrupt):
-        click.echo("error: interrupted", err=True)
+    except (typer.Abort, KeyboardInterrupt):
+        typer.echo("error: interrupted", err=True)
         return 130
+    except typer.TyperException as err:  # usage errors: bad option, missing argument, ...
+        show = getattr(err, "show", None)
+        if show is not None:
+            show()
+        else:
+            typer.echo(f"error: {err}", err=True)
+        return int(getattr(err, "exit_code", 2))
     except Exception as err:  # noqa: BLE001  never a traceback for a user
         if os.environ.get("MNSLICE_DEBUG"):
             raise
-        click.echo(f"error: internal error ({type(err).__name__}: {err}); "
+        typer.echo(f"error: internal error ({type(err).__name__}: {err}); "
                    "set MNSLICE_DEBUG=1 for a traceback and please report it", err=True)
         return 1
-    return 0
+    return rc if isinstance(rc, int) else 0
