@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mnslice.frames import nozzle_part_positions
+from mnslice.frames import machine_to_part, nozzle_part_positions
 from mnslice.planner.model import FEATURES
 
 from .model import Deposits
@@ -81,12 +81,10 @@ def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
     A, B, Z, NZ, MV, E = [], [], [], [], [], []
     if s_mask.any():
         r, k = rows[s_mask], noz[s_mask]
-        ur = np.unique(r)
-        pa = nozzle_part_positions(mv.start[ur, :2], mv.start[ur, 3], offs)   # (q, n, 2)
-        pb = nozzle_part_positions(mv.end[ur, :2], mv.end[ur, 3], offs)
-        pos = np.searchsorted(ur, r)
-        A.append(pa[pos, k])
-        B.append(pb[pos, k])
+        # one (row, nozzle) pair at a time: q_k = R(-U) (P + o_k), U constant on the move
+        u = mv.start[r, 3]
+        A.append(machine_to_part(mv.start[r, :2] + offs[k], u))
+        B.append(machine_to_part(mv.end[r, :2] + offs[k], u))
         Z.append(mv.end[r, 2])
         NZ.append(k)
         MV.append(r)
