@@ -98,8 +98,7 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, default=None)
     args = ap.parse_args(argv)
     from mnslice.gcode.reader import read_program
-    from mnslice.gcode.simulate import simulate
-    from mnslice.gcode.timing import estimate
+    from mnslice.gcode.stats import time_and_simulate
 
     with tempfile.TemporaryDirectory() as tmp:
         path = args.keep or Path(tmp) / "bench.gcode"
@@ -111,12 +110,10 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         prog = read_program(path)
         t1 = time.perf_counter()
-        tm = estimate(prog)
-        t2 = time.perf_counter()
-        sim = simulate(prog, times=tm.time)
-        t3 = time.perf_counter()
+        tm, sim = time_and_simulate(prog)   # estimate and simulation side by side
+        t2 = t3 = time.perf_counter()
         print(f"lines {prog.line_count}, moves {len(prog.moves)}, deposits {len(sim.deposits.move)}")
-        print(f"read {t1 - t0:.2f} s, estimate {t2 - t1:.2f} s, simulate {t3 - t2:.2f} s, "
+        print(f"read {t1 - t0:.2f} s, estimate + simulate {t2 - t1:.2f} s, "
               f"total {t3 - t0:.2f} s  (print time {tm.total / 3600:.1f} h, "
               f"concurrency {sim.concurrency:.2f}, balance ok {sim.retract_balance_ok})")
         return 0 if t3 - t0 <= 30 else 1

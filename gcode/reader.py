@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import gc
 import math
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -241,18 +242,33 @@ def read_program(source: str | Path, *, text: str | None = None) -> Program:
 
 def _read(source, text) -> Program:
     name = ""
+    fh = None
     if text is None:
         p = Path(source)
         name = str(p)
         try:
-            text = p.read_text(encoding="utf-8", errors="replace")
+            fh = open(p, encoding="utf-8", errors="replace")
+            head = fh.read(1 << 16)
+            fh.seek(0)
         except OSError as err:
             raise GcodeError(f"cannot read program {p}: {err.strerror or err}") from None
-    if "\x00" in text[:4096] or "\ufffd" in text[:4096] or text.lstrip().startswith("solid "):
+        line_iter = fh  # streamed: a 5-million-line file never becomes a list of lines
+    else:
+        head = text[: 1 << 16]
+        line_iter = iter(text.split("\n"))
+    try:
+        return _parse(name, head, line_iter)
+    finally:
+        if fh is not None:
+            fh.close()
+
+
+def _parse(name: str, head: str, line_iter) -> Program:
+    if "\x00" in head[:4096] or "\ufffd" in head[:4096] or head.lstrip().startswith("solid "):
         raise GcodeError(f"not a G-code program: {name or 'text'} (binary or mesh data)")
-    lines = text.split("\n")
-    if "; mnslice:" not in text[:20000] and \
-            not any(ln.lstrip()[:1] in ("G", "g", "M", "m", "T", "t") for ln in lines[:20000]):
+    lines = head.split("\n")
+    if "; mnslice:" not in head and \
+            not any(ln.lstrip()[:1] in ("G", "g", "M", "m", "T", "t") for ln in lines):
         raise GcodeError(f"not a G-code program: {name or 'text'} (no G, M or T commands)")
 
     # --- header first: the nozzle count decides how E words parse
@@ -278,10 +294,11 @@ def _read(source, text) -> Program:
             raise GcodeError("header nozzles: not a number", keys["nozzles"][1]) from None
         n = max(n, 1)
 
-    ends: list[float] = []
-    es: list[float] = []
-    feeds: list[float] = []
-    line_no: list[int] = []
+    # flat C arrays, not lists of Python floats: a 5-million-line program stays small
+    ends = array("d")
+    es = array("d")
+    feeds = array("d")
+    line_no = array("q")
     dwells: dict[int, float] = {}
     resets: dict[int, tuple] = {}   # row -> position set by G92/G28 before that row
     rapids: list[int] = []
@@ -304,7 +321,8 @@ def _read(source, text) -> Program:
     feeds_append = feeds.append
     line_append = line_no.append
 
-    for i, raw in enumerate(lines, 1):
+    i = 0
+    for i, raw in enumerate(line_iter, 1):
         if not raw:
             continue
         c0 = raw[0]
@@ -355,19 +373,13 @@ def _read(source, text) -> Program:
             cmd = parts[0]
             if parts[-1][0] == "*":
                 parts = parts[:-1]
-        if cmd == "G1" or cmd == "G0" or cmd == "g1" or cmd == "g0":
+        if cmd in _MOVES:
             ev = None
             moved = False
             try:
                 for w in parts[1:]:
                     k = w[0]
-                    if k == "X":
-                        x = float(w[1:]) if abs_pos else x + float(w[1:])
-                        moved = True
-                    elif k == "Y":
-                        y = float(w[1:]) if abs_pos else y + float(w[1:])
-                        moved = True
-                    elif k == "E":
+                    if k == "E":
                         if n == 1:
                             ev = (float(w[1:]),)
                         else:
@@ -376,6 +388,12 @@ def _read(source, text) -> Program:
                                 raise GcodeError(
                                     f"E word {w!r} has {len(vs)} value(s) for {n} nozzles", i)
                             ev = tuple(map(float, vs))
+                    elif k == "X":
+                        x = float(w[1:]) if abs_pos else x + float(w[1:])
+                        moved = True
+                    elif k == "Y":
+                        y = float(w[1:]) if abs_pos else y + float(w[1:])
+                        moved = True
                     elif k == "F":
                         f = float(w[1:])
                     elif k == "Z":
@@ -469,7 +487,7 @@ def _read(source, text) -> Program:
     header = _make_header(keys, comments)
     nz = header.nozzles
     m = len(feeds)
-    end = np.asarray(ends, dtype=float).reshape(m, 4)
+    end = np.frombuffer(ends, dtype=float).reshape(m, 4).copy()
     start = np.empty_like(end)
     if m:
         start[0] = 0.0
@@ -478,8 +496,8 @@ def _read(source, text) -> Program:
         for r, pos in resets.items():
             if r < m:
                 start[r] = pos
-    e = np.asarray(es, dtype=float).reshape(m, nz)
-    feed = np.asarray(feeds, dtype=float)
+    e = np.frombuffer(es, dtype=float).reshape(m, nz).copy()
+    feed = np.frombuffer(feeds, dtype=float).copy()
     dwell = np.zeros(m)
     if dwells:
         idx = np.fromiter(dwells.keys(), int)
@@ -508,11 +526,14 @@ def _read(source, text) -> Program:
         else:
             flavor = "marlin2" if fl in ("marlin2", "") else fl
     moves = Moves(start=start, end=end, e=e, feed=feed, dwell=dwell, layer=layer,
-                  feature=feature, line=np.asarray(line_no, dtype=np.int64), rapid=rapid)
+                  feature=feature, line=np.frombuffer(line_no, dtype=np.int64).copy(), rapid=rapid)
     return Program(header=header, moves=moves, machine_limits=_limits(mcodes, flavor),
                    layers=[tuple(L) for L in layers], unknown_lines=unknown,
                    feature_names=FEATURE_NAMES, flavor=flavor, comments=comments,
-                   source=name, line_count=len(lines))
+                   source=name, line_count=i)
+
+
+_MOVES = frozenset(("G1", "G0", "g1", "g0"))
 
 
 def _is_num(s: str, n: int) -> bool:

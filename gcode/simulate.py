@@ -189,7 +189,7 @@ def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) ->
     """Simulate ``program`` (a :class:`~mnslice.gcode.reader.Program`).
 
     ``times`` ``(m,)`` per-move seconds for the concurrency figure (default: the trapezoidal
-    estimate of :func:`mnslice.gcode.timing.estimate`).
+    estimate of :func:`mnslice.gcode.timing.estimate`), or a Future of a ``Timing``.
     """
     mv = program.moves
     n = mv.e.shape[1]
@@ -212,6 +212,8 @@ def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) ->
         from .timing import estimate
 
         times = estimate(program).time
+    elif hasattr(times, "result"):  # a Future of a Timing, computed beside us
+        times = times.result().time
     ndep = dep.sum(axis=1)
     w = np.where(ndep > 0, times, 0.0)
     concurrency = float((w * ndep).sum() / w.sum()) if w.sum() > 0 else math.nan

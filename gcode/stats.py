@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +22,15 @@ def _num(v):
     return v
 
 
+def time_and_simulate(prog, machine: MachineConfig | None = None):
+    """``(Timing, Simulation)``: the estimate runs in a second thread beside the simulation
+    (both are numpy-bound and release the GIL), so the two share the machine's cores."""
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        fut = pool.submit(estimate, prog, machine)
+        sim = simulate(prog, times=fut)
+        return fut.result(), sim
+
+
 def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None = None,
               *, program=None) -> dict:
     """Read, simulate, time (and with ``mesh`` check) a program: a JSON-ready dict.
@@ -33,9 +43,8 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     ``flow_error_max``. NaN/inf become ``None``.
     """
     prog = program if program is not None else read_program(program_path)
-    tm = estimate(prog, machine)
+    tm, sim = time_and_simulate(prog, machine)
     naive = estimate_naive(prog)
-    sim = simulate(prog, times=tm.time)
     out = {
         "program": str(program_path),
         "nozzles": int(prog.header.nozzles),

@@ -90,35 +90,20 @@ def estimate_naive(program) -> Timing:
         t = np.where((length > 0) & (v > 0), length / v, 0.0)
     return Timing(time=t + mv.dwell, model="naive")
 
+_CHUNK = 1 << 18
 
-def estimate(program, machine: MachineConfig | None = None, model: str = "trapezoid") -> Timing:
-    """Per-move times for ``program`` (a :class:`~mnslice.gcode.reader.Program`)."""
-    if model == "naive":
-        return estimate_naive(program)
-    if model != "trapezoid":
-        raise ValueError(f"unknown time model {model!r}")
-    mv = program.moves
-    m = len(mv)
-    n = mv.e.shape[1]
-    lim = machine_limits(program, machine)
-    d, length, is_xyz, is_u, is_e = _geometry(mv)
-    t_out = mv.dwell.astype(float).copy()
-    blk = np.flatnonzero(length > 0)
-    if len(blk) == 0:
-        return Timing(time=t_out, model="trapezoid")
-    D = d[blk]
-    L = length[blk]
-    k = len(blk)
-    axes = _AXES + ("E",) * n
-    vmax = np.array([lim["max_feedrate"].get(a, np.inf) or np.inf for a in axes])
-    amax = np.array([lim["max_acceleration"].get(a, np.inf) or np.inf for a in axes])
-    jerk = np.array([lim["max_jerk"].get(a, 0.0) for a in axes])
 
-    extruding = (mv.e[blk] > 0).any(axis=1)
-    bx, bu, be = is_xyz[blk], is_u[blk], is_e[blk]
+def _block_speeds(mv, idx, d, length, is_xyz, is_u, lim, vmax, amax, jerk):
+    """Cruise speed, acceleration, safe speed ``(q,)`` of blocks ``idx`` and the junction
+    speeds ``(q-1,)`` between consecutive ones (PrusaSlicer's jerk rule)."""
+    D = d[idx]
+    L = length[idx]
+    k = len(idx)
+    extruding = (mv.e[idx] > 0).any(axis=1)
+    bx, bu = is_xyz[idx], is_u[idx]
     travel = bx & ~extruding
     # nominal speed (units of L per s), with the firmware minimum feed rates
-    v = mv.feed[blk] / 60.0
+    v = mv.feed[idx] / 60.0
     vmin = np.where(travel, lim.get("min_travel_feedrate", 0.0), lim.get("min_feedrate", 0.0))
     v = np.maximum(v, vmin)
     v = np.where(v > 0, v, np.where(bu, lim["max_feedrate"].get("U", 1.0), 1.0))
@@ -137,30 +122,68 @@ def estimate(program, machine: MachineConfig | None = None, model: str = "trapez
     # PrusaSlicer's "safe" speed: min(cruise, jerk of any axis whose rate exceeds its jerk)
     over = abs_v > jerk[None, :]
     safe = np.minimum(v, np.where(over, jerk[None, :], np.inf).min(axis=1))
-
+    if k < 2:
+        return v, acc, safe, np.zeros(0)
     # junction (entry) limit from the previous block
-    vmj = safe.copy()
-    if k > 1:
-        vp, vc = v[:-1], v[1:]
-        prev_larger = vp > vc
-        sf = np.where(prev_larger, vc / vp, vp / vc)
-        vj = np.where(prev_larger, vc, vp)
-        fac = np.ones(k - 1)
-        for a in range(len(axes)):
-            ve = axis_v[:-1, a] * np.where(prev_larger, sf, 1.0) * fac
-            vn = axis_v[1:, a] * fac
-            coast1 = (vn > 0) | (ve < 0)
-            coast2 = (vn < 0) | (ve > 0)
-            j = np.where(ve > vn, np.where(coast1, ve - vn, np.maximum(ve, -vn)),
-                         np.where(coast2, vn - ve, np.maximum(-ve, vn)))
-            with np.errstate(divide="ignore", invalid="ignore"):
-                lim_a = j > jerk[a]
-                fac = np.where(lim_a, fac * jerk[a] / j, fac)
-        vj = vj * fac
-        thr = vj * 0.99
-        vj = np.where((safe[:-1] > thr) & (safe[1:] > thr), safe[1:], vj)
-        vj = np.where(vp > 1e-4, vj, safe[1:])
-        vmj[1:] = vj
+    vp, vc = v[:-1], v[1:]
+    prev_larger = vp > vc
+    sf = np.where(prev_larger, vc / vp, vp / vc)
+    vj = np.where(prev_larger, vc, vp)
+    fac = np.ones(k - 1)
+    for a in range(axis_v.shape[1]):
+        ve = axis_v[:-1, a] * np.where(prev_larger, sf, 1.0) * fac
+        vn = axis_v[1:, a] * fac
+        coast1 = (vn > 0) | (ve < 0)
+        coast2 = (vn < 0) | (ve > 0)
+        j = np.where(ve > vn, np.where(coast1, ve - vn, np.maximum(ve, -vn)),
+                     np.where(coast2, vn - ve, np.maximum(-ve, vn)))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lim_a = j > jerk[a]
+            fac = np.where(lim_a, fac * jerk[a] / j, fac)
+    vj = vj * fac
+    thr = vj * 0.99
+    vj = np.where((safe[:-1] > thr) & (safe[1:] > thr), safe[1:], vj)
+    vj = np.where(vp > 1e-4, vj, safe[1:])
+    return v, acc, safe, vj
+
+
+def estimate(program, machine: MachineConfig | None = None, model: str = "trapezoid") -> Timing:
+    """Per-move times for ``program`` (a :class:`~mnslice.gcode.reader.Program`)."""
+    if model == "naive":
+        return estimate_naive(program)
+    if model != "trapezoid":
+        raise ValueError(f"unknown time model {model!r}")
+    mv = program.moves
+    m = len(mv)
+    n = mv.e.shape[1]
+    lim = machine_limits(program, machine)
+    d, length, is_xyz, is_u, is_e = _geometry(mv)
+    t_out = mv.dwell.astype(float).copy()
+    blk = np.flatnonzero(length > 0)
+    if len(blk) == 0:
+        return Timing(time=t_out, model="trapezoid")
+    L = length[blk]
+    k = len(blk)
+    axes = _AXES + ("E",) * n
+    vmax = np.array([lim["max_feedrate"].get(a, np.inf) or np.inf for a in axes])
+    amax = np.array([lim["max_acceleration"].get(a, np.inf) or np.inf for a in axes])
+    jerk = np.array([lim["max_jerk"].get(a, 0.0) for a in axes])
+    v = np.empty(k)
+    acc = np.empty(k)
+    safe = np.empty(k)
+    vmj = np.empty(k)
+    # the per-axis work in chunks (one row of overlap for the junctions): a 5-million-move
+    # program never holds more than a chunk of (moves x axes) temporaries
+    for c0 in range(0, k, _CHUNK):
+        c1 = min(k, c0 + _CHUNK)
+        lo = max(0, c0 - 1)
+        vv, aa, ss, jj = _block_speeds(mv, blk[lo:c1], d, length, is_xyz, is_u, lim, vmax, amax,
+                                       jerk)
+        v[c0:c1], acc[c0:c1], safe[c0:c1] = vv[c0 - lo:], aa[c0 - lo:], ss[c0 - lo:]
+        vmj[c0:c1] = ss[c0 - lo:]
+        if len(jj):
+            vmj[lo + 1:c1] = jj
+    vmj[0] = safe[0]
 
     # segments: a dwell between two blocks is a stop
     seg_start = np.zeros(k, dtype=bool)
