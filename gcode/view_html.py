@@ -25,13 +25,12 @@ from __future__ import annotations
 import html
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from mnslice.errors import MnsliceError
+from mnslice.files import write_text_atomically
 from mnslice.gcode.model import Deposits, Moves, ProgramHeader
 from mnslice.gcode.view_png import (
     NOZZLE_COLORS,
@@ -40,7 +39,6 @@ from mnslice.gcode.view_png import (
     feature_color,
     feature_times_from,
     layer_times_from,
-    _default_mode,
     naive_move_times,
     nozzle1_paths,
     travel_mask,
@@ -231,17 +229,7 @@ def write_html(header: ProgramHeader, moves: Moves, deposits: Deposits, path, *,
         raise MnsliceError("program has no layers (no ;LAYER: markers and no deposits)")
     text = render_html(data, title)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        _default_mode(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_text_atomically(path, text, make_parents=True)
     return path
 
 

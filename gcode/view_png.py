@@ -13,14 +13,13 @@ no global backend state, safe in threads and in tests.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from mnslice.errors import MnsliceError
+from mnslice.files import atomic_output
 from mnslice.frames import machine_to_part, nozzle_part_positions
 from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
 
@@ -251,27 +250,10 @@ def _padded(bb, radius: float) -> tuple[float, float, float, float]:
     return x0 - pad, y0 - pad, x1 + pad, y1 + pad
 
 
-def _default_mode(path) -> None:
-    """Give a ``mkstemp`` file (0600) the mode a plain ``open`` would (0666 & ~umask)."""
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(path, 0o666 & ~mask)
-
-
 def _atomic_save(fig, path: Path, dpi: float) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_output(path, make_parents=True) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi, metadata={"Software": "mnslice"})
-        _default_mode(tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return Path(path)
 
 
 def _new_figure(figsize, dpi):

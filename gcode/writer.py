@@ -8,15 +8,14 @@ the platform turns and the head travels with every nozzle retracted.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from mnslice.config import Config
-from mnslice.errors import MnsliceError, PlanError
+from mnslice.errors import PlanError
+from mnslice.files import write_text_atomically
 from mnslice.frames import machine_to_part, part_to_machine
 from mnslice.planner.model import LayerPlan, Pass
 
@@ -379,33 +378,4 @@ def write_program(plans: list[LayerPlan], cfg: Config, offsets: np.ndarray, info
 
 def write_atomically(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` via a temporary file in the same folder, then rename."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    if not folder.is_dir():
-        raise MnsliceError(f"output folder does not exist: {folder}")
-    if path.is_dir():
-        raise MnsliceError(f"output path is a folder, not a file: {path}")
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=folder)
-    except OSError as err:
-        raise MnsliceError(f"cannot write into {folder}: {err.strerror or err}") from None
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, path)
-    except BaseException as err:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(err, OSError):
-            raise MnsliceError(f"cannot write {path}: {err.strerror or err}") from None
-        raise
-    return path
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+    return write_text_atomically(path, text)

@@ -21,67 +21,77 @@ from .passes import MIN_SPAN
 
 def line_segments(region, angle_deg: float, spacing: float, y0: float,
                   bead_width: float = 0.0) -> dict[int, np.ndarray]:
-    """Clip the grid lines at ``angle_deg`` to ``region`` (vectorised ray/region intersection).
+    """Clip the grid lines at ``angle_deg`` to ``region``: the thesis' ray/region intersection
+    (fig. 25-26) as one vectorised scanline pass over all boundary edges.
 
     Returns ``{line index: (j, 2) float}``: the pieces ``[a, b]`` along ``t`` of each line,
-    measured in the frame rotated by ``-angle_deg`` (t = +x, left normal = +y).
+    measured in the frame rotated by ``-angle_deg`` (t = +x, left normal = +y). Crossings of
+    a line with the boundary, sorted along it, alternate in and out (even-odd rule).
     With ``bead_width`` w, an end that meets the boundary at a slant alpha is pulled back by
     ``min(w/4, (w/8) cot alpha)``: a flat bead end there half overlaps the perimeter bead
     and half leaves a gap; pulling back cuts the overlap to about a half.
     """
     if region is None or region.is_empty:
         return {}
-    local = shapely.affinity.rotate(region, -angle_deg, origin=(0, 0), use_radians=False)
-    xmin, ymin, xmax, ymax = local.bounds
-    i_lo = math.ceil((ymin - y0) / spacing - 1e-9)
-    i_hi = math.floor((ymax - y0) / spacing + 1e-9)
-    if i_hi < i_lo:
+    polys = shapely.get_parts(region)
+    polys = polys[shapely.get_type_id(polys) == 3]
+    rings = shapely.get_rings(polys)
+    xy, ring = shapely.get_coordinates(rings, return_index=True)
+    if len(xy) == 0:
         return {}
-    idx = np.arange(i_lo, i_hi + 1)
-    y = y0 + idx * spacing
-    coords = np.stack([np.stack([np.full_like(y, xmin - 1), y], -1),
-                       np.stack([np.full_like(y, xmax + 1), y], -1)], 1)
-    lines = shapely.linestrings(coords)
-    shapely.prepare(local)
-    clipped = shapely.intersection(lines, local)
-    parts, owner = shapely.get_parts(clipped, return_index=True)
-    keep = (shapely.get_type_id(parts) == 1) & ~shapely.is_empty(parts)  # LineStrings
-    parts, owner = parts[keep], owner[keep]
-    out: dict[int, np.ndarray] = {}
-    if len(parts) == 0:
-        return out
-    first = shapely.get_coordinates(shapely.get_point(parts, 0))[:, 0]
-    last = shapely.get_coordinates(shapely.get_point(parts, -1))[:, 0]
-    ends = np.sort(np.column_stack([first, last]), axis=1)
+    xy = rotate(xy, -angle_deg)
+    same = ring[1:] == ring[:-1]                      # consecutive vertices of one ring: edges
+    a, b = xy[:-1][same], xy[1:][same]                # (E, 2)
+    lo, hi = np.minimum(a[:, 1], b[:, 1]), np.maximum(a[:, 1], b[:, 1])
+    # line i (y = y0 + i s) crosses an edge when lo <= y < hi (half-open: a vertex counts once)
+    i0 = np.ceil((lo - y0) / spacing - 1e-12).astype(np.int64)
+    i1 = np.ceil((hi - y0) / spacing - 1e-12).astype(np.int64)
+    count = np.maximum(i1 - i0, 0)
+    total = int(count.sum())
+    if total == 0:
+        return {}
+    edge = np.repeat(np.arange(len(a)), count)
+    line = i0[edge] + (np.arange(total) - np.repeat(np.cumsum(count) - count, count))
+    y = y0 + line * spacing
+    ea, eb = a[edge], b[edge]
+    x = ea[:, 0] + (y - ea[:, 1]) * (eb[:, 0] - ea[:, 0]) / (eb[:, 1] - ea[:, 1])
+    order = np.lexsort((x, line))
+    line, x, edge = line[order], x[order], edge[order]
+    # pair crossings per line: (0,1), (2,3), ... (a closed boundary crosses a line evenly)
+    starts = np.r_[0, np.flatnonzero(np.diff(line)) + 1]
+    rank = np.arange(total) - np.repeat(starts, np.diff(np.r_[starts, total]))
+    first = rank % 2 == 0
+    nxt = np.flatnonzero(first) + 1
+    ok = nxt < total
+    fi, ni = np.flatnonzero(first)[ok], nxt[ok]
+    ok = line[fi] == line[ni]
+    fi, ni = fi[ok], ni[ok]
+    ends = np.column_stack([x[fi], x[ni]])
+    owner = line[fi]
+    keep = ends[:, 1] - ends[:, 0] > 1e-9
+    ends, owner, fi, ni = ends[keep], owner[keep], fi[keep], ni[keep]
+    if len(ends) == 0:
+        return {}
     if bead_width > 0:
-        ends = _pull_back(local.boundary, ends, shapely.get_coordinates(shapely.get_point(parts, 0))[:, 1],
-                          bead_width)
-    order = np.lexsort((ends[:, 0], owner))
-    owner, ends = owner[order], ends[order]
+        ends = _pull_back(b[edge[fi]] - a[edge[fi]], b[edge[ni]] - a[edge[ni]], ends, bead_width)
+    out: dict[int, np.ndarray] = {}
     cuts = np.flatnonzero(np.diff(owner)) + 1
     for line_no, seg in zip(owner[np.r_[0, cuts]], np.split(ends, cuts)):
-        out[int(idx[line_no])] = seg
+        out[int(line_no)] = seg
     return out
 
 
-def _pull_back(boundary, ends: np.ndarray, y: np.ndarray, w: float) -> np.ndarray:
-    """Shorten ``ends (k, 2)`` (pieces on lines at heights ``y (k,)``) where they meet the
-    ``boundary`` obliquely; never by more than a quarter of the piece."""
-    parts = shapely.get_parts(boundary)
-    edges = []
-    for part in parts:  # one ring at a time: its consecutive vertices are its edges
-        c = shapely.get_coordinates(part)
-        edges.append(np.stack([c[:-1], c[1:]], axis=1))
-    edges = np.concatenate(edges) if edges else np.zeros((0, 2, 2))
-    tree = shapely.STRtree(shapely.linestrings(edges))
-    pts = shapely.points(np.column_stack([ends.reshape(-1), np.repeat(y, 2)]))
-    hit = tree.query_nearest(pts, return_distance=False, all_matches=False)[1]
-    tvec = edges[hit, 1] - edges[hit, 0]
-    tx, ty = np.abs(tvec[:, 0]), np.abs(tvec[:, 1])
-    cot = np.where(ty > 1e-12, tx / np.maximum(ty, 1e-12), np.inf)
-    delta = np.minimum(w / 4.0, 0.125 * w * cot).reshape(-1, 2)
-    delta = np.minimum(delta, 0.25 * (ends[:, 1:2] - ends[:, 0:1]))
-    return np.column_stack([ends[:, 0] + delta[:, 0], ends[:, 1] - delta[:, 1]])
+def _pull_back(edge_in: np.ndarray, edge_out: np.ndarray, ends: np.ndarray, w: float) -> np.ndarray:
+    """Shorten ``ends (k, 2)`` where the boundary edges they end on (``edge_in``/``edge_out``,
+    ``(k, 2)`` direction vectors) meet the line obliquely; never by more than a quarter."""
+    def slant(v: np.ndarray) -> np.ndarray:
+        tx, ty = np.abs(v[:, 0]), np.abs(v[:, 1])
+        cot = np.where(ty > 1e-12, tx / np.maximum(ty, 1e-12), np.inf)
+        return np.minimum(w / 4.0, 0.125 * w * cot)
+
+    cap = 0.25 * (ends[:, 1] - ends[:, 0])
+    d0, d1 = np.minimum(slant(edge_in), cap), np.minimum(slant(edge_out), cap)
+    return np.column_stack([ends[:, 0] + d0, ends[:, 1] - d1])
 
 
 def flatten_segments(segments: dict[int, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

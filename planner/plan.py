@@ -92,9 +92,9 @@ def _fill_area_passes(area, feature: str, angle: float, spacing_wanted: float, s
     if strategy == "fast" and head.n > 1:
         cands.append((Head(head.offsets[:1]), InfillGeometry(Head(head.offsets[:1]).band_at(0.0),
                                                              spacing_wanted)))
-    segs_by_spacing: dict[float, tuple[dict, float]] = {}
-    best, best_cost = [], math.inf
-    for h, geo in cands:
+    segs_by_spacing: dict[float, tuple[tuple, float]] = {}
+
+    def build(h: Head, geo: InfillGeometry, phase: int) -> list[Pass]:
         key = round(geo.spacing, 9)
         if key not in segs_by_spacing:
             if solid:
@@ -106,19 +106,27 @@ def _fill_area_passes(area, feature: str, angle: float, spacing_wanted: float, s
                 area, angle, geo.spacing, y0, cfg.print.line_width if solid else 0.0)), y0)
         segs, y0 = segs_by_spacing[key]
         band, u = _band_for(h, geo, angle, u_now)
-        # where the blocks of n*m lines start matters at the area's edges: cost a few phases
-        block = h.n * max(1, round(geo.band.pitch / geo.spacing)) if h.n > 1 else 1
-        tries = 1 if strategy == "thesis" else (4 if solid else 8)
-        for phase in range(0, block, max(1, -(-block // tries))):
-            passes = band_passes(segs, band, geo.spacing, y0, angle, u, h.offsets, feature,
-                                 speed, serpentine, phase)
-            if h is not head:  # one nozzle alone: keep the platform where it is
-                passes = [replace(p, u=u_now) for p in passes]
-            if len(cands) == 1 and block == 1:
-                return passes
-            cost = _plan_cost(passes, cfg, u_now)
-            if cost < best_cost - 1e-9:
-                best, best_cost = passes, cost
+        passes = band_passes(segs, band, geo.spacing, y0, angle, u, h.offsets, feature, speed,
+                             serpentine, phase)
+        if h is not head:  # one nozzle alone: keep the platform where it is
+            passes = [replace(p, u=u_now) for p in passes]
+        return passes
+
+    if len(cands) == 1 and strategy == "thesis" or head.n == 1:
+        return build(*cands[0], 0)
+    # the cheapest candidate, then the cheapest phase for it: where the blocks of n*m lines
+    # start matters at the area's edges
+    scored = [(_plan_cost(ps, cfg, u_now), i, ps) for i, (h, g) in enumerate(cands)
+              for ps in [build(h, g, 0)]]
+    cost, i, best = min(scored, key=lambda r: (r[0], r[1]))
+    h, geo = cands[i]
+    block = h.n * max(1, round(geo.band.pitch / geo.spacing)) if h.n > 1 else 1
+    tries = 1 if strategy == "thesis" else (4 if solid else 8)
+    for phase in range(max(1, -(-block // tries)), block, max(1, -(-block // tries))):
+        passes = build(h, geo, phase)
+        c = _plan_cost(passes, cfg, u_now)
+        if c < cost - 1e-9:
+            best, cost = passes, c
     return best
 
 
@@ -221,11 +229,16 @@ class LayerPlanner:
         w = self.cfg.print.line_width
         used: set[int] = set()
         groups: list[list[Loop]] = []
+        # only loops whose boxes overlap can be partners: skip the rest without matching edges
+        box = np.array([[*lp.points.min(axis=0), *lp.points.max(axis=0)] for lp in loops])
         for i, lp in enumerate(loops):
             if i in used or lp.depth % 2:
                 continue
+            near = np.flatnonzero((box[:, 0] <= box[i, 2] + 2 * w) & (box[:, 2] >= box[i, 0] - 2 * w)
+                                  & (box[:, 1] <= box[i, 3] + 2 * w) & (box[:, 3] >= box[i, 1] - 2 * w))
             best, best_hits = None, 0
-            for j, other in enumerate(loops):
+            for j in near.tolist():
+                other = loops[j]
                 if j in used or other.depth != lp.depth + 1 or other.island != lp.island \
                         or other.is_hole != lp.is_hole:
                     continue

@@ -329,7 +329,7 @@ def rows_to_csv(rows: Sequence[dict]) -> str:
 
 def write_summary(out_dir: str | Path, rows: Sequence[dict], meta: dict | None = None) -> tuple[Path, Path]:
     """``summary.csv`` and ``summary.json`` (``{"meta": ..., "rows": [...]}``), written atomically."""
-    from mnslice.gcode.writer import write_atomically
+    from mnslice.files import write_text_atomically as write_atomically
 
     out_dir = Path(out_dir)
     c = write_atomically(out_dir / "summary.csv", rows_to_csv(rows))

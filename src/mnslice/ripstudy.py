@@ -214,7 +214,7 @@ def _fmt(v) -> str:
 
 
 def write_csv(path: Path, rows: list[dict]) -> Path:
-    from mnslice.gcode.writer import write_atomically
+    from mnslice.files import write_text_atomically as write_atomically
 
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -284,7 +284,7 @@ def markdown(rows: list[dict]) -> str:
 
 
 def write_markdown(path: Path, rows: list[dict]) -> Path:
-    from mnslice.gcode.writer import write_atomically
+    from mnslice.files import write_text_atomically as write_atomically
 
     return write_atomically(path, markdown(rows))
 
@@ -324,8 +324,8 @@ def write_plot(path: Path, rows: list[dict]) -> Path:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp")
-    fig.savefig(tmp, format="png")
-    tmp.replace(path)
-    return path
+    from mnslice.files import atomic_output
+
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, format="png")
+    return Path(path)
