@@ -365,6 +365,27 @@ def _parse(name: str, head: str, line_iter) -> Program:
         parts = code.split()
         if not parts:
             continue
+        np_ = len(parts)
+        if (np_ == 4 or np_ == 5) and parts[0] == "G1" and abs_pos and not abs_e:
+            # fast path for the usual print move: G1 X.. Y.. E.. [F..]
+            px, py, pe = parts[1], parts[2], parts[3]
+            pf = parts[4] if np_ == 5 else "F"
+            if px[0] == "X" and py[0] == "Y" and pe[0] == "E" and pf[0] == "F":
+                vs = pe[1:].split(":")
+                if len(vs) == n:
+                    try:
+                        fx, fy, ev = float(px[1:]), float(py[1:]), tuple(map(float, vs))
+                        ff = float(pf[1:]) if np_ == 5 else f
+                    except ValueError:
+                        ev = None   # the general path below names the bad word
+                    if ev is not None:
+                        x, y, f = fx, fy, ff
+                        layer_open = False
+                        ends_extend((x, y, z, u))
+                        es_extend(ev)
+                        feeds_append(f)
+                        line_append(i)
+                        continue
         cmd = parts[0]
         if cmd[0] == "N" or cmd[0] == "n":       # line number word
             parts = parts[1:]
