@@ -154,7 +154,6 @@ def estimate(program, machine: MachineConfig | None = None, model: str = "trapez
     if model != "trapezoid":
         raise ValueError(f"unknown time model {model!r}")
     mv = program.moves
-    m = len(mv)
     n = mv.e.shape[1]
     lim = machine_limits(program, machine)
     d, length, is_xyz, is_u, is_e = _geometry(mv)
@@ -194,7 +193,6 @@ def estimate(program, machine: MachineConfig | None = None, model: str = "trapez
         between = cd[blk[1:]] - cd[blk[:-1] + 1]
         seg_start[1:] = between > 0
     vmj = np.where(seg_start, safe, vmj)
-    seg_end = np.append(seg_start[1:], True)
 
     M = np.minimum(vmj, v) ** 2                        # max entry speed squared
     c = 2.0 * acc * L

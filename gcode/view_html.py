@@ -92,7 +92,6 @@ def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
     nozzle_of = np.asarray(deposits.nozzle, dtype=np.int64)
     feat_of = np.asarray(deposits.feature, dtype=np.int64)
     feat_of = np.where((feat_of >= 0) & (feat_of < OTHER), feat_of, OTHER)
-    dep_layer = np.asarray(deposits.layer, dtype=np.int64)
     a_all = np.asarray(deposits.a, float)
     b_all = np.asarray(deposits.b, float)
     move_all = np.asarray(deposits.move, dtype=np.int64)

@@ -7,7 +7,6 @@ A head band at pitch ``m * spacing`` lays lines ``i0 + rank_k * m`` in one pass 
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import shapely

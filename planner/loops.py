@@ -101,7 +101,6 @@ def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: floa
         mj = match_edges(rings[j - 1], rings[j], spacing)
         prev = matches[-1]
         matches.append(np.where(prev >= 0, mj[np.maximum(prev, 0)], -1))
-    m0 = matches[0]
     a0, a1 = _edges(rings[0])
     lengths = np.linalg.norm(a1 - a0, axis=1)
     grouped = np.all(np.stack(matches) >= 0, axis=0) & (lengths >= min_edge)

@@ -22,7 +22,8 @@ from mnslice.slicer.model import LayerRegions, Loop
 
 from .head import Band, Head
 from .infill import band_passes, flatten_segments, line_segments
-from .loops import _nearest_angle, group_loop_passes, rotate_to_start, single_loop_passes
+from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
+                    single_loop_passes)
 from .model import LayerPlan, Pass
 from .passes import pass_time
 
@@ -170,7 +171,6 @@ class LayerPlanner:
     # ---------------------------------------------------------------- loops
     def _loop_passes(self, loops: tuple[Loop, ...], layer_index: int) -> list[Pass]:
         head, pc = self.head, self.cfg.print
-        w = pc.line_width
         out: list[Pass] = []
         groups = self._pair_loops(loops) if head.n > 1 else [[lp] for lp in loops]
         if not pc.external_perimeter_first:
@@ -224,8 +224,6 @@ class LayerPlanner:
 
     def _pair_loops(self, loops: tuple[Loop, ...]) -> list[list[Loop]]:
         """Depth d and d+1 loops of one island and side, one-to-one: [[outer, inner], [single]...]."""
-        from .loops import match_edges
-
         w = self.cfg.print.line_width
         used: set[int] = set()
         groups: list[list[Loop]] = []
@@ -314,7 +312,6 @@ class LayerPlanner:
                 chain = [ring.points]
                 for k in range(k0 + 1, min(k0 + g, len(level_loops))):
                     cands = level_loops[k]
-                    from .loops import match_edges
                     hits = [int((match_edges(chain[-1], c.points, spacing) >= 0).sum()) for c in cands]
                     if not hits or max(hits) == 0:
                         break

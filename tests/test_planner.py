@@ -80,7 +80,7 @@ def _read(tmp_path_factory, preset, model, strategy="fast"):
 
 
 CASES = [(p, m) for p in ("linear2", "triangle3", "square4")
-         for m in ("square_25", "square_50", "spear", "star", "ring")]
+         for m in ("square_25", "square_50", "square_100", "spear", "star", "ring")]
 
 
 @pytest.mark.parametrize("preset,model", CASES)
@@ -175,13 +175,21 @@ def test_multi_nozzle_faster_than_one_on_100mm_square(tmp_path_factory):
     assert times["square4"] < 0.6 * times["single"]
 
 
-def test_e_per_mm_and_relative_extrusion():
+def test_e_per_mm_and_relative_extrusion(tmp_path):
+    """Straight from the text: every depositing value is its move's length x w h / A (1 %)."""
     cfg, text = _program("square4", "square_25")
     assert "M83" in text.split(";LAYER_CHANGE")[0]
-    e_mm = cfg.print.line_width * 0.4 / (math.pi * (cfg.head.filament_diameter / 2) ** 2)
-    line = next(ln for ln in text.splitlines() if ln.startswith("G1 X") and " E" in ln
-                and ln.split(" E")[1].split()[0].count(":") == 3 and "-" not in ln.split(" E")[1])
-    assert e_mm == pytest.approx(cfg.e_per_mm(0.4))
+    path = tmp_path / "sq.gcode"
+    path.write_text(text)
+    mv = read_program(path).moves
+    run = np.hypot(*(mv.end[:, :2] - mv.start[:, :2]).T)
+    straight = (mv.end[:, 3] == mv.start[:, 3]) & (run > 0.05)
+    layer_h = np.array([0.4])  # FAST: every layer 0.4 mm
+    e_mm = cfg.print.line_width * layer_h[0] / (math.pi * (cfg.head.filament_diameter / 2) ** 2)
+    rows, k = np.nonzero((mv.e > 0) & straight[:, None])
+    assert len(rows) > 1000 and len(np.unique(k)) == 4
+    ratio = mv.e[rows, k] / (run[rows] * e_mm)
+    assert np.abs(ratio - 1).max() < 0.01
 
 
 def test_deterministic_output():
