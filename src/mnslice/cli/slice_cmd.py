@@ -84,9 +84,8 @@ def slice_command(
         s = result.stats
         fil = ", ".join(f"{v:.1f}" for v in s.get("filament_mm", []))
         minutes = s.get("time_s", float("nan")) / 60.0
-        con = Console()
-        con.print(f"layers: {result.layers}   nozzles: {result.nozzles}   "
-                  f"filament per nozzle (mm): {fil}", highlight=False)
-        con.print(f"estimated time: {minutes:.1f} min   Rip: {s.get('rip', float('nan')):.2f}   "
-                  f"concurrency: {s.get('concurrency', float('nan')):.2f}", highlight=False)
-        con.print(f"output: {result.output}", highlight=False)
+        typer.echo(f"layers: {result.layers}   nozzles: {result.nozzles}   "
+                   f"filament per nozzle (mm): {fil}")
+        typer.echo(f"estimated time: {minutes:.1f} min   Rip: {s.get('rip') or float('nan'):.2f}   "
+                   f"concurrency: {s.get('concurrency') or float('nan'):.2f}")
+        typer.echo(f"output: {result.output}")
