@@ -252,7 +252,8 @@ class _Writer:
         return len(sp) == 1 and sp[0, 1] <= EPS and sp[0, 2] >= p.length - EPS
 
     def _write_run(self, run: list[Pass], keep_end: np.ndarray, short_hop: bool) -> None:
-        """Chained one-nozzle edges (a loop or polyline at fixed U), written in one go."""
+        """One-nozzle edges at a fixed U, each chained to the previous one or a short hop away
+        (a loop, a polyline, a one-nozzle infill zig-zag), written in one go."""
         first = run[0]
         if not first.chain:
             if not short_hop:
@@ -264,23 +265,32 @@ class _Writer:
         mask[k] = True
         self.retract(self.primed & ~mask)
         self.prime(mask)
-        origins = np.array([p.origin for p in run] + [run[-1].end])
-        pts = np.round(part_to_machine(origins, first.u), 3)
-        pts[0] = self.pos
-        seg = np.hypot(*np.diff(pts, axis=0).T)
-        dep = np.zeros((len(run), self.n), bool)
-        dep[:, k] = True
+        m = len(run)
+        starts = np.round(part_to_machine(np.array([p.origin for p in run]), first.u), 3)
+        ends = np.round(part_to_machine(np.array([p.end for p in run]), first.u), 3)
+        chained = np.array([p.chain for p in run])
+        chained[0] = True
+        starts[0] = self.pos
+        starts[1:][chained[1:]] = ends[:-1][chained[1:]]   # a chained edge starts where the last ended
+        pts = np.empty((2 * m, 2))
+        pts[0::2], pts[1::2] = starts, ends
+        dep = np.zeros((2 * m - 1, self.n), bool)
+        dep[0::2, k] = True
         self._check_points(pts)
         self._check_platform_pass(pts, first.u, dep)
+        seg = np.hypot(*(ends - starts).T)
         pre, post = ":".join(["0"] * k), ":".join(["0"] * (self.n - k - 1))
         pre = pre + ":" if pre else ""
         post = ":" + post if post else ""
-        speeds = np.array([p.speed for p in run]) * 60.0
+        f_travel = _num(self.cfg.machine.travel_speed * 60.0, 0)
         lines = self.lines
-        for x, y, e, f in zip(pts[1:, 0].tolist(), pts[1:, 1].tolist(),
-                              (seg * self.e_per_mm).tolist(), speeds.tolist()):
+        for (sx, sy), (x, y), e, f, ch in zip(starts.tolist(), ends.tolist(),
+                                              (seg * self.e_per_mm).tolist(),
+                                              [p.speed * 60.0 for p in run], chained.tolist()):
+            if not ch:
+                lines.append(f"G0 X{_num(sx)} Y{_num(sy)} F{f_travel}")
             lines.append(f"G1 X{_num(x)} Y{_num(y)} E{pre}{_num(e, 5)}{post} F{_num(f, 0)}")
-        self.pos = pts[-1]
+        self.pos = ends[-1]
         self.retract(self.primed & ~keep_end)
 
     def write_layer(self, plan: LayerPlan, first: bool) -> None:
@@ -300,9 +310,10 @@ class _Writer:
             p = passes[i]
             j = i + 1
             if self._simple(p):
-                while j < len(passes) and passes[j].chain and self._simple(passes[j]) \
+                while j < len(passes) and self._simple(passes[j]) \
                         and passes[j].u == p.u and passes[j].feature == p.feature \
-                        and passes[j].spans[0, 0] == p.spans[0, 0]:
+                        and passes[j].spans[0, 0] == p.spans[0, 0] \
+                        and (passes[j].chain or self._short_hop(passes[j - 1], passes[j], min_hop)):
                     j += 1
             _, short_hop = self._keep_and_hop(passes, i, min_hop)
             keep, _ = self._keep_and_hop(passes, j - 1, min_hop)
