@@ -145,14 +145,10 @@ def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: floa
                 continue
             if run:
                 pts = np.vstack([ring[run], ring[(run[-1] + 1) % len(ring)]])
-                passes += _open_path_passes(pts, nozzles[j], u, offsets, features[j], speeds[j])
+                passes += polyline_passes(pts, nozzles[j], u, offsets, features[j], speeds[j],
+                                          closed=False)
                 run = []
     return passes, u
-
-
-def _open_path_passes(pts: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
-                      feature: str, speed: float) -> list[Pass]:
-    return polyline_passes(pts, nozzle, u, offsets, feature, speed, closed=False)
 
 
 def _nearest_angle(target: float, current: float) -> float:

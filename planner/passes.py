@@ -40,12 +40,6 @@ def build_pass(feature: str, u: float, t: np.ndarray, base: np.ndarray, segments
                 direction=t, length=s1 - s0, spans=spans, speed=float(speed), chain=chain)
 
 
-def lateral_positions(offsets: np.ndarray, u: float, t: np.ndarray) -> np.ndarray:
-    """Each nozzle's track offset to the left of nozzle 1's for direction ``t``: ``(n,)``."""
-    lateral, _ = track_offsets(offsets, u, t)
-    return lateral
-
-
 def pass_time(p: Pass, stop_penalty_s: float = 0.12, stops_per_span: bool = True) -> float:
     """Rough cost of a pass for planning choices: run time plus a penalty per stop.
 

@@ -11,13 +11,6 @@ import math
 import numpy as np
 
 
-def rotation(u_deg: float | np.ndarray) -> np.ndarray:
-    """Counter-clockwise rotation matrices: scalar -> ``(2, 2)``, ``(m,)`` -> ``(m, 2, 2)``."""
-    a = np.radians(u_deg)
-    c, s = np.cos(a), np.sin(a)
-    return np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)
-
-
 def rotate(points: np.ndarray, u_deg: float | np.ndarray) -> np.ndarray:
     """Rotate ``(..., 2)`` points CCW by ``u_deg`` (scalar, or one angle per leading point)."""
     pts = np.asarray(points, dtype=float)
@@ -45,11 +38,6 @@ def nozzle_part_positions(p: np.ndarray, u_deg, offsets: np.ndarray) -> np.ndarr
     return rotate(machine, -u[:, None])
 
 
-def nozzle_machine_positions(p: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """Every nozzle's machine point: ``p (m, 2)`` -> ``(m, n, 2)``."""
-    return np.asarray(p, dtype=float).reshape(-1, 1, 2) + np.asarray(offsets, float)[None]
-
-
 def track_offsets(offsets: np.ndarray, u_deg: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Frame-free pass geometry for part-frame track direction ``t (2,)`` at platform angle U.
 
@@ -61,12 +49,6 @@ def track_offsets(offsets: np.ndarray, u_deg: float, t: np.ndarray) -> tuple[np.
     n = np.array([-t[1], t[0]])
     r = rotate(np.asarray(offsets, dtype=float), -u_deg)
     return r @ n, r @ t
-
-
-def platform_angle(machine_dir_deg: float, part_dir: np.ndarray) -> float:
-    """U that makes the part-frame direction ``part_dir`` run along machine angle ``machine_dir_deg``."""
-    part_deg = math.degrees(math.atan2(part_dir[1], part_dir[0]))
-    return machine_dir_deg - part_deg
 
 
 def polygon_offsets(n: int, side: float) -> np.ndarray:
