@@ -212,10 +212,10 @@ def feature_times_from(moves: Moves, move_times: np.ndarray, names=None) -> dict
 
 
 def format_angle(u: float) -> str:
-    """``-4318.7°`` -> ``-4318.7° (= 1.3° mod 360)``; small angles as they are."""
+    """``-4318.7°`` -> ``1.3° (-4318.7°)``: the platform's position, then the axis value."""
     s = f"{u:.1f}\N{DEGREE SIGN}"
     if abs(u) >= 360:
-        s += f" (= {u % 360.0:.1f}\N{DEGREE SIGN} mod 360)"
+        s = f"{u % 360.0:.1f}\N{DEGREE SIGN} ({s})"
     return s
 
 
