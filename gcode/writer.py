@@ -128,15 +128,20 @@ class _Writer:
             self.feature = feature
 
     # ------------------------------------------------------------ passes
-    def write_pass(self, p: Pass, keep_primed_at_end: np.ndarray, short_hop: bool) -> None:
-        """One pass. ``thesis``: every nozzle primed at its start and retracted at its stop with
-        the head standing (thesis 3.2.4). ``fast``: the pass's nozzles primed together before
-        it moves, each retracted on the move right after its stop (no extra stops)."""
+    def _enter(self, p: Pass, short_hop: bool) -> None:
+        """Get to the start of pass ``p``: unless it continues the last one, retract (not after
+        a short one-nozzle hop), turn and travel; then its ``;TYPE:``."""
         if not p.chain:
             if not short_hop:
                 self.retract(self.primed.copy())
             self.travel(part_to_machine(p.origin, p.u), p.u)
         self.set_feature(p.feature)
+
+    def write_pass(self, p: Pass, keep_primed_at_end: np.ndarray, short_hop: bool) -> None:
+        """One pass. ``thesis``: every nozzle primed at its start and retracted at its stop with
+        the head standing (thesis 3.2.4). ``fast``: the pass's nozzles primed together before
+        it moves, each retracted on the move right after its stop (no extra stops)."""
+        self._enter(p, short_hop)
         spans = p.spans
         k = spans[:, 0].astype(int)
         n = self.n
@@ -255,11 +260,7 @@ class _Writer:
         """One-nozzle edges at a fixed U, each chained to the previous one or a short hop away
         (a loop, a polyline, a one-nozzle infill zig-zag), written in one go."""
         first = run[0]
-        if not first.chain:
-            if not short_hop:
-                self.retract(self.primed.copy())
-            self.travel(part_to_machine(first.origin, first.u), first.u)
-        self.set_feature(first.feature)
+        self._enter(first, short_hop)
         k = int(first.spans[0, 0])
         mask = np.zeros(self.n, bool)
         mask[k] = True
