@@ -28,45 +28,15 @@ import numpy as np
 import shapely
 import trimesh
 
-from mnslice.errors import MeshError
+from mnslice.slicer.mesh import read_mesh
+from mnslice.slicer.layers import section_polygons
 
 _EXCLUDED = ("Skirt/Brim", "Support material", "Support material interface", "Wipe tower")
 
 
-def _sections_fallback(mesh: trimesh.Trimesh, heights: np.ndarray) -> list:
-    """Local fallback: ``trimesh`` multiplane sections -> MultiPolygons (even-odd via Path2D)."""
-    out = []
-    paths = mesh.section_multiplane(plane_origin=[0, 0, 0], plane_normal=[0, 0, 1],
-                                    heights=list(map(float, heights)))
-    for p in paths:
-        if p is None:
-            out.append(shapely.MultiPolygon())
-            continue
-        polys = [shapely.Polygon(pg.exterior.coords, [r.coords for r in pg.interiors])
-                 for pg in p.polygons_full]
-        out.append(shapely.MultiPolygon(polys) if polys else shapely.MultiPolygon())
-    return out
-
-
-def _sections(mesh: trimesh.Trimesh, heights: np.ndarray) -> list:
-    try:
-        from mnslice.slicer.layers import section_polygons
-    except ImportError:
-        return _sections_fallback(mesh, heights)
-    return section_polygons(mesh, np.asarray(heights, float))
-
-
 def load_part_mesh(path: str | Path, transform: np.ndarray) -> trimesh.Trimesh:
     """Load a mesh file and apply the header's ``(3, 4)`` transform (mesh -> part frame)."""
-    p = Path(path)
-    if not p.is_file():
-        raise MeshError(f"mesh file not found: {p}")
-    try:
-        mesh = trimesh.load(str(p), force="mesh")
-    except Exception as err:  # noqa: BLE001  trimesh raises many types
-        raise MeshError(f"cannot read mesh {p}: {err}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise MeshError(f"mesh {p} has no triangles")
+    mesh = read_mesh(Path(path), Path(path).name)
     A = np.asarray(transform, float).reshape(3, 4)
     v = mesh.vertices @ A[:, :3].T + A[:, 3]
     return trimesh.Trimesh(vertices=v, faces=mesh.faces, process=False)
@@ -86,7 +56,7 @@ def layer_regions(program, mesh_or_regions) -> list:
     heights = np.array([z - h / 2.0 for _, z, h in program.layers], float)
     if len(heights) == 0:
         return []
-    return _sections(mesh, heights)
+    return section_polygons(mesh, heights)
 
 
 def _bead_lines(dep, sel: np.ndarray):

@@ -185,6 +185,18 @@ def _state_machine(program, dep: np.ndarray, moves_xyu: np.ndarray):
     return viol, retracted, primed, final
 
 
+def infill_perimeter_length(program, deposits: Deposits, layer: int | None = None) -> tuple[float, float]:
+    """Deposited centreline length of infill and of perimeters (Rip's terms, thesis eq. 22),
+    over all layers or one ``layer``."""
+    names = list(program.feature_names)
+    infill_ids = [names.index(f) for f in _INFILL if f in names]
+    perim_ids = [names.index(f) for f in _PERIM if f in names]
+    length = deposits.length
+    mask = np.ones(len(length), bool) if layer is None else deposits.layer == layer
+    return (float(length[mask & np.isin(deposits.feature, infill_ids)].sum()),
+            float(length[mask & np.isin(deposits.feature, perim_ids)].sum()))
+
+
 def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) -> Simulation:
     """Simulate ``program`` (a :class:`~mnslice.gcode.reader.Program`).
 
@@ -202,11 +214,7 @@ def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) ->
     deposited = np.bincount(deposits.nozzle, weights=length, minlength=n)[:n]
     filament = np.where(dep, mv.e, 0.0).sum(axis=0)
     fil_total = np.where(mv.e > 0, mv.e, 0.0).sum(axis=0)
-    names = program.feature_names
-    infill_ids = [names.index(f) for f in _INFILL if f in names]
-    perim_ids = [names.index(f) for f in _PERIM if f in names]
-    inf_len = length[np.isin(deposits.feature, infill_ids)].sum()
-    per_len = length[np.isin(deposits.feature, perim_ids)].sum()
+    inf_len, per_len = infill_perimeter_length(program, deposits)
     rip = float(inf_len / per_len) if per_len > 0 else (math.inf if inf_len > 0 else math.nan)
     if times is None:
         from .timing import estimate

@@ -74,15 +74,6 @@ class _Writer:
                               f"({pts[k, 0]:.1f}, {pts[k, 1]:.1f}) mm (X {x0:g}..{x1:g}, Y {y0:g}..{y1:g}); "
                               "the head's over-travel does not fit this part")
 
-    def _check_platform(self, xy: np.ndarray, u: float, depositing: np.ndarray) -> None:
-        if self.violation:
-            return
-        q = machine_to_part(xy[None, :] + self.offsets[depositing], u)
-        r = float(np.hypot(q[:, 0], q[:, 1]).max())
-        if r > self.cfg.machine.platform_radius + 1e-6:
-            self.violation = (f"a nozzle would deposit {r:.1f} mm from the platform axis, beyond "
-                              f"the platform radius {self.cfg.machine.platform_radius:g} mm")
-
     def retract(self, mask: np.ndarray) -> None:
         mask = mask & self.primed
         if not mask.any():

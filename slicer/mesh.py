@@ -27,7 +27,7 @@ UNITS = {"mm": 1.0, "inch": 25.4, "in": 25.4, "cm": 10.0}
 INCH_HINT_DIAGONAL = 10.0
 
 
-def _read_mesh(path: Path, name: str) -> trimesh.Trimesh:
+def read_mesh(path: Path, name: str) -> trimesh.Trimesh:
     if not path.is_file():
         raise MeshError(f"{name}: file not found")
     if path.stat().st_size == 0:
@@ -131,7 +131,7 @@ def load_part(path: str | os.PathLike, *, units: str = "mm", scale: float = 1.0,
         raise MeshError(f"{name}: unknown units {units!r} (use mm or inch)")
     if not (math.isfinite(scale) and scale > 0):
         raise MeshError(f"{name}: scale must be a positive number, got {scale}")
-    raw = _read_mesh(p, name)
+    raw = read_mesh(p, name)
     mesh = _repair(raw, name)
     factor = UNITS[units] * scale
     transform = placement_transform(mesh.vertices, factor, rotate_deg)

@@ -48,8 +48,6 @@ COLUMNS = ("size_mm", "nozzles", "scope", "strategy", "rip", "rip_thesis", "rip_
            "layers", "time_naive_s", "time_s", "speedup", "speedup_naive", "ideal_ratio",
            "ideal_ratio_naive", "thesis_min", "infill_mm", "perimeter_mm", "slice_s")
 
-_INFILL = ("Internal infill", "Solid infill", "Top solid infill")
-_PERIM = ("External perimeter", "Perimeter")
 
 
 @dataclass(frozen=True)
@@ -63,28 +61,15 @@ class RipJob:
     overrides: tuple[tuple[str, str, object], ...] = ()   # (section, key, value)
 
 
-def _lengths(prog, sim, layer: int | None) -> tuple[float, float]:
-    import numpy as np
-
-    d = sim.deposits
-    names = list(prog.feature_names)
-    length = d.length
-    mask = np.ones(len(length), bool) if layer is None else d.layer == layer
-    inf_ids = [names.index(f) for f in _INFILL if f in names]
-    per_ids = [names.index(f) for f in _PERIM if f in names]
-    inf = float(length[mask & np.isin(d.feature, inf_ids)].sum())
-    per = float(length[mask & np.isin(d.feature, per_ids)].sum())
-    return inf, per
-
-
 def run_rip_job(job: RipJob) -> list[dict]:
     """Slice one square with one head and strategy; one row per scope."""
     import time
 
     from mnslice.config import load_config
     from mnslice.gcode.reader import read_program
-    from mnslice.gcode.simulate import simulate
-    from mnslice.gcode.timing import estimate, estimate_naive, time_by_layer
+    from mnslice.gcode.simulate import infill_perimeter_length
+    from mnslice.gcode.stats import time_and_simulate
+    from mnslice.gcode.timing import estimate_naive, time_by_layer
     from mnslice.pipeline import slice_to_text
 
     over: dict = {}
@@ -110,19 +95,18 @@ def run_rip_job(job: RipJob) -> list[dict]:
     else:
         text, n_layers, _ = slice_to_text(job.model, cfg)
     prog = read_program(f"square_{job.size}.gcode", text=text)
-    tm = estimate(prog, cfg.machine)
+    tm, sim = time_and_simulate(prog, cfg.machine)
     tn = estimate_naive(prog)
-    sim = simulate(prog, times=tm.time)
     slice_s = time.perf_counter() - t0
     rows = []
     for scope in job.scopes:
         if scope == "first_layer":
-            inf, per = _lengths(prog, sim, 0)
+            inf, per = infill_perimeter_length(prog, sim.deposits, 0)
             t_s = float(time_by_layer(prog, tm)[0])
             t_n = float(time_by_layer(prog, tn)[0])
             layers = 1
         else:
-            inf, per = _lengths(prog, sim, None)
+            inf, per = infill_perimeter_length(prog, sim.deposits)
             t_s, t_n, layers = float(tm.total), float(tn.total), n_layers
         rip = inf / per if per > 0 else math.nan
         rip_t = THESIS.get(job.size, (math.nan, {}))[0]
