@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 import shapely
-import trimesh
 
 from mnslice.slicer.mesh import read_mesh
 from mnslice.slicer.layers import section_polygons
@@ -34,8 +33,10 @@ from mnslice.slicer.layers import section_polygons
 _EXCLUDED = ("Skirt/Brim", "Support material", "Support material interface", "Wipe tower")
 
 
-def load_part_mesh(path: str | Path, transform: np.ndarray) -> trimesh.Trimesh:
-    """Load a mesh file and apply the header's ``(3, 4)`` transform (mesh -> part frame)."""
+def load_part_mesh(path: str | Path, transform: np.ndarray):
+    """Load a mesh file and apply the header's ``(3, 4)`` transform (mesh -> part frame): a Trimesh."""
+    import trimesh
+
     mesh = read_mesh(Path(path), Path(path).name)
     A = np.asarray(transform, float).reshape(3, 4)
     v = mesh.vertices @ A[:, :3].T + A[:, 3]

@@ -12,10 +12,10 @@ import math
 
 import numpy as np
 import shapely
-import trimesh
 
 from mnslice.config import PrintConfig
 
+from .mesh import closed_manifold
 from .model import Layer, Part
 
 EMPTY = shapely.MultiPolygon()
@@ -92,26 +92,12 @@ def rings_to_multipolygon(rings: list[np.ndarray], min_area: float = 1e-9) -> sh
     return _sort_islands(_as_multipolygon(shapely.orient_polygons(mp)))
 
 
-def _manifold(mesh: trimesh.Trimesh):
-    try:
-        import manifold3d
-    except ImportError:  # pragma: no cover - manifold3d is a hard dependency
-        return None
-    try:
-        mm = manifold3d.Mesh64(vert_properties=np.ascontiguousarray(mesh.vertices, dtype=np.float64),
-                               tri_verts=np.ascontiguousarray(mesh.faces, dtype=np.uint64))
-        m = manifold3d.Manifold(mm)
-    except Exception:  # noqa: BLE001 - any refusal -> fallback
-        return None
-    if m.status() != manifold3d.Error.NoError or m.is_empty():
-        return None
-    return m
-
-
-def _sections_trimesh(mesh: trimesh.Trimesh, heights: np.ndarray) -> list[shapely.MultiPolygon]:
+def _sections_trimesh(vertices: np.ndarray, faces: np.ndarray, heights: np.ndarray) -> list[shapely.MultiPolygon]:
     """Fallback: ``mesh_multiplane`` on the faces spanning each height, segments -> rings."""
+    import trimesh
+
     out = []
-    tri_z = mesh.vertices[mesh.faces][:, :, 2]
+    tri_z = vertices[faces][:, :, 2]
     zlo, zhi = tri_z.min(axis=1), tri_z.max(axis=1)
     origin = np.zeros(3)
     normal = np.array([0.0, 0.0, 1.0])
@@ -120,7 +106,7 @@ def _sections_trimesh(mesh: trimesh.Trimesh, heights: np.ndarray) -> list[shapel
         if len(idx) == 0:
             out.append(shapely.MultiPolygon())
             continue
-        sub = trimesh.Trimesh(mesh.vertices, mesh.faces[idx], process=False)
+        sub = trimesh.Trimesh(vertices, faces[idx], process=False)
         lines, _, _ = trimesh.intersections.mesh_multiplane(sub, origin, normal, [float(h)])
         segs = np.asarray(lines[0]).reshape(-1, 2, 2)
         if len(segs) == 0:
@@ -130,23 +116,25 @@ def _sections_trimesh(mesh: trimesh.Trimesh, heights: np.ndarray) -> list[shapel
         segs = np.round(segs, 6)
         ls = shapely.linestrings(segs)
         merged = shapely.line_merge(shapely.union_all(ls))
-        faces = shapely.get_parts(shapely.polygonize(shapely.get_parts(merged)))
-        rings = [np.asarray(f.exterior.coords)[:-1] for f in faces]
+        cells = shapely.get_parts(shapely.polygonize(shapely.get_parts(merged)))
+        rings = [np.asarray(f.exterior.coords)[:-1] for f in cells]
         out.append(rings_to_multipolygon(rings))
     return out
 
 
-def section_polygons(mesh: trimesh.Trimesh, heights: np.ndarray) -> list[shapely.MultiPolygon]:
+def section_polygons(mesh, heights: np.ndarray) -> list[shapely.MultiPolygon]:
     """Horizontal sections of a closed mesh at each Z in ``heights`` ``(m,)``.
 
+    ``mesh``: anything with ``vertices (n, 3)`` and ``faces (k, 3)`` (a Part, a trimesh).
     Returns one MultiPolygon per height (possibly empty), islands CCW, holes CW, islands
     ordered by bounding box (min y, min x).
     """
     heights = np.asarray(heights, dtype=float).reshape(-1)
-    m = _manifold(mesh)
+    vertices = np.asarray(mesh.vertices, dtype=float)
+    m = closed_manifold(vertices, mesh.faces)
     if m is None:
-        return _sections_trimesh(mesh, heights)
-    zmin, zmax = mesh.bounds[0, 2], mesh.bounds[1, 2]
+        return _sections_trimesh(vertices, np.asarray(mesh.faces), heights)
+    zmin, zmax = vertices[:, 2].min(), vertices[:, 2].max()
     out = []
     for h in heights:
         if h < zmin or h > zmax:
@@ -178,12 +166,11 @@ def slice_part(part: Part, cfg: PrintConfig) -> list[Layer]:
 
     Empty layers are dropped only at the bottom and top; indices run 0..n-1.
     """
-    mesh = part.mesh
-    height = float(mesh.bounds[1, 2])
+    height = float(part.vertices[:, 2].max())
     z, h = layer_heights(height, cfg)
     if len(z) == 0:
         return []
-    regions = section_polygons(mesh, z - h / 2.0)
+    regions = section_polygons(part, z - h / 2.0)
     nonempty = [i for i, r in enumerate(regions) if not r.is_empty]
     if not nonempty:
         return []

@@ -10,11 +10,10 @@ from __future__ import annotations
 
 import math
 import os
+import re
 from pathlib import Path
 
 import numpy as np
-import trimesh
-from trimesh.grouping import group_rows
 
 from mnslice.config import MachineConfig
 from mnslice.errors import MeshError
@@ -27,7 +26,77 @@ UNITS = {"mm": 1.0, "inch": 25.4, "in": 25.4, "cm": 10.0}
 INCH_HINT_DIAGONAL = 10.0
 
 
-def read_mesh(path: Path, name: str) -> trimesh.Trimesh:
+_STL_RECORD = np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")])
+_ASCII_VERTEX = re.compile(rb"vertex\s+(\S+)\s+(\S+)\s+(\S+)")
+
+
+def read_stl_triangles(path: Path, name: str) -> np.ndarray | None:
+    """A STL file's triangles ``(m, 3, 3) float64``, read with numpy alone.
+
+    Binary STL by record size, ASCII STL by its ``vertex`` lines; ``None`` when the ASCII
+    text is not plain enough to be read this way (the caller then asks trimesh).
+    """
+    _check_stl(path, name)
+    size = path.stat().st_size
+    with path.open("rb") as fh:
+        head = fh.read(84)
+        count = int.from_bytes(head[80:84], "little") if size >= 84 else -1
+        if size == 84 + 50 * count:
+            return np.fromfile(fh, dtype=_STL_RECORD, count=count)["v"].astype(np.float64)
+    data = path.read_bytes()
+    found = _ASCII_VERTEX.findall(data)
+    if not found or len(found) % 3 or data.count(b"facet") < 2 * (len(found) // 3):
+        return None
+    try:
+        v = np.array(found, dtype=np.float64)
+    except ValueError:
+        return None
+    return v.reshape(-1, 3, 3)
+
+
+def merge_triangles(tris: np.ndarray, digits: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle soup ``(m, 3, 3)`` -> ``vertices (n, 3)``, ``faces (k, 3)``.
+
+    Vertices equal to ``digits`` decimals are merged; faces with a repeated vertex and
+    repeated faces (same vertex set) are dropped.
+    """
+    flat = tris.reshape(-1, 3)
+    key = np.round(flat, digits) + 0.0  # + 0.0: -0.0 -> 0.0
+    verts, inverse = np.unique(key, axis=0, return_inverse=True)
+    faces = inverse.reshape(-1, 3).astype(np.int64)
+    ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    faces = faces[ok]
+    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
+    faces = faces[np.sort(first)]
+    return verts, faces
+
+
+def closed_manifold(vertices: np.ndarray, faces: np.ndarray):
+    """``manifold3d.Manifold`` of the mesh when it is a closed, outward-facing volume, else None.
+
+    Every connected body must have positive volume (an inside-out body returns None so the
+    repair path can turn it).
+    """
+    import manifold3d
+
+    try:
+        m = manifold3d.Manifold(manifold3d.Mesh64(
+            vert_properties=np.ascontiguousarray(vertices, dtype=np.float64),
+            tri_verts=np.ascontiguousarray(faces, dtype=np.uint64)))
+    except Exception:  # noqa: BLE001 - any refusal -> repair path
+        return None
+    if m.status() != manifold3d.Error.NoError or m.is_empty() or not m.volume() > 0:
+        return None
+    bodies = m.decompose()
+    if len(bodies) > 1 and not all(b.volume() > 0 for b in bodies):
+        return None
+    return m
+
+
+def read_mesh(path: Path, name: str):
+    """Any mesh file trimesh reads -> ``trimesh.Trimesh`` (processed), or a one-line MeshError."""
+    import trimesh
+
     if not path.is_file():
         raise MeshError(f"{name}: file not found")
     if path.stat().st_size == 0:
@@ -67,8 +136,11 @@ def _check_stl(path: Path, name: str) -> None:
                         f"consistent size: {size} bytes)")
 
 
-def _repair(mesh: trimesh.Trimesh, name: str) -> trimesh.Trimesh:
+def _repair(mesh, name: str):
     """Merge vertices, drop degenerate/duplicate faces, fill small holes, fix winding/normals."""
+    import trimesh
+    from trimesh.grouping import group_rows
+
     mesh = mesh.copy()
     mesh.merge_vertices()
     mesh.update_faces(mesh.nondegenerate_faces())
@@ -131,12 +203,10 @@ def load_part(path: str | os.PathLike, *, units: str = "mm", scale: float = 1.0,
         raise MeshError(f"{name}: unknown units {units!r} (use mm or inch)")
     if not (math.isfinite(scale) and scale > 0):
         raise MeshError(f"{name}: scale must be a positive number, got {scale}")
-    raw = read_mesh(p, name)
-    mesh = _repair(raw, name)
     factor = UNITS[units] * scale
-    transform = placement_transform(mesh.vertices, factor, rotate_deg)
-    vertices = mesh.vertices @ transform[:, :3].T + transform[:, 3]
-    placed = trimesh.Trimesh(vertices=vertices, faces=mesh.faces, process=False)
+    vertices, faces = _closed_mesh(p, name)
+    transform = placement_transform(vertices, factor, rotate_deg)
+    vertices = vertices @ transform[:, :3].T + transform[:, 3]
     # a rotation/scale (det > 0) keeps the winding; nothing here mirrors
     warnings: list[str] = []
     ext = vertices.max(axis=0) - vertices.min(axis=0)
@@ -156,4 +226,20 @@ def load_part(path: str | os.PathLike, *, units: str = "mm", scale: float = 1.0,
         if height > machine.max_z:
             raise MeshError(f"{name}: part is too tall: {height:.1f} mm, "
                             f"the machine reaches {machine.max_z:g} mm")
-    return Part(mesh=placed, transform=transform, source=str(path), warnings=tuple(warnings))
+    return Part(vertices, faces, transform, str(path), tuple(warnings))
+
+
+def _closed_mesh(path: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """``vertices (n, 3)``, ``faces (m, 3)`` of a closed outward-facing mesh, repaired if need be.
+
+    A plain STL that is already a closed volume takes the numpy + manifold3d path; anything
+    else (other formats, open or inside-out meshes) goes through trimesh's repair.
+    """
+    if path.is_file() and path.suffix.lower() == ".stl" and path.stat().st_size > 0:
+        tris = read_stl_triangles(path, name)
+        if tris is not None and len(tris) and np.all(np.isfinite(tris)):
+            vertices, faces = merge_triangles(tris)
+            if len(faces) >= 4 and closed_manifold(vertices, faces) is not None:
+                return vertices, faces
+    mesh = _repair(read_mesh(path, name), name)
+    return np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64)

@@ -3,20 +3,42 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import shapely
-import trimesh
 
 
 @dataclass(frozen=True)
 class Part:
-    """A watertight mesh in the part frame (lowest point at Z = 0, XY bbox centred on the axis)."""
+    """A closed mesh in the part frame (lowest point at Z = 0, XY bbox centred on the axis).
 
-    mesh: trimesh.Trimesh
+    ``vertices`` ``(n, 3) float64``, ``faces`` ``(m, 3) int64`` (outward winding). The
+    trimesh view (``mesh``) is built only on demand: the slicing path never imports trimesh.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
     transform: np.ndarray  # (3, 4) float: input-mesh coordinates -> part frame
     source: str            # file name as given
     warnings: tuple[str, ...] = ()  # one-line notes for the user (e.g. "looks like inches")
+
+    @classmethod
+    def from_trimesh(cls, mesh, transform: np.ndarray, source: str, warnings: tuple[str, ...] = ()):
+        return cls(np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64),
+                   transform, source, warnings)
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """``(2, 3)``: min and max corner."""
+        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    @cached_property
+    def mesh(self):
+        """The part as a ``trimesh.Trimesh`` (imports trimesh)."""
+        import trimesh
+
+        return trimesh.Trimesh(vertices=self.vertices, faces=self.faces, process=False)
 
 
 @dataclass(frozen=True)

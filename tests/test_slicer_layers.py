@@ -22,7 +22,7 @@ def _part(mesh: trimesh.Trimesh) -> Part:
     lo, hi = mesh.bounds
     mesh = mesh.copy()
     mesh.apply_translation([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, -lo[2]])
-    return Part(mesh=mesh, transform=np.hstack([np.eye(3), np.zeros((3, 1))]), source="test")
+    return Part.from_trimesh(mesh, np.hstack([np.eye(3), np.zeros((3, 1))]), "test")
 
 
 def test_cube_layers(models_dir):
@@ -133,7 +133,7 @@ def test_trimesh_fallback_matches_manifold(models_dir, monkeypatch):
     mesh = load_part(models_dir / "ring.stl").mesh
     heights = np.array([0.1, 2.5, 4.9])
     fast = section_polygons(mesh, heights)
-    monkeypatch.setattr(layers_mod, "_manifold", lambda m: None)
+    monkeypatch.setattr(layers_mod, "closed_manifold", lambda v, f: None)
     slow = section_polygons(mesh, heights)
     for a, b in zip(fast, slow):
         assert b.area == pytest.approx(a.area, rel=1e-6)
