@@ -8,6 +8,7 @@ the platform turns and the head travels with every nozzle retracted.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,6 +30,21 @@ def _num(v: float, digits: int = 3) -> str:
     return "0" if s in ("-0", "") else s
 
 
+_TRAILING_ZEROS = re.compile(r"\.?0+$", re.M)
+_MINUS_ZERO = re.compile(r"^-0$", re.M)
+
+
+def _nums(values, digits: int = 3) -> list[str]:
+    """``_num`` of every value of ``values`` ``(m,)`` in one C-level format call."""
+    vals = np.asarray(values, dtype=float).ravel().tolist()
+    if not vals:
+        return []
+    text = (f"%.{digits}f\n" * len(vals)) % tuple(vals)
+    if digits:
+        text = _TRAILING_ZEROS.sub("", text)
+    return _MINUS_ZERO.sub("0", text).split("\n")[:-1]
+
+
 def _pairs(arr: np.ndarray) -> str:
     return " ".join(f"{_num(x, 4)},{_num(y, 4)}" for x, y in arr)
 
@@ -38,6 +54,60 @@ class ProgramInfo:
     source: str
     transform: np.ndarray  # (3, 4)
     extra: dict
+
+
+class _LayerPasses:
+    """One layer's passes as arrays (``P`` passes), for grouping and formatting in bulk.
+
+    ``start``/``end``: machine points of nozzle 1 at each pass's ends, rounded as written
+    ``(P, 2)``; ``simple``: one nozzle over the whole pass; ``nozzle``: its first span's
+    nozzle; ``single``: every span on one nozzle; ``hop``: pass p starts a short one-nozzle
+    hop after pass p - 1 (``hop[0]`` False).
+    """
+
+    def __init__(self, passes: tuple[Pass, ...], min_hop: float, hops_allowed: bool):
+        P = len(passes)
+        self.passes = passes
+        origin = np.array([p.origin for p in passes], dtype=float).reshape(P, 2)
+        direction = np.array([p.direction for p in passes], dtype=float).reshape(P, 2)
+        self.length = np.array([p.length for p in passes], dtype=float)
+        self.u = np.array([p.u for p in passes], dtype=float)
+        self.chain = np.array([p.chain for p in passes], dtype=bool)
+        self.feature = [p.feature for p in passes]
+        self.speed = np.array([p.speed for p in passes], dtype=float)
+        n_spans = np.array([len(p.spans) for p in passes])
+        first = np.array([p.spans[0] for p in passes], dtype=float).reshape(P, 3)
+        self.nozzle = first[:, 0].astype(int)
+        end = origin + self.length[:, None] * direction
+        self.end_part = end
+        self.simple = (n_spans == 1) & (first[:, 1] <= EPS) & (first[:, 2] >= self.length - EPS)
+        single = n_spans == 1
+        for i in np.flatnonzero(~single):
+            k = passes[i].spans[:, 0]
+            single[i] = k.min() == k.max()
+        self.start = np.round(part_to_machine(origin, self.u), 3)
+        self.end = np.round(part_to_machine(end, self.u), 3)
+        hop = np.zeros(P, bool)
+        if hops_allowed and P > 1:
+            gap = origin[1:] - end[:-1]
+            hop[1:] = (single[1:] & single[:-1] & (self.nozzle[1:] == self.nozzle[:-1])
+                       & (self.u[1:] == self.u[:-1])
+                       & (gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] < min_hop * min_hop))
+        self.hop = hop
+
+    def groups(self) -> list[tuple[int, int]]:
+        """``[i, j)`` ranges: runs of simple passes (same U, feature and nozzle, each chained
+        to or a short hop after the previous one) and every other pass on its own."""
+        P = len(self.passes)
+        same_feature = np.array([a == b for a, b in zip(self.feature[1:], self.feature[:-1])], bool)
+        joins = np.zeros(P, bool)
+        if P > 1:
+            joins[1:] = (self.simple[1:] & self.simple[:-1] & (self.u[1:] == self.u[:-1])
+                         & same_feature & (self.nozzle[1:] == self.nozzle[:-1])
+                         & (self.chain[1:] | self.hop[1:]))
+        starts = np.flatnonzero(~joins)
+        ends = np.r_[starts[1:], P]
+        return list(zip(starts.tolist(), ends.tolist()))
 
 
 class _Writer:
@@ -57,6 +127,10 @@ class _Writer:
         self.limits = (m.x_limits, m.y_limits)
         self.violation: str | None = None
         self.prime_at_pass_start = cfg.print.strategy == "fast"
+        self.f_travel = _num(cfg.machine.travel_speed * 60.0, 0)
+        self.layer_safe = False  # set per layer: no nozzle near a limit, skip exact checks
+        self.u_shift = 0.0       # set per layer: multiple of 360 added to the plan's U words
+        self.fresh = True        # the next travel is the first of a layer: write it in full
 
     # ------------------------------------------------------------ words
     def _e(self, values: np.ndarray) -> str:
@@ -97,8 +171,11 @@ class _Writer:
         self.primed |= mask
 
     def travel(self, xy: np.ndarray, u: float) -> None:
-        moved = np.hypot(*(xy - self.pos)) > EPS
-        turned = abs(u - self.u) > 1e-6
+        """Head to machine ``xy``, platform to ``u`` (already unwound). The first travel of a
+        layer is written in full, so a layer's text depends on nothing before it."""
+        moved = self.fresh or np.hypot(*(xy - self.pos)) > EPS
+        turned = self.fresh or abs(u - self.u) > 1e-6
+        self.fresh = False
         if not (moved or turned):
             return
         words = ["G0"]
@@ -125,7 +202,7 @@ class _Writer:
         if not p.chain:
             if not short_hop:
                 self.retract(self.primed.copy())
-            self.travel(part_to_machine(p.origin, p.u), p.u)
+            self.travel(part_to_machine(p.origin, p.u), p.u + self.u_shift)
         self.set_feature(p.feature)
 
     def write_pass(self, p: Pass, keep_primed_at_end: np.ndarray, short_hop: bool) -> None:
@@ -156,11 +233,12 @@ class _Writer:
         pts = np.round(part_to_machine(p.origin + events[:, None] * p.direction, p.u), 3)
         pts[0] = self.pos  # the head stands at the written start
         run = np.hypot(*np.diff(pts, axis=0).T)   # E from the written geometry
-        self._check_points(pts)
-        self._check_platform_pass(pts, p.u, dep)
-        xs = [_num(v) for v in pts[1:, 0]]
-        ys = [_num(v) for v in pts[1:, 1]]
-        e_dep = [_num(v, 5) for v in (run * self.e_per_mm)]
+        if not self.layer_safe:
+            self._check_points(pts)
+            self._check_platform_pass(pts, p.u, dep)
+        xs = _nums(pts[1:, 0])
+        ys = _nums(pts[1:, 1])
+        e_dep = _nums(run * self.e_per_mm, 5)
         f = "F" + _num(p.speed * 60.0, 0)
         f_travel = "F" + _num(self.cfg.machine.travel_speed * 60.0, 0)
         r = self.cfg.machine.retract_length
@@ -216,77 +294,87 @@ class _Writer:
             self.violation = (f"a nozzle would deposit {worst:.1f} mm from the platform axis, beyond "
                               f"the platform radius {self.cfg.machine.platform_radius:g} mm")
 
-    def _short_hop(self, p: Pass, q: Pass, min_hop: float) -> bool:
-        """Pass ``q`` continues ``p``'s single nozzle after a hop shorter than ``min_hop``."""
-        if self.n > 1 and self.cfg.print.strategy == "thesis":
-            return False
-        a, b = p.spans[:, 0], q.spans[:, 0]
-        if a.min() != a.max() or b.min() != b.max() or a[0] != b[0] or q.u != p.u:
-            return False
-        dx, dy = q.origin - p.end
-        return dx * dx + dy * dy < min_hop * min_hop
-
-    def _keep_and_hop(self, passes, i: int, min_hop: float) -> tuple[np.ndarray, bool]:
-        """Which nozzles stay primed after pass ``i``; whether pass ``i`` starts after a short hop."""
-        p = passes[i]
-        nxt = passes[i + 1] if i + 1 < len(passes) else None
+    def _keep_at_end(self, lp: _LayerPasses, i: int) -> np.ndarray:
+        """Which nozzles stay primed after pass ``i``: those the chained next pass continues;
+        all after a one-nozzle pass followed by a short hop (as single-nozzle slicers)."""
         keep = np.zeros(self.n, bool)
-        if nxt is not None and nxt.chain:
+        if i + 1 >= len(lp.passes):
+            return keep
+        if lp.chain[i + 1]:
+            p, nxt = lp.passes[i], lp.passes[i + 1]
             ending = p.spans[p.spans[:, 2] >= p.length - EPS, 0].astype(int)
             starting = nxt.spans[nxt.spans[:, 1] <= EPS, 0].astype(int)
             keep[np.intersect1d(ending, starting)] = True
-        elif nxt is not None and self._short_hop(p, nxt, min_hop):
-            keep[:] = True  # one nozzle, short hop: no retraction (as single-nozzle slicers)
-        prev = passes[i - 1] if i else None
-        short_hop = prev is not None and not p.chain and self._short_hop(prev, p, min_hop)
-        return keep, short_hop
+        elif lp.hop[i + 1]:
+            keep[:] = True
+        return keep
 
-    @staticmethod
-    def _simple(p: Pass) -> bool:
-        """One nozzle depositing over the whole pass (a polyline edge)."""
-        sp = p.spans
-        return len(sp) == 1 and sp[0, 1] <= EPS and sp[0, 2] >= p.length - EPS
-
-    def _write_run(self, run: list[Pass], keep_end: np.ndarray, short_hop: bool) -> None:
-        """One-nozzle edges at a fixed U, each chained to the previous one or a short hop away
-        (a loop, a polyline, a one-nozzle infill zig-zag), written in one go."""
-        first = run[0]
+    def _write_run(self, lp: _LayerPasses, i: int, j: int, keep_end: np.ndarray, short_hop: bool) -> None:
+        """Passes ``i..j-1``: one-nozzle edges at a fixed U, each chained to the previous one
+        or a short hop away (a loop, a polyline, a one-nozzle infill zig-zag), in one go."""
+        first = lp.passes[i]
         self._enter(first, short_hop)
-        k = int(first.spans[0, 0])
+        k = int(lp.nozzle[i])
         mask = np.zeros(self.n, bool)
         mask[k] = True
         self.retract(self.primed & ~mask)
         self.prime(mask)
-        m = len(run)
-        starts = np.round(part_to_machine(np.array([p.origin for p in run]), first.u), 3)
-        ends = np.round(part_to_machine(np.array([p.end for p in run]), first.u), 3)
-        chained = np.array([p.chain for p in run])
+        m = j - i
+        starts = lp.start[i:j].copy()
+        ends = lp.end[i:j]
+        chained = lp.chain[i:j].copy()
         chained[0] = True
         starts[0] = self.pos
         starts[1:][chained[1:]] = ends[:-1][chained[1:]]   # a chained edge starts where the last ended
-        pts = np.empty((2 * m, 2))
-        pts[0::2], pts[1::2] = starts, ends
-        dep = np.zeros((2 * m - 1, self.n), bool)
-        dep[0::2, k] = True
-        self._check_points(pts)
-        self._check_platform_pass(pts, first.u, dep)
+        if not self.violation and not self.layer_safe:
+            pts = np.empty((2 * m, 2))
+            pts[0::2], pts[1::2] = starts, ends
+            dep = np.zeros((2 * m - 1, self.n), bool)
+            dep[0::2, k] = True
+            self._check_points(pts)
+            self._check_platform_pass(pts, first.u, dep)
         seg = np.hypot(*(ends - starts).T)
         pre, post = ":".join(["0"] * k), ":".join(["0"] * (self.n - k - 1))
         pre = pre + ":" if pre else ""
         post = ":" + post if post else ""
-        f_travel = _num(self.cfg.machine.travel_speed * 60.0, 0)
+        f_travel = self.f_travel
+        xs, ys = lp.start_x[i:j], lp.start_y[i:j]
+        xe, ye = lp.end_x[i:j], lp.end_y[i:j]
+        fs = lp.f[i:j]
+        es = _nums(seg * self.e_per_mm, 5)
         lines = self.lines
-        for (sx, sy), (x, y), e, f, ch in zip(starts.tolist(), ends.tolist(),
-                                              (seg * self.e_per_mm).tolist(),
-                                              [p.speed * 60.0 for p in run], chained.tolist()):
-            if not ch:
-                lines.append(f"G0 X{_num(sx)} Y{_num(sy)} F{f_travel}")
-            lines.append(f"G1 X{_num(x)} Y{_num(y)} E{pre}{_num(e, 5)}{post} F{_num(f, 0)}")
+        if chained[1:].all():
+            lines += [f"G1 X{x} Y{y} E{pre}{e}{post} F{f}" for x, y, e, f in zip(xe, ye, es, fs)]
+        else:
+            for q, ch in enumerate(chained.tolist()):
+                if not ch:
+                    lines.append(f"G0 X{xs[q]} Y{ys[q]} F{f_travel}")
+                lines.append(f"G1 X{xe[q]} Y{ye[q]} E{pre}{es[q]}{post} F{fs[q]}")
         self.pos = ends[-1]
         self.retract(self.primed & ~keep_end)
 
-    def write_layer(self, plan: LayerPlan, first: bool) -> None:
+    def _layer_is_safe(self, lp: _LayerPasses) -> bool:
+        """Every nozzle of every pass well inside the travel limits and the platform radius
+        (0.01 mm margin): then the exact per-pass checks can be skipped."""
+        pts = np.concatenate([lp.start, lp.end])                      # (2P, 2)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        (x0, x1), (y0, y1) = self.limits
+        o_lo, o_hi = self.offsets.min(axis=0), self.offsets.max(axis=0)
+        margin = 0.01
+        if lo[0] + o_lo[0] < x0 + margin or hi[0] + o_hi[0] > x1 - margin or \
+                lo[1] + o_lo[1] < y0 + margin or hi[1] + o_hi[1] > y1 - margin:
+            return False
+        # the head stands within the pass ends; a nozzle's part-frame distance from the axis
+        # is at most |machine point| + |offset|
+        reach = float(np.hypot(pts[:, 0], pts[:, 1]).max() + np.hypot(*self.offsets.T).max())
+        travel_from = float(np.hypot(*self.pos))
+        return max(reach, travel_from) < self.cfg.machine.platform_radius - margin
+
+    def write_layer(self, plan: LayerPlan, u_shift: float = 0.0) -> None:
+        """One layer; its U words are the plan's plus ``u_shift`` (see :func:`unwind_shifts`)."""
         layer = plan.layer
+        self.u_shift = u_shift
+        self.fresh = True
         self.h = layer.height
         self.e_per_mm = self.cfg.e_per_mm(self.h)
         self.retract(self.primed.copy())
@@ -296,24 +384,22 @@ class _Writer:
         self.z = layer.z
         self.feature = None
         passes = plan.passes
-        min_hop = self.cfg.machine.retract_min_travel
-        i = 0
-        while i < len(passes):
-            p = passes[i]
-            j = i + 1
-            if self._simple(p):
-                while j < len(passes) and self._simple(passes[j]) \
-                        and passes[j].u == p.u and passes[j].feature == p.feature \
-                        and passes[j].spans[0, 0] == p.spans[0, 0] \
-                        and (passes[j].chain or self._short_hop(passes[j - 1], passes[j], min_hop)):
-                    j += 1
-            _, short_hop = self._keep_and_hop(passes, i, min_hop)
-            keep, _ = self._keep_and_hop(passes, j - 1, min_hop)
-            if j - i > 1:
-                self._write_run(list(passes[i:j]), keep, short_hop)
+        if not passes:
+            return
+        hops_allowed = not (self.n > 1 and self.cfg.print.strategy == "thesis")
+        lp = _LayerPasses(passes, self.cfg.machine.retract_min_travel, hops_allowed)
+        lp.start_x, lp.start_y = _nums(lp.start[:, 0]), _nums(lp.start[:, 1])
+        lp.end_x, lp.end_y = _nums(lp.end[:, 0]), _nums(lp.end[:, 1])
+        lp.f = _nums(lp.speed * 60.0, 0)
+        self.layer_safe = self._layer_is_safe(lp)
+        for i, j in lp.groups():
+            short_hop = bool(lp.hop[i] and not lp.chain[i])
+            keep = self._keep_at_end(lp, j - 1)
+            others_primed = (self.primed & (np.arange(self.n) != lp.nozzle[i])).any()
+            if j - i > 1 or (lp.simple[i] and not (short_hop and others_primed)):
+                self._write_run(lp, i, j, keep, short_hop)
             else:
-                self.write_pass(p, keep, short_hop)
-            i = j
+                self.write_pass(passes[i], keep, short_hop)
 
 
 def header_lines(cfg: Config, offsets: np.ndarray, info: ProgramInfo) -> list[str]:
@@ -362,21 +448,77 @@ def start_lines(cfg: Config, n: int) -> list[str]:
     return out
 
 
-def write_program(plans: list[LayerPlan], cfg: Config, offsets: np.ndarray, info: ProgramInfo) -> str:
-    """The whole program as text. Raises :class:`PlanError` when a nozzle leaves the limits."""
+def unwind_shifts(u_ends: list[tuple[float, float] | None], u0: float = 0.0) -> list[float]:
+    """Per layer, the multiple of 360 degrees to add to its U values so the platform turns the
+    short way from where the last layer left it: ``u_ends`` is each layer's (first, last) pass
+    U, ``None`` for a layer without passes; the platform starts at ``u0``."""
+    shifts, cur = [], u0
+    for ends in u_ends:
+        if ends is None:
+            shifts.append(0.0)
+            continue
+        first, last = ends
+        shift = 360.0 * round((cur - first) / 360.0)
+        shifts.append(shift)
+        cur = last + shift
+    return shifts
+
+
+def unwound_end(u_ends: list[tuple[float, float] | None], shifts: list[float], u0: float = 0.0) -> float:
+    """Where the platform is after these layers (``u0`` when none has passes)."""
+    for ends, shift in zip(reversed(u_ends), reversed(shifts)):
+        if ends is not None:
+            return ends[1] + shift
+    return u0
+
+
+def layer_u_ends(plans: list[LayerPlan]) -> list[tuple[float, float] | None]:
+    """``(first, last)`` pass U of each plan (``None`` when it has no passes)."""
+    return [(p.passes[0].u, p.passes[-1].u) if p.passes else None for p in plans]
+
+
+def program_head(cfg: Config, offsets: np.ndarray, info: ProgramInfo) -> list[str]:
+    """Header comments and start G-code."""
     offsets = np.asarray(offsets, float)
-    w = _Writer(cfg, offsets)
-    w.lines += header_lines(cfg, offsets, info)
-    w.lines += start_lines(cfg, len(offsets))
-    for i, plan in enumerate(plans):
-        w.write_layer(plan, i == 0)
+    return header_lines(cfg, offsets, info) + start_lines(cfg, len(offsets))
+
+
+def layer_lines(plans: list[LayerPlan], shifts: list[float], cfg: Config, offsets: np.ndarray,
+                program_start: bool) -> tuple[list[str], str | None]:
+    """The text of consecutive layers, and the first limit violation among them (or None).
+
+    Each layer's text depends only on its plan, its U shift and whether it is the program's
+    first (nozzles start primed), so runs of layers can be written in parallel.
+    """
+    w = _Writer(cfg, np.asarray(offsets, float))
+    if not program_start:
+        w.primed[:] = False  # every layer ends with all nozzles retracted
+    for plan, shift in zip(plans, shifts):
+        w.write_layer(plan, shift)
+    return w.lines, w.violation
+
+
+def program_tail(cfg: Config, offsets: np.ndarray, last_z: float, any_layers: bool) -> list[str]:
+    """Final retraction (only when no layer was written), lift and end G-code."""
+    w = _Writer(cfg, np.asarray(offsets, float))
+    if any_layers:
+        w.primed[:] = False
     w.retract(w.primed.copy())
     w.lines.append(";TYPE:Custom")
-    w.lines.append(f"G0 Z{_num(min(cfg.machine.max_z, w.z + 10.0))} F{_num(cfg.machine.z_speed * 60, 0)}")
+    w.lines.append(f"G0 Z{_num(min(cfg.machine.max_z, last_z + 10.0))} F{_num(cfg.machine.z_speed * 60, 0)}")
     w.lines += [ln for ln in cfg.machine.end_gcode.strip().splitlines() if ln.strip()]
-    if w.violation:
-        raise PlanError(w.violation)
-    return "\n".join(w.lines) + "\n"
+    return w.lines
+
+
+def write_program(plans: list[LayerPlan], cfg: Config, offsets: np.ndarray, info: ProgramInfo) -> str:
+    """The whole program as text. Raises :class:`PlanError` when a nozzle leaves the limits."""
+    shifts = unwind_shifts(layer_u_ends(plans))
+    body, violation = layer_lines(plans, shifts, cfg, offsets, program_start=True)
+    if violation:
+        raise PlanError(violation)
+    last_z = plans[-1].layer.z if plans else 0.0
+    lines = program_head(cfg, offsets, info) + body + program_tail(cfg, offsets, last_z, bool(plans))
+    return "\n".join(lines) + "\n"
 
 
 def write_atomically(path: str | Path, text: str) -> Path:

@@ -153,14 +153,20 @@ def _drop_slivers(area, w: float):
     return shapely.MultiPolygon(list(parts[shapely.area(parts) >= 0.1 * w * w]))
 
 
+# where every layer's first loop starts (the vertex nearest this point: an aligned "rear" seam)
+SEAM_HINT = np.array([0.0, 1.0e4])
+
+
 class LayerPlanner:
-    """Plans one layer at a time; keeps the platform angle and the seam between layers."""
+    """Plans one layer at a time. Each layer starts afresh at platform angle 0 with its seam
+    at the rear (``SEAM_HINT``), so a layer's plan depends on its regions alone and layers
+    can be planned in parallel; the writer unwinds U between layers (``unwind_shifts``)."""
 
     def __init__(self, cfg: Config):
         self.cfg = cfg
         self.head = make_head(cfg)
         self.u = 0.0
-        self.cursor: np.ndarray | None = None
+        self.cursor: np.ndarray | None = SEAM_HINT
 
     # ---------------------------------------------------------------- speeds
     def _speed(self, name: str, layer_index: int) -> float:
@@ -339,6 +345,7 @@ class LayerPlanner:
     # ---------------------------------------------------------------- layer
     def plan(self, reg: LayerRegions) -> LayerPlan:
         idx = reg.layer.index
+        self.u, self.cursor = 0.0, SEAM_HINT
         passes: list[Pass] = []
         for ring in reg.skirt:
             ring = rotate_to_start(np.asarray(ring, float), self.cursor)

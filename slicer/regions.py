@@ -166,8 +166,10 @@ def skirt_loops(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[np.ndar
     return tuple(out)
 
 
-def make_regions(layers: list[Layer], cfg: PrintConfig) -> list[LayerRegions]:
-    """Perimeters, solid/top/sparse fill areas and (layer 0) the skirt for every layer.
+def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
+                 hi: int | None = None) -> list[LayerRegions]:
+    """Perimeters, solid/top/sparse fill areas and (layer 0) the skirt for ``layers[lo:hi]``
+    (every layer by default; the layers around the range are read for the skins).
 
     A layer's fill area is solid where it is not covered by the regions of every one of
     the ``bottom_solid_layers`` layers below (bottom skin; layers below 0 are empty) or of
@@ -181,7 +183,9 @@ def make_regions(layers: list[Layer], cfg: PrintConfig) -> list[LayerRegions]:
     min_area = w * w
     coverage = _Coverage(regions)
     out: list[LayerRegions] = []
-    for i, layer in enumerate(layers):
+    hi = len(layers) if hi is None else hi
+    for i in range(lo, hi):
+        layer = layers[i]
         region = layer.region
         work = _simplified(region)
         loops = perimeter_loops(work, cfg)

@@ -159,7 +159,7 @@ SLICE_CASES = [
      lambda t, m: [m["small"], "-c", toml(
          t, "[machine]\nx_limits = [-120, 120]\ny_limits = [-120, 120]\n"
             '[head]\nlayout = "linear"\nnozzles = 4\npitch = 60\n')],
-     ["travel limits", "nozzle 4"]),
+     ["travel limits", "would leave", "machine point"]),
 ]
 SUBPROCESS = {"empty_shared", "random_bytes", "soup", "open_cube", "too_tall", "unknown_key",
               "over_travel"}

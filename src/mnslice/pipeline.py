@@ -1,12 +1,22 @@
-"""The whole job, STL -> G-code file, as one function the CLI, batch and benchmarks share."""
+"""The whole job, STL -> G-code file, as one function the CLI, batch and benchmarks share.
+
+Layers are planned and written in contiguous chunks, one per process (``jobs``): a layer's
+plan depends only on its regions, its text only on its plan and the platform angle the
+previous layers leave (``unwind_shifts``), so the program is byte-identical for any ``jobs``.
+Chunk 0 runs in this process; the others in forked children that inherit the sliced
+layers (nothing is pickled on the way in; each child sends back its text).
+"""
 
 from __future__ import annotations
 
+import multiprocessing
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
 from .config import Config
+from .errors import MnsliceError, PlanError
 
 
 @dataclass
@@ -18,42 +28,177 @@ class SliceResult:
     stats: dict = field(default_factory=dict)   # from reading the written program back
 
 
+def available_cores() -> int:
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+CHUNKS_PER_PROCESS = 8  # taken in turn by whichever process is free: costly stretches are shared
+
+
+def _chunks(layers, count: int) -> list[tuple[int, int]]:
+    """``count`` contiguous ``[lo, hi)`` layer ranges of about equal section size."""
+    import numpy as np
+    import shapely
+
+    n = len(layers)
+    count = max(1, min(count, n // 2))
+    if count == 1:
+        return [(0, n)]
+    cost = np.array([shapely.get_num_coordinates(la.region) for la in layers], float) + 200.0
+    cum = np.cumsum(cost)
+    cuts = np.searchsorted(cum, cum[-1] * np.arange(1, count) / count)
+    bounds = np.unique(np.r_[0, np.clip(cuts, 1, n - 1), n])
+    return list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
+
+
+def _plan_chunk(layers, lo: int, hi: int, cfg: Config):
+    from mnslice.planner.plan import LayerPlanner
+    from mnslice.slicer.regions import make_regions
+
+    planner = LayerPlanner(cfg)
+    return [planner.plan(reg) for reg in make_regions(layers, cfg.print, lo, hi)]
+
+
+class _Share:
+    """The chunks one process plans and writes: it takes the next unplanned chunk from the
+    shared ``counter`` until none is left (the text does not depend on who writes a chunk)."""
+
+    def __init__(self, layers, chunks: list[tuple[int, int]], counter, cfg: Config):
+        from mnslice.gcode.writer import layer_u_ends
+
+        self.cfg = cfg
+        self.chunks = chunks
+        self.plans: dict[int, list] = {}
+        while True:
+            with counter.get_lock():
+                c = counter.value
+                counter.value += 1
+            if c >= len(chunks):
+                break
+            self.plans[c] = _plan_chunk(layers, *chunks[c], cfg)
+        self.ids = sorted(self.plans)
+        self.ends = {c: layer_u_ends(self.plans[c]) for c in self.ids}
+
+    def write(self, starts: dict[int, float]) -> dict[int, tuple[str, str | None]]:
+        """Each chunk's text and first limit violation, from the U it starts at."""
+        from mnslice.gcode.writer import layer_lines, unwind_shifts
+
+        out = {}
+        for c in self.ids:
+            shifts = unwind_shifts(self.ends[c], starts[c])
+            lines, violation = layer_lines(self.plans[c], shifts, self.cfg, self.cfg.head.offset_array(),
+                                           program_start=self.chunks[c][0] == 0)
+            out[c] = ("\n".join(lines), violation)
+        return out
+
+
+def _child(conn, layers, chunks, counter, cfg: Config) -> None:
+    """Plan a share, report its layers' U ends, wait for the starting Us, send back the texts."""
+    try:
+        share = _Share(layers, chunks, counter, cfg)
+        conn.send(("ends", share.ends))
+        starts = conn.recv()
+        conn.send(("text", share.write(starts)))
+    except BaseException as err:  # noqa: BLE001 - everything goes back to the parent
+        try:
+            conn.send(("error", err))
+        except Exception:  # noqa: BLE001 - an unpicklable error
+            conn.send(("error", MnsliceError(f"internal error in a worker: {err!r}"[:300])))
+    finally:
+        conn.close()
+
+
+def _receive(conn, expect: str):
+    try:
+        msg = conn.recv()
+    except EOFError:
+        raise MnsliceError("internal error: a slicing worker process died") from None
+    if msg[0] == "error":
+        raise msg[1]
+    assert msg[0] == expect, msg[0]
+    return msg[1]
+
+
+def plan_and_write(layers, cfg: Config, jobs: int = 1,
+                   progress: Callable[[str, int, int], None] | None = None) -> list[str]:
+    """Regions, plans and G-code lines of every layer, in ``jobs`` processes (fork).
+
+    Returns the layers' text as a list of line groups (join with newlines).
+    """
+    from mnslice.gcode.writer import unwind_shifts, unwound_end
+
+    if jobs > 1 and "fork" not in multiprocessing.get_all_start_methods():
+        jobs = 1  # pragma: no cover - no fork on this platform
+    chunks = _chunks(layers, jobs * CHUNKS_PER_PROCESS if jobs > 1 else 1)
+    jobs = min(jobs, len(chunks))
+    children = []
+    ctx = multiprocessing.get_context("fork" if jobs > 1 else None)
+    counter = ctx.Value("i", 0)
+    try:
+        for _ in range(1, jobs):
+            mine, theirs = ctx.Pipe()
+            proc = ctx.Process(target=_child, args=(theirs, layers, chunks, counter, cfg), daemon=True)
+            proc.start()
+            theirs.close()
+            children.append((proc, mine))
+        share = _Share(layers, chunks, counter, cfg)
+        ends = dict(share.ends)
+        for _, conn in children:
+            ends.update(_receive(conn, "ends"))
+        if progress:
+            progress("writing", len(layers), len(layers))
+        starts, u = {}, 0.0
+        for c in range(len(chunks)):  # where each chunk starts: the last one's unwound end
+            starts[c] = u
+            u = unwound_end(ends[c], unwind_shifts(ends[c], u), u)
+        for _, conn in children:
+            conn.send(starts)
+        texts = share.write(starts)
+        for _, conn in children:
+            texts.update(_receive(conn, "text"))
+    finally:
+        for proc, _ in children:
+            proc.join(timeout=5)
+            if proc.is_alive():  # pragma: no cover - only after an error
+                proc.terminate()
+    first_violation = next((texts[c][1] for c in range(len(chunks)) if texts[c][1]), None)
+    if first_violation:
+        raise PlanError(first_violation)
+    return [texts[c][0] for c in range(len(chunks))]
+
+
 def slice_to_text(mesh_path: str | Path, cfg: Config, *, units: str = "mm", scale: float = 1.0,
-                  rotate_deg: float = 0.0, progress: Callable[[str, int, int], None] | None = None):
+                  rotate_deg: float = 0.0, progress: Callable[[str, int, int], None] | None = None,
+                  jobs: int = 1):
     """Load, slice, plan and write; returns ``(gcode_text, layers, warnings)``."""
-    from mnslice.gcode.writer import ProgramInfo, write_program
-    from mnslice.planner.plan import plan_layers
+    from mnslice.gcode.writer import ProgramInfo, program_head, program_tail
     from mnslice.slicer.layers import slice_part
     from mnslice.slicer.mesh import load_part
-    from mnslice.slicer.regions import make_regions
 
     part = load_part(mesh_path, units=units, scale=scale, rotate_deg=rotate_deg, machine=cfg.machine)
     layers = slice_part(part, cfg.print)
     if progress:
         progress("sliced", len(layers), len(layers))
-    regions = make_regions(layers, cfg.print)
-    done = [0]
-
-    def tick() -> None:
-        done[0] += 1
-        if progress:
-            progress("planning", done[0], len(regions))
-
-    plans = plan_layers(regions, cfg, progress=tick)
+    body = plan_and_write(layers, cfg, jobs, progress)
     info = ProgramInfo(source=Path(mesh_path).name, transform=part.transform,
                        extra={"units": units, "scale": f"{scale:g}", "rotate": f"{rotate_deg:g}"})
-    text = write_program(plans, cfg, cfg.head.offset_array(), info)
-    return text, len(layers), list(getattr(part, "warnings", ()))
+    offsets = cfg.head.offset_array()
+    last_z = layers[-1].z if layers else 0.0
+    lines = program_head(cfg, offsets, info) + body + program_tail(cfg, offsets, last_z, bool(layers))
+    return "\n".join(lines) + "\n", len(layers), list(getattr(part, "warnings", ()))
 
 
 def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, units: str = "mm",
                scale: float = 1.0, rotate_deg: float = 0.0, with_stats: bool = True,
-               progress: Callable[[str, int, int], None] | None = None) -> SliceResult:
+               progress: Callable[[str, int, int], None] | None = None, jobs: int = 1) -> SliceResult:
     """Slice ``mesh_path`` into ``out_path`` (written atomically: nothing is left on failure)."""
     from mnslice.gcode.writer import write_atomically
 
     text, n_layers, warnings = slice_to_text(mesh_path, cfg, units=units, scale=scale,
-                                             rotate_deg=rotate_deg, progress=progress)
+                                             rotate_deg=rotate_deg, progress=progress, jobs=jobs)
     out = write_atomically(out_path, text)
     stats: dict = {}
     if with_stats:

@@ -49,13 +49,19 @@ def slice_command(
     strategy: Optional[str] = typer.Option(None, "--strategy", help="thesis | fast"),
     preview: bool = typer.Option(False, "--preview", help="also write PART.png of one layer"),
     preview_layer: Optional[int] = typer.Option(None, "--preview-layer"),
+    jobs: int = typer.Option(0, "--jobs", "-j", help="processes for planning and writing (0: one per core)"),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
     """Slice one part into 4-axis multi-nozzle G-code."""
     from ..pipeline import slice_file
 
+    from ..pipeline import available_cores
+
     if scale <= 0:
         raise ConfigError("--scale: must be > 0")
+    if jobs < 0:
+        raise ConfigError("--jobs: must be >= 0")
+    jobs = jobs or available_cores()
     overrides = {"print": {"layer_height": layer_height, "infill_density": parse_density(infill_density),
                            "infill_pattern": infill_pattern, "perimeters": perimeters,
                            "strategy": strategy}}
@@ -63,7 +69,7 @@ def slice_command(
     out = output if output is not None else part.with_suffix(".gcode")
     err = Console(stderr=True)
     if quiet or not err.is_terminal:
-        result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate)
+        result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate, jobs=jobs)
     else:
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       console=err, transient=True) as bar:
@@ -73,7 +79,7 @@ def slice_command(
                 bar.update(task, description=stage, completed=done, total=total)
 
             result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate,
-                                progress=progress)
+                                progress=progress, jobs=jobs)
     for w in result.warnings:
         typer.echo(f"warning: {w}", err=True)
     if preview:
