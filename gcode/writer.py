@@ -85,7 +85,8 @@ class _LayerPasses:
         for i in np.flatnonzero(~single):
             k = passes[i].spans[:, 0]
             single[i] = k.min() == k.max()
-        self.start = np.round(part_to_machine(origin, self.u), 3)
+        self.start_raw = part_to_machine(origin, self.u)
+        self.start = np.round(self.start_raw, 3)
         self.end = np.round(part_to_machine(end, self.u), 3)
         hop = np.zeros(P, bool)
         if hops_allowed and P > 1:
@@ -170,10 +171,12 @@ class _Writer:
             self.lines.append(f"G1 {self._e(e)} F{_num(f, 0)}")
         self.primed |= mask
 
-    def travel(self, xy: np.ndarray, u: float) -> None:
+    def travel(self, xy: np.ndarray, u: float, x_text: str | None = None, y_text: str | None = None) -> None:
         """Head to machine ``xy``, platform to ``u`` (already unwound). The first travel of a
-        layer is written in full, so a layer's text depends on nothing before it."""
-        moved = self.fresh or np.hypot(*(xy - self.pos)) > EPS
+        layer is written in full, so a layer's text depends on nothing before it.
+        ``x_text``/``y_text``: ``xy`` already formatted (``_num``)."""
+        dx, dy = float(xy[0] - self.pos[0]), float(xy[1] - self.pos[1])
+        moved = self.fresh or dx * dx + dy * dy > EPS * EPS
         turned = self.fresh or abs(u - self.u) > 1e-6
         self.fresh = False
         if not (moved or turned):
@@ -182,12 +185,13 @@ class _Writer:
         if turned:
             words.append(f"U{_num(u)}")
         if moved:
-            words += [f"X{_num(xy[0])}", f"Y{_num(xy[1])}"]
-            words.append(f"F{_num(self.cfg.machine.travel_speed * 60.0, 0)}")
+            words += [f"X{x_text if x_text is not None else _num(xy[0])}",
+                      f"Y{y_text if y_text is not None else _num(xy[1])}", f"F{self.f_travel}"]
         else:
             words.append(f"F{_num(self.cfg.machine.rotation_speed * 60.0, 0)}")
         self.lines.append(" ".join(words))
-        self._check(xy)
+        if not self.layer_safe:
+            self._check(xy)
         self.pos, self.u = np.round(xy, 3), u
 
     def set_feature(self, feature: str) -> None:
@@ -196,13 +200,17 @@ class _Writer:
             self.feature = feature
 
     # ------------------------------------------------------------ passes
-    def _enter(self, p: Pass, short_hop: bool) -> None:
-        """Get to the start of pass ``p``: unless it continues the last one, retract (not after
-        a short one-nozzle hop), turn and travel; then its ``;TYPE:``."""
+    def _enter(self, p: Pass, short_hop: bool, lp: _LayerPasses | None = None, i: int = 0) -> None:
+        """Get to the start of pass ``p`` (pass ``i`` of ``lp`` when given): unless it continues
+        the last one, retract (not after a short one-nozzle hop), turn and travel; then its
+        ``;TYPE:``."""
         if not p.chain:
-            if not short_hop:
+            if not short_hop and self.primed.any():
                 self.retract(self.primed.copy())
-            self.travel(part_to_machine(p.origin, p.u), p.u + self.u_shift)
+            if lp is None:
+                self.travel(part_to_machine(p.origin, p.u), p.u + self.u_shift)
+            else:
+                self.travel(lp.start_raw[i], p.u + self.u_shift, lp.start_raw_x[i], lp.start_raw_y[i])
         self.set_feature(p.feature)
 
     def write_pass(self, p: Pass, keep_primed_at_end: np.ndarray, short_hop: bool) -> None:
@@ -313,7 +321,7 @@ class _Writer:
         """Passes ``i..j-1``: one-nozzle edges at a fixed U, each chained to the previous one
         or a short hop away (a loop, a polyline, a one-nozzle infill zig-zag), in one go."""
         first = lp.passes[i]
-        self._enter(first, short_hop)
+        self._enter(first, short_hop, lp, i)
         k = int(lp.nozzle[i])
         mask = np.zeros(self.n, bool)
         mask[k] = True
@@ -333,7 +341,6 @@ class _Writer:
             dep[0::2, k] = True
             self._check_points(pts)
             self._check_platform_pass(pts, first.u, dep)
-        seg = np.hypot(*(ends - starts).T)
         pre, post = ":".join(["0"] * k), ":".join(["0"] * (self.n - k - 1))
         pre = pre + ":" if pre else ""
         post = ":" + post if post else ""
@@ -341,7 +348,9 @@ class _Writer:
         xs, ys = lp.start_x[i:j], lp.start_y[i:j]
         xe, ye = lp.end_x[i:j], lp.end_y[i:j]
         fs = lp.f[i:j]
-        es = _nums(seg * self.e_per_mm, 5)
+        es = lp.e_text[i:j]
+        if starts[0, 0] != lp.nominal_start[i, 0] or starts[0, 1] != lp.nominal_start[i, 1]:
+            es[0] = _num(float(np.hypot(*(ends[0] - starts[0]))) * self.e_per_mm, 5)
         lines = self.lines
         if chained[1:].all():
             lines += [f"G1 X{x} Y{y} E{pre}{e}{post} F{f}" for x, y, e, f in zip(xe, ye, es, fs)]
@@ -391,6 +400,14 @@ class _Writer:
         lp.start_x, lp.start_y = _nums(lp.start[:, 0]), _nums(lp.start[:, 1])
         lp.end_x, lp.end_y = _nums(lp.end[:, 0]), _nums(lp.end[:, 1])
         lp.f = _nums(lp.speed * 60.0, 0)
+        lp.start_raw_x, lp.start_raw_y = _nums(lp.start_raw[:, 0]), _nums(lp.start_raw[:, 1])
+        # each edge's E as if it starts where the last one ended (chained) or at its own start
+        nominal = lp.start.copy()
+        chained = lp.chain.copy()
+        chained[0] = False
+        nominal[1:][chained[1:]] = lp.end[:-1][chained[1:]]
+        lp.nominal_start = nominal
+        lp.e_text = _nums(np.hypot(*(lp.end - nominal).T) * self.e_per_mm, 5)
         self.layer_safe = self._layer_is_safe(lp)
         for i, j in lp.groups():
             short_hop = bool(lp.hop[i] and not lp.chain[i])

@@ -54,21 +54,33 @@ def read_stl_triangles(path: Path, name: str) -> np.ndarray | None:
     return v.reshape(-1, 3, 3)
 
 
+def _unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows of ``a (m, k)`` in lexicographic order: ``(first_index (r,), inverse (m,))``
+    (``np.unique(axis=0)``'s result, by one lexsort: several times faster)."""
+    order = np.lexsort(a.T[::-1])
+    s = a[order]
+    new = np.empty(len(a), bool)
+    new[:1] = True
+    new[1:] = np.any(s[1:] != s[:-1], axis=1)
+    inverse = np.empty(len(a), np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    return order[new], inverse
+
+
 def merge_triangles(tris: np.ndarray, digits: int = 8) -> tuple[np.ndarray, np.ndarray]:
     """Triangle soup ``(m, 3, 3)`` -> ``vertices (n, 3)``, ``faces (k, 3)``.
 
     Vertices equal to ``digits`` decimals are merged; faces with a repeated vertex and
     repeated faces (same vertex set) are dropped.
     """
-    flat = tris.reshape(-1, 3)
-    key = np.round(flat, digits) + 0.0  # + 0.0: -0.0 -> 0.0
-    verts, inverse = np.unique(key, axis=0, return_inverse=True)
-    faces = inverse.reshape(-1, 3).astype(np.int64)
+    key = np.round(tris.reshape(-1, 3), digits) + 0.0  # + 0.0: -0.0 -> 0.0
+    first, inverse = _unique_rows(key)
+    verts = key[first]
+    faces = inverse.reshape(-1, 3)
     ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
     faces = faces[ok]
-    _, first = np.unique(np.sort(faces, axis=1), axis=0, return_index=True)
-    faces = faces[np.sort(first)]
-    return verts, faces
+    first_face, _ = _unique_rows(np.sort(faces, axis=1))
+    return verts, faces[np.sort(first_face)]
 
 
 def closed_manifold(vertices: np.ndarray, faces: np.ndarray):
@@ -204,9 +216,18 @@ def load_part(path: str | os.PathLike, *, units: str = "mm", scale: float = 1.0,
     if not (math.isfinite(scale) and scale > 0):
         raise MeshError(f"{name}: scale must be a positive number, got {scale}")
     factor = UNITS[units] * scale
-    vertices, faces = _closed_mesh(p, name)
-    transform = placement_transform(vertices, factor, rotate_deg)
-    vertices = vertices @ transform[:, :3].T + transform[:, 3]
+    solid = None
+    plain = _plain_stl(p, name)
+    if plain is not None:  # a plain STL: it is a closed outward-facing volume as it stands?
+        transform = placement_transform(plain[0], factor, rotate_deg)
+        vertices = plain[0] @ transform[:, :3].T + transform[:, 3]
+        faces = plain[1]
+        solid = closed_manifold(vertices, faces)
+    if solid is None:  # anything else goes through trimesh's repair
+        mesh = _repair(read_mesh(p, name), name)
+        faces = np.asarray(mesh.faces, dtype=np.int64)
+        transform = placement_transform(mesh.vertices, factor, rotate_deg)
+        vertices = np.asarray(mesh.vertices, dtype=float) @ transform[:, :3].T + transform[:, 3]
     # a rotation/scale (det > 0) keeps the winding; nothing here mirrors
     warnings: list[str] = []
     ext = vertices.max(axis=0) - vertices.min(axis=0)
@@ -226,20 +247,16 @@ def load_part(path: str | os.PathLike, *, units: str = "mm", scale: float = 1.0,
         if height > machine.max_z:
             raise MeshError(f"{name}: part is too tall: {height:.1f} mm, "
                             f"the machine reaches {machine.max_z:g} mm")
-    return Part(vertices, faces, transform, str(path), tuple(warnings))
+    return Part(vertices, faces, transform, str(path), tuple(warnings), solid)
 
 
-def _closed_mesh(path: Path, name: str) -> tuple[np.ndarray, np.ndarray]:
-    """``vertices (n, 3)``, ``faces (m, 3)`` of a closed outward-facing mesh, repaired if need be.
-
-    A plain STL that is already a closed volume takes the numpy + manifold3d path; anything
-    else (other formats, open or inside-out meshes) goes through trimesh's repair.
-    """
-    if path.is_file() and path.suffix.lower() == ".stl" and path.stat().st_size > 0:
-        tris = read_stl_triangles(path, name)
-        if tris is not None and len(tris) and np.all(np.isfinite(tris)):
-            vertices, faces = merge_triangles(tris)
-            if len(faces) >= 4 and closed_manifold(vertices, faces) is not None:
-                return vertices, faces
-    mesh = _repair(read_mesh(path, name), name)
-    return np.asarray(mesh.vertices, dtype=float), np.asarray(mesh.faces, dtype=np.int64)
+def _plain_stl(path: Path, name: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """``vertices (n, 3)``, ``faces (m, 3)`` of a STL file read with numpy, or None when it
+    is not a STL numpy can read (other formats, unusual ASCII) or has non-finite numbers."""
+    if not (path.is_file() and path.suffix.lower() == ".stl" and path.stat().st_size > 0):
+        return None
+    tris = read_stl_triangles(path, name)
+    if tris is None or not len(tris) or not np.all(np.isfinite(tris)):
+        return None
+    vertices, faces = merge_triangles(tris)
+    return (vertices, faces) if len(faces) >= 4 else None

@@ -22,6 +22,7 @@ class Part:
     transform: np.ndarray  # (3, 4) float: input-mesh coordinates -> part frame
     source: str            # file name as given
     warnings: tuple[str, ...] = ()  # one-line notes for the user (e.g. "looks like inches")
+    solid: object = field(default=None, repr=False, compare=False)  # its manifold3d.Manifold, if built
 
     @classmethod
     def from_trimesh(cls, mesh, transform: np.ndarray, source: str, warnings: tuple[str, ...] = ()):
