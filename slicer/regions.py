@@ -14,7 +14,7 @@ from mnslice.config import PrintConfig
 from .layers import _as_multipolygon
 from .model import Layer, LayerRegions, Loop
 
-MITRE_LIMIT = 5.0      # shapely's default: spikes sharper than ~23 deg get bevelled
+MITRE_LIMIT = 3.0      # as PrusaSlicer: corners sharper than ~39 deg get bevelled (GEOS is ~1.5x faster than at 5)
 SIMPLIFY_TOL = 0.01    # mm: loop vertices closer than this to a straight line are dropped
 PRE_SIMPLIFY = 0.002  # mm: region simplification before offsetting (sections of dense meshes)
 MIN_RING_AREA = 1e-4   # mm^2: rings smaller than this are dropped
