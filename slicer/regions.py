@@ -56,15 +56,25 @@ def perimeter_loops(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[Loo
     loops that vanish give none). Outer rings CCW, hole rings CW. Ordered by island, depth,
     then outer before holes, then by the ring's first-vertex position (lowest y, x).
     """
+    return _perimeters(region, cfg)[0]
+
+
+def _perimeters(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[tuple[Loop, ...], shapely.MultiPolygon]:
+    """The perimeter loops and the fill area inside them (the innermost loop's polygons
+    inset by w/2: one small offset of a simplified outline, not a deep one of the section)."""
     if region.is_empty or cfg.perimeters == 0:
-        return ()
+        return (), region
     w = cfg.line_width
     islands = np.asarray(region.geoms)
     loops: list[tuple] = []
+    fill = shapely.MultiPolygon()
     for d in range(cfg.perimeters):
-        off = _inset(islands, (d + 0.5) * w)
+        off = _inset(islands, (d + 0.5) * w if d == 0 else w)
         off = shapely.simplify(off, SIMPLIFY_TOL)
         off = shapely.orient_polygons(off)
+        islands = off
+        if d == cfg.perimeters - 1:
+            fill = _clean(_inset(shapely.union_all(off) if len(off) > 1 else off[0], w / 2.0))
         polys, isl = shapely.get_parts(off, return_index=True)
         if len(polys) == 0:
             break
@@ -94,14 +104,7 @@ def perimeter_loops(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[Loo
                           Loop(points=np.ascontiguousarray(pts), depth=d, is_hole=is_hole,
                                island=int(isl[poly_idx[k]]))))
     loops.sort(key=lambda t: t[:5])
-    return tuple(t[5] for t in loops)
-
-
-def fill_area(region: shapely.MultiPolygon, cfg: PrintConfig) -> shapely.MultiPolygon:
-    """Area inside the innermost perimeter bead: ``region`` inset by ``perimeters * w``."""
-    if region.is_empty:
-        return region
-    return _clean(_inset(region, cfg.perimeters * cfg.line_width))
+    return tuple(t[5] for t in loops), fill
 
 
 class _Coverage:
@@ -188,8 +191,7 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
         layer = layers[i]
         region = layer.region
         work = _simplified(region)
-        loops = perimeter_loops(work, cfg)
-        fill = fill_area(work, cfg)
+        loops, fill = _perimeters(work, cfg)
         empty = shapely.MultiPolygon()
         if fill.is_empty:
             solid = top = sparse = empty

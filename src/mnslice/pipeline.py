@@ -35,7 +35,7 @@ def available_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-CHUNKS_PER_PROCESS = 8  # taken in turn by whichever process is free: costly stretches are shared
+CHUNKS_PER_PROCESS = 24  # taken in turn by whichever process is free: costly stretches are shared
 
 
 def _chunks(layers, count: int) -> list[tuple[int, int]]:
