@@ -1,6 +1,7 @@
 """Time load + slice + regions on real meshes; optionally the full CLI and PrusaSlicer.
 
-Run: ``python benchmarks/bench_slice.py [--repeat N]``. Meshes come from ``../shared/models``
+Run: ``python benchmarks/bench_slice.py [--repeat N]`` (every time is the best of N runs;
+the CLI runs with its default ``--jobs``, one process per core, as PrusaSlicer uses every core). Meshes come from ``../shared/models``
 (relative to the repo root); missing files, a non-working ``mnslice`` CLI or a missing
 ``prusa-slicer`` are skipped with a note. Peak memory: tracemalloc (Python allocations of
 the in-process stages) and the process's maxrss.
@@ -51,17 +52,21 @@ def bench_inprocess(path: Path, scale: float, repeat: int) -> dict:
     return best
 
 
-def run_timed(cmd: list[str], timeout: float = 600) -> tuple[float | None, str]:
-    t0 = time.perf_counter()
-    try:
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
-    except (OSError, subprocess.TimeoutExpired) as err:
-        return None, str(err).splitlines()[0]
-    dt = time.perf_counter() - t0
-    if res.returncode != 0:
-        tail = (res.stderr or res.stdout).strip().splitlines()
-        return None, f"exit {res.returncode}: {tail[-1] if tail else ''}"[:140]
-    return dt, ""
+def run_timed(cmd: list[str], repeat: int = 1, timeout: float = 600) -> tuple[float | None, str]:
+    """Best wall time of ``repeat`` runs of ``cmd`` (None and the reason when it fails)."""
+    best = None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        try:
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        except (OSError, subprocess.TimeoutExpired) as err:
+            return None, str(err).splitlines()[0]
+        dt = time.perf_counter() - t0
+        if res.returncode != 0:
+            tail = (res.stderr or res.stdout).strip().splitlines()
+            return None, f"exit {res.returncode}: {tail[-1] if tail else ''}"[:140]
+        best = dt if best is None else min(best, dt)
+    return best, ""
 
 
 def main() -> int:
@@ -88,7 +93,7 @@ def main() -> int:
             cmd = [mnslice, str(path), "--config", str(CONFIG), "-o", str(tmp / "x.gcode")]
             if scale != 1.0:
                 cmd += ["--scale", str(scale)]
-            cli_t, why = run_timed(cmd)
+            cli_t, why = run_timed(cmd, args.repeat)
             if cli_t is None:
                 notes.append(f"cli: {why}")
         prusa_t = None
@@ -98,7 +103,7 @@ def main() -> int:
                    "--output", str(tmp / "p.gcode"), str(path)]
             if scale != 1.0:
                 cmd[1:1] = ["--scale", str(scale)]
-            prusa_t, why = run_timed(cmd)
+            prusa_t, why = run_timed(cmd, args.repeat)
             if prusa_t is None:
                 notes.append(f"prusa: {why}")
         fmt = lambda t: f"{t:7.2f}" if t is not None else "      -"  # noqa: E731

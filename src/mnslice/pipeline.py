@@ -9,6 +9,7 @@ layers (nothing is pickled on the way in; each child sends back its text).
 
 from __future__ import annotations
 
+import gc
 import multiprocessing
 import os
 from dataclasses import dataclass, field
@@ -137,6 +138,8 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
     children = []
     ctx = multiprocessing.get_context("fork" if jobs > 1 else None)
     counter = ctx.Value("i", 0)
+    if jobs > 1:
+        gc.freeze()  # the children's collector leaves the inherited objects (and their pages) alone
     try:
         for _ in range(1, jobs):
             mine, theirs = ctx.Pipe()
@@ -156,10 +159,12 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
             u = unwound_end(ends[c], unwind_shifts(ends[c], u), u)
         for _, conn in children:
             conn.send(starts)
+        gc.unfreeze()
         texts = share.write(starts)
         for _, conn in children:
             texts.update(_receive(conn, "text"))
     finally:
+        gc.unfreeze()
         for proc, _ in children:
             proc.join(timeout=5)
             if proc.is_alive():  # pragma: no cover - only after an error

@@ -54,3 +54,15 @@ def main(argv: list[str] | None = None) -> int:
                    "set MNSLICE_DEBUG=1 for a traceback and please report it", err=True)
         return 1
     return rc if isinstance(rc, int) else 0
+
+
+def run() -> None:
+    """The console script: :func:`main`, then exit without tearing the interpreter down.
+
+    Everything is written and closed by then (outputs are renamed into place atomically);
+    freeing a big slice's millions of objects one by one would only cost time.
+    """
+    rc = main()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(rc)

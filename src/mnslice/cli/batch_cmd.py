@@ -6,8 +6,6 @@ from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
 from .app import app
 from .slice_cmd import Units
@@ -33,6 +31,9 @@ def batch_command(
     Exit status 1 when any part failed (its one-line error is in the summary), 0 otherwise.
     """
     from ..batch import run_batch
+
+    from rich.console import Console  # imported here: rich costs every other command start-up time
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
     err = Console(stderr=True)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=err, transient=True, disable=quiet,

@@ -6,8 +6,6 @@ from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
 
 from ..errors import ConfigError
 from .app import app
@@ -53,6 +51,9 @@ def rip_command(
     overrides = None
     if layer_height is not None:
         overrides = {"print": {"layer_height": layer_height}}
+    from rich.console import Console  # imported here: rich costs every other command start-up time
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
     err = Console(stderr=True)
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=err,
                   transient=True, disable=quiet, auto_refresh=False) as bar:

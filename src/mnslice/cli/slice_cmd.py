@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
+import sys
 from enum import Enum
 from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn
 
 from ..config import load_config
 from ..errors import ConfigError
@@ -67,10 +66,13 @@ def slice_command(
                            "strategy": strategy}}
     cfg = load_config(config, overrides)
     out = output if output is not None else part.with_suffix(".gcode")
-    err = Console(stderr=True)
-    if quiet or not err.is_terminal:
+    if quiet or not sys.stderr.isatty():
         result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate, jobs=jobs)
     else:
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn
+
+        err = Console(stderr=True)
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
                       console=err, transient=True) as bar:
             task = bar.add_task("slicing", total=None)
