@@ -10,6 +10,7 @@ the in-process stages) and the process's maxrss.
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import shutil
 import subprocess
@@ -69,6 +70,34 @@ def run_timed(cmd: list[str], repeat: int = 1, timeout: float = 600) -> tuple[fl
     return best, ""
 
 
+def _tree_rss_mb(pid: int) -> float:
+    """Resident memory of ``pid`` and its descendants, MB (shared pages counted in each: an upper bound)."""
+    total, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            with open(f"/proc/{p}/status") as fh:
+                total += next((int(ln.split()[1]) for ln in fh if ln.startswith("VmRSS:")), 0)
+            for t in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{t}/children") as fh:
+                    todo += [int(c) for c in fh.read().split()]
+        except (OSError, ValueError):
+            continue
+    return total / 1024.0
+
+
+def peak_tree_rss(cmd: list[str]) -> float | None:
+    """Peak resident memory of ``cmd``'s process tree (sampled every 10 ms), MB; None off Linux."""
+    if not Path("/proc/self/status").exists():
+        return None
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    peak = 0.0
+    while proc.poll() is None:
+        peak = max(peak, _tree_rss_mb(proc.pid))
+        time.sleep(0.01)
+    return peak if proc.returncode == 0 else None
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--repeat", type=int, default=3)
@@ -96,6 +125,10 @@ def main() -> int:
             cli_t, why = run_timed(cmd, args.repeat)
             if cli_t is None:
                 notes.append(f"cli: {why}")
+            else:
+                rss = peak_tree_rss(cmd)
+                if rss is not None:
+                    notes.append(f"cli peak RSS (all its processes) {rss:.0f} MB")
         prusa_t = None
         if prusa:
             cmd = [prusa, "--export-gcode", "--layer-height", "0.2", "--first-layer-height", "0.2",

@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 from mnslice.config import load_config
-from mnslice.pipeline import slice_file
+from mnslice.pipeline import available_cores, slice_file
 
 ROOT = Path(__file__).resolve().parents[1]
 PRESETS = ("single", "linear2", "triangle3", "square4")
@@ -39,7 +39,7 @@ def main() -> None:
                                       dict(big, print={"strategy": strategy}))
                     t0 = time.perf_counter()
                     res = slice_file(ROOT / "models" / f"square_{size}.stl", cfg,
-                                     Path(tmp) / f"{preset}.gcode")
+                                     Path(tmp) / f"{preset}.gcode", jobs=available_cores())
                     wall = time.perf_counter() - t0
                     s = res.stats
                     if preset == "single":

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import gc
 import math
+import multiprocessing
+import re
 from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -226,18 +228,91 @@ def _limits(mcodes: list, flavor: str) -> dict:
     return lim
 
 
-def read_program(source: str | Path, *, text: str | None = None) -> Program:
+def read_program(source: str | Path, *, text: str | None = None, jobs: int = 1) -> Program:
     """Read a program file (or ``text`` directly) into a :class:`Program`.
 
+    ``jobs > 1`` scans runs of layers in that many forked processes when the program allows
+    it (the same :class:`Program` as one process gives; see :func:`_read_parallel`).
     Raises :class:`GcodeError` (with the 1-based line) for a malformed word or header.
     """
     gc_was = gc.isenabled()
     gc.disable()        # millions of small objects: the cyclic GC would rescan them over and over
     try:
+        if jobs > 1 and "fork" in multiprocessing.get_all_start_methods():
+            if text is None:
+                p = Path(source)
+                if p.is_file() and p.stat().st_size <= PARALLEL_MAX_BYTES:
+                    text = p.read_text(encoding="utf-8", errors="replace")
+                    source = str(p)
+            if text is not None:
+                prog = _read_parallel(str(source) if source is not None else "", text, jobs)
+                if prog is not None:
+                    return prog
         return _read(source, text)
     finally:
         if gc_was:
             gc.enable()
+
+
+#: a file up to this size may be read whole for a parallel scan (larger ones are streamed)
+PARALLEL_MAX_BYTES = 256 << 20
+#: lines after which a line's meaning depends on more than the position: relative moves,
+#: absolute E, inches (a G92/G28 sets the position outright: those are fine)
+_STATEFUL = re.compile(r"\n[ \t]*(?:[Nn]\d+[ \t]+)?(?:[Gg]0*91|[Mm]0*82|[Gg]20)\b")
+_LAYER_START = "\n;LAYER_CHANGE\n"
+_PIECES: list = []  # [text, bounds]: what a forked scan worker reads (set before forking)
+
+
+def _scan_piece(args: tuple[int, int]) -> _Raw | None:
+    """Scan piece ``k``; None on a malformed line (the one-process read then names its line)."""
+    k, n = args
+    gc.disable()
+    try:
+        text, bounds = _PIECES
+        return _scan(iter(text[bounds[k]:bounds[k + 1] - 1].split("\n")), n, _UNKNOWN)
+    except GcodeError:
+        return None
+
+
+def _read_parallel(name: str, text: str, jobs: int) -> Program | None:
+    """Scan runs of layers in ``jobs`` forked processes and join them (:func:`_join`).
+
+    Only for a program whose layers (from the first ``;LAYER_CHANGE``) hold no line whose
+    meaning depends on more than the current position (``G91``, ``M82``, ``G20``) and whose
+    start leaves absolute positions and relative E: then a run of layers scanned from an
+    unknown position gives the same rows once its first position is filled in (a ``G92`` or
+    ``G28`` that leaves an axis unknown sends the program back to the one-process read).
+    Returns None (scan it in one process) otherwise, or when it is too small to pay.
+    """
+    global _PIECES
+    cut = text.find(_LAYER_START)
+    if cut < 0 or len(text) < (1 << 20):
+        return None
+    keys, n = _header(name, text[: 1 << 16])
+    head = _scan(iter(text[:cut].split("\n")), n, _START)
+    if not head.state[5] or head.state[6] or _STATEFUL.search(text, cut):
+        return None
+    count = 2 * jobs
+    bounds = [cut + 1]
+    for k in range(1, count):
+        nxt = text.find(_LAYER_START, max(bounds[-1], cut + 1 + (len(text) - cut) * k // count))
+        if nxt < 0:
+            break
+        if nxt + 1 > bounds[-1]:
+            bounds.append(nxt + 1)
+    bounds.append(len(text) + 1)
+    _PIECES = [text, bounds]  # piece k: text[bounds[k]:bounds[k + 1] - 1] (without its last newline)
+    count = len(bounds) - 1
+    try:
+        with multiprocessing.get_context("fork").Pool(min(jobs, count)) as pool:
+            raws = pool.map(_scan_piece, [(k, n) for k in range(count)], chunksize=1)
+    finally:
+        _PIECES = []
+    if any(r is None for r in raws):
+        return None
+    if any(any(math.isnan(v) for v in pos) for r in raws for pos in r.resets.values()):
+        return None
+    return _assemble(name, keys, [head] + raws)
 
 
 def _read(source, text) -> Program:
@@ -264,6 +339,13 @@ def _read(source, text) -> Program:
 
 
 def _parse(name: str, head: str, line_iter) -> Program:
+    keys, n = _header(name, head)
+    raw = _scan(line_iter, n, _START)
+    return _assemble(name, keys, [raw])
+
+
+def _header(name: str, head: str) -> tuple[dict, int]:
+    """The ``; mnslice:`` keys of a program's first 64 KiB and its nozzle count."""
     if "\x00" in head[:4096] or "\ufffd" in head[:4096] or head.lstrip().startswith("solid "):
         raise GcodeError(f"not a G-code program: {name or 'text'} (binary or mesh data)")
     lines = head.split("\n")
@@ -293,7 +375,38 @@ def _parse(name: str, head: str, line_iter) -> Program:
         except ValueError:
             raise GcodeError("header nozzles: not a number", keys["nozzles"][1]) from None
         n = max(n, 1)
+    return keys, n
 
+
+#: the reader's state before the first line: position, feed, modes, E position, layer open
+_START = (0.0, 0.0, 0.0, 0.0, 0.0, True, False, None, False)
+#: ... and at the start of a run of layers scanned on its own: position and feed unknown
+_UNKNOWN = (math.nan, math.nan, math.nan, math.nan, math.nan, True, False, None, False)
+
+
+@dataclass
+class _Raw:
+    """What one run of :func:`_scan` collected (rows, marks and the state it ended in)."""
+
+    ends: array
+    es: array
+    feeds: array
+    line_no: array
+    dwells: dict
+    resets: dict
+    rapids: list
+    feat_marks: list
+    layer_marks: list
+    layers: list
+    mcodes: list
+    comments: dict
+    unknown: int
+    line_count: int
+    state: tuple
+
+
+def _scan(line_iter, n: int, state: tuple) -> _Raw:
+    """One pass over ``line_iter`` for an ``n``-nozzle program, from ``state`` (``_START``)."""
     # flat C arrays, not lists of Python floats: a 5-million-line program stays small
     ends = array("d")
     es = array("d")
@@ -305,15 +418,11 @@ def _parse(name: str, head: str, line_iter) -> Program:
     feat_marks: list[tuple[int, int]] = []
     layer_marks: list[tuple[int, int]] = []
     layers: list[list] = []
-    layer_open = False           # a ;LAYER_CHANGE with no move yet
     mcodes: list = []
     comments: dict = {}
     unknown = 0
-    x = y = z = u = 0.0
-    f = 0.0
-    abs_pos = True
-    abs_e = False
-    epos = [0.0] * n
+    x, y, z, u, f, abs_pos, abs_e, epos, layer_open = state
+    epos = [0.0] * n if epos is None else list(epos)
     zeros = (0.0,) * n
     other_feature = _FEATURE_INDEX["Other"]
     ends_extend = ends.extend
@@ -505,10 +614,22 @@ def _parse(name: str, head: str, line_iter) -> Program:
         else:
             unknown += 1
 
+    return _Raw(ends, es, feeds, line_no, dwells, resets, rapids, feat_marks, layer_marks, layers,
+                mcodes, comments, unknown, i, (x, y, z, u, f, abs_pos, abs_e, tuple(epos), layer_open))
+
+
+def _assemble(name: str, keys: dict, pieces: list[_Raw]) -> Program:
+    """Rows and marks of consecutive scans -> :class:`Program`. A piece after the first was
+    scanned from an unknown position and feed (NaN): those take the last piece's values."""
+    raw = pieces[0] if len(pieces) == 1 else _join(pieces)
+    ends, es, feeds, line_no = raw.ends, raw.es, raw.feeds, raw.line_no
+    dwells, resets, rapids = raw.dwells, raw.resets, raw.rapids
+    feat_marks, layer_marks, layers = raw.feat_marks, raw.layer_marks, raw.layers
+    mcodes, comments, unknown, i = raw.mcodes, raw.comments, raw.unknown, raw.line_count
     header = _make_header(keys, comments)
     nz = header.nozzles
     m = len(feeds)
-    end = np.frombuffer(ends, dtype=float).reshape(m, 4).copy()
+    end = np.frombuffer(ends, dtype=float).reshape(m, 4).copy() if isinstance(ends, array) else ends
     start = np.empty_like(end)
     if m:
         start[0] = 0.0
@@ -517,8 +638,8 @@ def _parse(name: str, head: str, line_iter) -> Program:
         for r, pos in resets.items():
             if r < m:
                 start[r] = pos
-    e = np.frombuffer(es, dtype=float).reshape(m, nz).copy()
-    feed = np.frombuffer(feeds, dtype=float).copy()
+    e = (np.frombuffer(es, dtype=float).copy() if isinstance(es, array) else es).reshape(m, nz)
+    feed = np.frombuffer(feeds, dtype=float).copy() if isinstance(feeds, array) else feeds
     dwell = np.zeros(m)
     if dwells:
         idx = np.fromiter(dwells.keys(), int)
@@ -547,11 +668,49 @@ def _parse(name: str, head: str, line_iter) -> Program:
         else:
             flavor = "marlin2" if fl in ("marlin2", "") else fl
     moves = Moves(start=start, end=end, e=e, feed=feed, dwell=dwell, layer=layer,
-                  feature=feature, line=np.frombuffer(line_no, dtype=np.int64).copy(), rapid=rapid)
+                  feature=feature, rapid=rapid,
+                  line=np.frombuffer(line_no, dtype=np.int64).copy() if isinstance(line_no, array) else line_no)
     return Program(header=header, moves=moves, machine_limits=_limits(mcodes, flavor),
                    layers=[tuple(L) for L in layers], unknown_lines=unknown,
                    feature_names=FEATURE_NAMES, flavor=flavor, comments=comments,
                    source=name, line_count=i)
+
+
+
+
+def _join(pieces: list[_Raw]) -> _Raw:
+    """Consecutive scans as one: row, line and layer indices offset; the NaN position and
+    feed a later piece starts with filled from where the piece before it ended."""
+    ends = np.concatenate([np.frombuffer(p.ends, dtype=float) for p in pieces]).reshape(-1, 4)
+    feeds = np.concatenate([np.frombuffer(p.feeds, dtype=float) for p in pieces])
+    es = np.concatenate([np.frombuffer(p.es, dtype=float) for p in pieces])
+    rows = np.cumsum([0] + [len(p.feeds) for p in pieces])
+    lines = np.cumsum([0] + [p.line_count for p in pieces])
+    n_layers = np.cumsum([0] + [len(p.layers) for p in pieces])
+    line_no = np.concatenate([np.frombuffer(p.line_no, dtype=np.int64) + lines[k]
+                              for k, p in enumerate(pieces)])
+    before = pieces[0].state[:5]  # x, y, z, u, f where the previous piece ended
+    for k in range(1, len(pieces)):
+        lo, hi = rows[k], rows[k + 1]
+        for col, value in enumerate(before):
+            seg = ends[lo:hi, col] if col < 4 else feeds[lo:hi]
+            known = ~np.isnan(seg)
+            seg[:int(np.argmax(known)) if known.any() else len(seg)] = value
+        before = tuple(b if math.isnan(v) else v for v, b in zip(pieces[k].state[:5], before))
+    dwells, resets, comments = {}, {}, {}
+    rapids, feat_marks, layer_marks, layers, mcodes = [], [], [], [], []
+    for k, p in enumerate(pieces):
+        r0 = int(rows[k])
+        dwells.update({r + r0: v for r, v in p.dwells.items()})
+        resets.update({r + r0: v for r, v in p.resets.items()})
+        rapids += [r + r0 for r in p.rapids]
+        feat_marks += [(r + r0, f) for r, f in p.feat_marks]
+        layer_marks += [(r + r0, li + int(n_layers[k])) for r, li in p.layer_marks]
+        layers += p.layers
+        mcodes += p.mcodes
+        comments.update(p.comments)
+    return _Raw(ends, es, feeds, line_no, dwells, resets, rapids, feat_marks, layer_marks, layers,
+                mcodes, comments, sum(p.unknown for p in pieces), int(lines[-1]), pieces[-1].state)
 
 
 _MOVES = frozenset(("G1", "G0", "g1", "g0"))

@@ -32,7 +32,7 @@ def time_and_simulate(prog, machine: MachineConfig | None = None):
 
 
 def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None = None,
-              *, program=None) -> dict:
+              *, program=None, jobs: int = 1) -> dict:
     """Read, simulate, time (and with ``mesh`` check) a program: a JSON-ready dict.
 
     Keys: ``time_s`` (trapezoidal), ``time_naive_s``, ``layers``, ``filament_mm`` (per nozzle),
@@ -40,9 +40,10 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     ``concurrency``, ``time_by_feature_s``, ``time_by_nozzle_s``, ``time_by_layer_s``,
     ``u_travel_deg``, ``retract_balance_ok``, ``violations`` (counts), ``nozzles``; with
     ``mesh``: ``outside_share``, ``outside_mm``, ``coverage_min``, ``overlap_max``,
-    ``flow_error_max``. NaN/inf become ``None``.
+    ``flow_error_max``. NaN/inf become ``None``. ``jobs``: processes for reading (see
+    :func:`~mnslice.gcode.reader.read_program`).
     """
-    prog = program if program is not None else read_program(program_path)
+    prog = program if program is not None else read_program(program_path, jobs=jobs)
     tm, sim = time_and_simulate(prog, machine)
     naive = estimate_naive(prog)
     out = {

@@ -206,8 +206,9 @@ def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, unit
                                              rotate_deg=rotate_deg, progress=progress, jobs=jobs)
     out = write_atomically(out_path, text)
     stats: dict = {}
-    if with_stats:
+    if with_stats:  # read back exactly the text just written
+        from mnslice.gcode.reader import read_program
         from mnslice.gcode.stats import summarize
 
-        stats = summarize(out, machine=cfg.machine)
+        stats = summarize(out, machine=cfg.machine, program=read_program(out, text=text, jobs=jobs))
     return SliceResult(out, n_layers, cfg.head.nozzles, warnings, stats)

@@ -24,16 +24,20 @@ def simulate_command(
     mesh: Optional[Path] = typer.Option(None, "--mesh", help="Part mesh for the deposition check."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML config ([machine] limits)."),
+    jobs: int = typer.Option(0, "--jobs", "-j", help="processes for reading (0: one per core)"),
 ) -> None:
     """Simulate a program: time, filament, deposits per nozzle, Rip, concurrency, checks."""
     from mnslice.config import load_config
     from mnslice.errors import GcodeError
     from mnslice.gcode.stats import summarize
+    from mnslice.pipeline import available_cores
 
+    if jobs < 0:
+        raise GcodeError("--jobs: must be >= 0")
     machine = load_config(config).machine if config is not None else None
     if not program.is_file():
         raise GcodeError(f"program not found: {program}")
-    res = summarize(program, mesh=mesh, machine=machine)
+    res = summarize(program, mesh=mesh, machine=machine, jobs=jobs or available_cores())
     if as_json:
         typer.echo(json.dumps(res, allow_nan=False))
         return
