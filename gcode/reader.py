@@ -256,6 +256,8 @@ def read_program(source: str | Path, *, text: str | None = None, jobs: int = 1) 
 
 #: a file up to this size may be read whole for a parallel scan (larger ones are streamed)
 PARALLEL_MAX_BYTES = 256 << 20
+#: ... and a smaller text is not worth the processes
+PARALLEL_MIN_BYTES = 1 << 20
 #: lines after which a line's meaning depends on more than the position: relative moves,
 #: absolute E, inches (a G92/G28 sets the position outright: those are fine)
 _STATEFUL = re.compile(r"\n[ \t]*(?:[Nn]\d+[ \t]+)?(?:[Gg]0*91|[Mm]0*82|[Gg]20)\b")
@@ -286,7 +288,7 @@ def _read_parallel(name: str, text: str, jobs: int) -> Program | None:
     """
     global _PIECES
     cut = text.find(_LAYER_START)
-    if cut < 0 or len(text) < (1 << 20):
+    if cut < 0 or len(text) < PARALLEL_MIN_BYTES:
         return None
     keys, n = _header(name, text[: 1 << 16])
     head = _scan(iter(text[:cut].split("\n")), n, _START)

@@ -114,3 +114,58 @@ def test_limit_violation_in_a_later_chunk_is_reported():
         messages.append(str(err.value))
     assert messages[0] == messages[1]
     assert pipeline._chunks(layers, 2 * pipeline.CHUNKS_PER_PROCESS)[0][1] < len(layers) // 3
+
+
+# ---------------------------------------------------------------- reading in parallel
+from mnslice.gcode import reader as reader_mod  # noqa: E402
+from mnslice.errors import GcodeError  # noqa: E402
+
+
+def _same_program(a, b) -> None:
+    for name in ("start", "end", "e", "feed", "dwell", "layer", "feature", "line", "rapid"):
+        x, y = getattr(a.moves, name), getattr(b.moves, name)
+        assert x.shape == y.shape, name
+        assert np.array_equal(x, y, equal_nan=True), name
+    assert a.layers == b.layers and a.line_count == b.line_count
+    assert a.unknown_lines == b.unknown_lines and a.comments == b.comments
+    assert a.machine_limits == b.machine_limits and a.flavor == b.flavor
+    assert np.array_equal(a.header.offsets, b.header.offsets)
+
+
+@pytest.fixture(scope="module")
+def programs() -> dict:
+    out = {}
+    for config, model in [("square4", "star.stl"), ("single", "overhang_step.stl")]:
+        cfg = load_config(CONFIGS / f"{config}.toml", FAST)
+        out[config] = slice_to_text(MODELS / model, cfg, jobs=2)[0]
+    return out
+
+
+@pytest.mark.parametrize("config", ["square4", "single"])
+def test_parallel_read_equals_one_process(config, programs, monkeypatch):
+    monkeypatch.setattr(reader_mod, "PARALLEL_MIN_BYTES", 0)
+    text = programs[config]
+    one = read_program("p", text=text)
+    for jobs in (2, 3):
+        par = reader_mod._read_parallel("p", text, jobs)
+        assert par is not None, "the parallel scan was not taken"
+        _same_program(one, par)
+    assert len(one.moves) > 1000 and np.isfinite(one.moves.end).all()
+
+
+def test_parallel_read_falls_back_where_it_must(programs, monkeypatch):
+    monkeypatch.setattr(reader_mod, "PARALLEL_MIN_BYTES", 0)
+    lines = programs["single"].split("\n")
+    k = [i for i, ln in enumerate(lines) if ln == ";LAYER_CHANGE"][5]
+    # relative moves inside the layers: refused, the one-process read gives the answer
+    rel = "\n".join(lines[:k + 5] + ["G91", "G1 X1 Y1", "G90"] + lines[k + 5:])
+    assert reader_mod._read_parallel("p", rel, 2) is None
+    _same_program(read_program("p", text=rel), read_program("p", text=rel, jobs=2))
+    # a G92 before the layer's first move leaves X unknown in its piece: refused too
+    reset = "\n".join(lines[:k + 1] + ["G92 E0"] + lines[k + 1:])
+    _same_program(read_program("p", text=reset), read_program("p", text=reset, jobs=2))
+    # a bad word late in the program is reported at its own line, as by one process
+    bad = "\n".join(lines[:-20] + ["G1 X1.2.3 Y0"] + lines[-20:])
+    with pytest.raises(GcodeError) as err:
+        read_program("p", text=bad, jobs=2)
+    assert err.value.line == len(lines) - 19
