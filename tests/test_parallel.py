@@ -90,10 +90,10 @@ def test_worker_error_is_raised_in_the_parent(monkeypatch):
     layers = slice_part(load_part(MODELS / "overhang_step.stl"), cfg.print)
     real = pipeline._plan_chunk
 
-    def failing(layers_, lo, hi, cfg_):
+    def failing(layers_, lo, hi, cfg_, planner):
         if lo > 0:
             raise PlanError("chunk failed on purpose")
-        return real(layers_, lo, hi, cfg_)
+        return real(layers_, lo, hi, cfg_, planner)
 
     monkeypatch.setattr(pipeline, "_plan_chunk", failing)  # the forked child inherits it
     with pytest.raises(PlanError, match="chunk failed on purpose"):

@@ -55,11 +55,9 @@ def _chunks(layers, count: int) -> list[tuple[int, int]]:
     return list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
 
 
-def _plan_chunk(layers, lo: int, hi: int, cfg: Config):
-    from mnslice.planner.plan import LayerPlanner
+def _plan_chunk(layers, lo: int, hi: int, cfg: Config, planner):
     from mnslice.slicer.regions import make_regions
 
-    planner = LayerPlanner(cfg)
     return [planner.plan(reg) for reg in make_regions(layers, cfg.print, lo, hi)]
 
 
@@ -69,7 +67,9 @@ class _Share:
 
     def __init__(self, layers, chunks: list[tuple[int, int]], counter, cfg: Config):
         from mnslice.gcode.writer import layer_u_ends
+        from mnslice.planner.plan import LayerPlanner
 
+        planner = LayerPlanner(cfg)  # one per process: its head's band solutions are cached
         self.cfg = cfg
         self.chunks = chunks
         self.plans: dict[int, list] = {}
@@ -79,7 +79,7 @@ class _Share:
                 counter.value += 1
             if c >= len(chunks):
                 break
-            self.plans[c] = _plan_chunk(layers, *chunks[c], cfg)
+            self.plans[c] = _plan_chunk(layers, *chunks[c], cfg, planner)
         self.ids = sorted(self.plans)
         self.ends = {c: layer_u_ends(self.plans[c]) for c in self.ids}
 
