@@ -10,6 +10,7 @@ the in-process stages) and the process's maxrss.
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import resource
 import shutil
@@ -51,6 +52,30 @@ def bench_inprocess(path: Path, scale: float, repeat: int) -> dict:
         if best is None or row["total"] < best["total"]:
             best = row
     return best
+
+
+def bench_warm(path: Path, scale: float, repeat: int) -> float:
+    """Best time of the CLI's whole job (``slice_file``: load .. read back) in this process."""
+    from mnslice.config import load_config
+    from mnslice.pipeline import available_cores, slice_file
+
+    cfg = load_config(CONFIG, {})
+    out = Path(tempfile.mkdtemp(prefix="bench_warm_")) / "w.gcode"
+    best = math.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        slice_file(path, cfg, out, scale=scale, jobs=available_cores())
+        best = min(best, time.perf_counter() - t0)
+    shutil.rmtree(out.parent, ignore_errors=True)
+    return best
+
+
+def startup_time(mnslice: str, repeat: int) -> float | None:
+    """Best wall time of ``mnslice --version`` plus importing the slicing path: the floor."""
+    code = ("import mnslice.cli, mnslice.pipeline, mnslice.slicer.layers, mnslice.slicer.regions, "
+            "mnslice.planner.plan, mnslice.gcode.writer, mnslice.gcode.stats")
+    t, _ = run_timed([str(Path(mnslice).with_name("python")), "-c", code], repeat)
+    return t
 
 
 def run_timed(cmd: list[str], repeat: int = 1, timeout: float = 600) -> tuple[float | None, str]:
@@ -144,10 +169,14 @@ def main() -> int:
         print(f"{name:24s} {r['faces']:6d} {r['layers']:6d} {r['load']:7.3f} {r['slice']:7.3f} "
               f"{r['regions']:8.3f} {r['total']:7.3f} {r['peak_mb']:7.1f} {fmt(cli_t)} "
               f"{fmt(prusa_t)} {ratio}")
-        if prusa_t is not None:
-            print(f"{'':24s} slicer stages / prusa-slicer (whole run) = {r['total'] / prusa_t:.2f}")
+        warm = bench_warm(path, scale, args.repeat)
+        print(f"{'':24s} whole job in a warm process (no start-up): {warm:.2f} s"
+              + (f" = {warm / prusa_t:.2f}x prusa-slicer" if prusa_t else ""))
         for n in notes:
             print(f"{'':24s} {n}")
+    floor = startup_time(mnslice, args.repeat) if Path(mnslice).exists() else None
+    if floor is not None:
+        print(f"start-up floor: python + imports of the slicing path {floor:.2f} s")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"process maxrss {rss:.0f} MB (times: best of {args.repeat}, seconds)")
     shutil.rmtree(tmp, ignore_errors=True)
