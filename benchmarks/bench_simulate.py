@@ -96,9 +96,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--lines", type=int, default=5_000_000)
     ap.add_argument("--keep", type=Path, default=None)
+    ap.add_argument("--jobs", type=int, default=0, help="processes for reading (0: one per core)")
     args = ap.parse_args(argv)
     from mnslice.gcode.reader import read_program
     from mnslice.gcode.stats import time_and_simulate
+    from mnslice.pipeline import available_cores
+
+    jobs = args.jobs or available_cores()
 
     with tempfile.TemporaryDirectory() as tmp:
         path = args.keep or Path(tmp) / "bench.gcode"
@@ -108,12 +112,12 @@ def main(argv=None) -> int:
             print(f"generated {n} lines ({path.stat().st_size / 1e6:.0f} MB) in "
                   f"{time.perf_counter() - t0:.1f} s")
         t0 = time.perf_counter()
-        prog = read_program(path)
+        prog = read_program(path, jobs=jobs)
         t1 = time.perf_counter()
         tm, sim = time_and_simulate(prog)   # estimate and simulation side by side
         t2 = t3 = time.perf_counter()
         print(f"lines {prog.line_count}, moves {len(prog.moves)}, deposits {len(sim.deposits.move)}")
-        print(f"read {t1 - t0:.2f} s, estimate + simulate {t2 - t1:.2f} s, "
+        print(f"read ({jobs} processes) {t1 - t0:.2f} s, estimate + simulate {t2 - t1:.2f} s, "
               f"total {t3 - t0:.2f} s  (print time {tm.total / 3600:.1f} h, "
               f"concurrency {sim.concurrency:.2f}, balance ok {sim.retract_balance_ok})")
         return 0 if t3 - t0 <= 30 else 1

@@ -17,7 +17,7 @@ import math
 import multiprocessing
 import re
 from array import array
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -239,14 +239,17 @@ def read_program(source: str | Path, *, text: str | None = None, jobs: int = 1) 
     gc.disable()        # millions of small objects: the cyclic GC would rescan them over and over
     try:
         if jobs > 1 and "fork" in multiprocessing.get_all_start_methods():
+            body, name = text, ""
             if text is None:
                 p = Path(source)
+                name = str(p)
                 if p.is_file() and p.stat().st_size <= PARALLEL_MAX_BYTES:
-                    text = p.read_text(encoding="utf-8", errors="replace")
-                    source = str(p)
-            if text is not None:
-                prog = _read_parallel(str(source) if source is not None else "", text, jobs)
+                    body = p.read_text(encoding="utf-8", errors="replace")
+            if body is not None:
+                prog = _read_parallel(name, body, jobs)
                 if prog is not None:
+                    if text is None and body.endswith("\n"):  # a file's last newline ends a line
+                        prog = replace(prog, line_count=prog.line_count - 1)
                     return prog
         return _read(source, text)
     finally:

@@ -169,3 +169,12 @@ def test_parallel_read_falls_back_where_it_must(programs, monkeypatch):
     with pytest.raises(GcodeError) as err:
         read_program("p", text=bad, jobs=2)
     assert err.value.line == len(lines) - 19
+
+
+def test_parallel_read_of_a_file_equals_streaming_it(programs, tmp_path, monkeypatch):
+    monkeypatch.setattr(reader_mod, "PARALLEL_MIN_BYTES", 0)
+    path = tmp_path / "p.gcode"
+    path.write_text(programs["square4"])
+    streamed = read_program(path)
+    _same_program(streamed, read_program(path, jobs=2))
+    assert streamed.line_count == programs["square4"].count("\n")
