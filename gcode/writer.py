@@ -65,7 +65,7 @@ class _LayerPasses:
     hop after pass p - 1 (``hop[0]`` False).
     """
 
-    def __init__(self, passes: tuple[Pass, ...], min_hop: float, hops_allowed: bool):
+    def __init__(self, passes: tuple[Pass, ...], min_hop: float, hops_allowed: bool, e_per_mm: float):
         P = len(passes)
         self.passes = passes
         origin = np.array([p.origin for p in passes], dtype=float).reshape(P, 2)
@@ -95,6 +95,19 @@ class _LayerPasses:
                        & (self.u[1:] == self.u[:-1])
                        & (gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] < min_hop * min_hop))
         self.hop = hop
+        # the words of every pass, formatted in bulk (``_nums``): ends as written, travel
+        # targets unrounded, feeds, and each edge's E as if it starts where the last one
+        # ended (chained) or at its own start (``nominal_start``; the run fixes its first)
+        self.start_x, self.start_y = _nums(self.start[:, 0]), _nums(self.start[:, 1])
+        self.end_x, self.end_y = _nums(self.end[:, 0]), _nums(self.end[:, 1])
+        self.start_raw_x, self.start_raw_y = _nums(self.start_raw[:, 0]), _nums(self.start_raw[:, 1])
+        self.f = _nums(self.speed * 60.0, 0)
+        nominal = self.start.copy()
+        chained = self.chain.copy()
+        chained[0] = False
+        nominal[1:][chained[1:]] = self.end[:-1][chained[1:]]
+        self.nominal_start = nominal
+        self.e_text = _nums(np.hypot(*(self.end - nominal).T) * e_per_mm, 5)
 
     def groups(self) -> list[tuple[int, int]]:
         """``[i, j)`` ranges: runs of simple passes (same U, feature and nozzle, each chained
@@ -396,18 +409,7 @@ class _Writer:
         if not passes:
             return
         hops_allowed = not (self.n > 1 and self.cfg.print.strategy == "thesis")
-        lp = _LayerPasses(passes, self.cfg.machine.retract_min_travel, hops_allowed)
-        lp.start_x, lp.start_y = _nums(lp.start[:, 0]), _nums(lp.start[:, 1])
-        lp.end_x, lp.end_y = _nums(lp.end[:, 0]), _nums(lp.end[:, 1])
-        lp.f = _nums(lp.speed * 60.0, 0)
-        lp.start_raw_x, lp.start_raw_y = _nums(lp.start_raw[:, 0]), _nums(lp.start_raw[:, 1])
-        # each edge's E as if it starts where the last one ended (chained) or at its own start
-        nominal = lp.start.copy()
-        chained = lp.chain.copy()
-        chained[0] = False
-        nominal[1:][chained[1:]] = lp.end[:-1][chained[1:]]
-        lp.nominal_start = nominal
-        lp.e_text = _nums(np.hypot(*(lp.end - nominal).T) * self.e_per_mm, 5)
+        lp = _LayerPasses(passes, self.cfg.machine.retract_min_travel, hops_allowed, self.e_per_mm)
         self.layer_safe = self._layer_is_safe(lp)
         for i, j in lp.groups():
             short_hop = bool(lp.hop[i] and not lp.chain[i])
