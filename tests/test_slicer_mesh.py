@@ -175,3 +175,30 @@ def test_shared_loads_and_slices(shared_models):
     counter = load_part(shared_models / "counter.unitsmm.STL", scale=0.6, machine=machine)
     assert counter.mesh.extents[:2] == pytest.approx([182.88, 182.65], abs=0.01)
     assert np.hypot(*counter.mesh.vertices[:, :2].T).max() <= 100.0
+
+
+def test_numpy_stl_reader_matches_trimesh(tmp_path, models_dir):
+    """Binary and ASCII STL read by numpy: the same triangles trimesh reads, merged the same."""
+    import subprocess
+    import sys
+
+    import trimesh
+
+    from mnslice.slicer.mesh import merge_triangles, read_stl_triangles
+
+    ring = trimesh.load(models_dir / "ring.stl", process=False)
+    ascii_path = tmp_path / "ring_ascii.stl"
+    ring.export(ascii_path, file_type="stl_ascii")
+    for path in (models_dir / "ring.stl", ascii_path):
+        tris = read_stl_triangles(path, path.name)
+        assert tris.shape == (len(ring.faces), 3, 3)
+        assert np.allclose(tris, ring.triangles, atol=1e-5)
+        vertices, faces = merge_triangles(tris)
+        merged = trimesh.Trimesh(ring.vertices, ring.faces, process=True)
+        assert len(vertices) == len(merged.vertices) and len(faces) == len(merged.faces)
+    # a closed STL never imports trimesh (it pulls in scipy and networkx: most of a small job)
+    code = ("import sys; from mnslice.slicer.mesh import load_part; "
+            f"p = load_part({str(models_dir / 'ring.stl')!r}); "
+            "print(len(p.faces), 'trimesh' in sys.modules, p.solid is not None)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == [str(len(ring.faces)), "False", "True"]
