@@ -46,9 +46,12 @@ def polyline_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarr
     t = d / length[:, None]
     r = rotate(np.asarray(offsets, float)[nozzle], -u)
     origins = a - r
-    spans = [np.array([[nozzle, 0.0, float(L)]]) for L in length]
-    return [Pass(feature, float(u), o, tt, float(L), sp, float(speed), chain=i > 0)
-            for i, (o, tt, L, sp) in enumerate(zip(origins, t, length, spans))]
+    spans = np.zeros((len(length), 1, 3))   # one (1, 3) span per edge: views of one array
+    spans[:, 0, 0] = nozzle
+    spans[:, 0, 2] = length
+    u, speed = float(u), float(speed)
+    return [Pass(feature, u, o, tt, L, sp, speed, chain=i > 0)
+            for i, (o, tt, L, sp) in enumerate(zip(origins, t, length.tolist(), spans))]
 
 
 def single_loop_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
@@ -68,15 +71,20 @@ def match_edges(outer: np.ndarray, inner: np.ndarray, spacing: float, tol: float
     na = np.stack([-ta[:, 1], ta[:, 0]], -1)
     db = b1 - b0
     tb = db / np.maximum(np.linalg.norm(db, axis=1), 1e-12)[:, None]
-    parallel = ta @ tb.T > 1.0 - 1e-7                                # (m, k)
-    off0 = np.einsum("id,ijd->ij", na, b0[None] - a0[:, None])
-    off1 = np.einsum("id,ijd->ij", na, b1[None] - a0[:, None])
-    at = (np.abs(off0 - spacing) < tol) & (np.abs(off1 - spacing) < tol)
-    s0 = np.einsum("id,ijd->ij", ta, b0[None] - a0[:, None])
-    s1 = np.einsum("id,ijd->ij", ta, b1[None] - a0[:, None])
-    overlap = (np.minimum(s1, la[:, None]) - np.maximum(s0, 0.0)) > 0
-    ok = parallel & at & overlap
-    best = np.where(ok.any(axis=1), np.argmax(ok, axis=1), -1)
+    # candidates: parallel edge pairs (one (m, k) product), then the offsets of those only
+    ii, jj = np.nonzero(ta @ tb.T > 1.0 - 1e-7)                      # row-major: i, then j
+    v0, v1 = b0[jj] - a0[ii], b1[jj] - a0[ii]
+    n_i, t_i = na[ii], ta[ii]
+    off0 = n_i[:, 0] * v0[:, 0] + n_i[:, 1] * v0[:, 1]
+    off1 = n_i[:, 0] * v1[:, 0] + n_i[:, 1] * v1[:, 1]
+    s0 = t_i[:, 0] * v0[:, 0] + t_i[:, 1] * v0[:, 1]
+    s1 = t_i[:, 0] * v1[:, 0] + t_i[:, 1] * v1[:, 1]
+    ok = ((np.abs(off0 - spacing) < tol) & (np.abs(off1 - spacing) < tol)
+          & ((np.minimum(s1, la[ii]) - np.maximum(s0, 0.0)) > 0))
+    ii, jj = ii[ok], jj[ok]
+    best = np.full(len(a0), -1)
+    first_i, at = np.unique(ii, return_index=True)                  # the lowest j per edge i
+    best[first_i] = jj[at]
     # keep only one-to-one matches
     used, counts = np.unique(best[best >= 0], return_counts=True)
     dup = used[counts > 1]
