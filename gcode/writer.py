@@ -78,6 +78,9 @@ class _LayerPasses:
         n_spans = np.array([len(p.spans) for p in passes])
         first = np.array([p.spans[0] for p in passes], dtype=float).reshape(P, 3)
         self.nozzle = first[:, 0].astype(int)
+        self.span_pass = np.repeat(np.arange(P), n_spans)              # (S,) each span's pass
+        self.span_nozzle = (np.concatenate([p.spans[:, 0] for p in passes]).astype(int)
+                            if P else np.zeros(0, int))                # (S,) its nozzle
         end = origin + self.length[:, None] * direction
         self.end_part = end
         self.simple = (n_spans == 1) & (first[:, 1] <= EPS) & (first[:, 2] >= self.length - EPS)
@@ -142,7 +145,6 @@ class _Writer:
         self.violation: str | None = None
         self.prime_at_pass_start = cfg.print.strategy == "fast"
         self.f_travel = _num(cfg.machine.travel_speed * 60.0, 0)
-        self.layer_safe = False  # set per layer: no nozzle near a limit, skip exact checks
         self.u_shift = 0.0       # set per layer: multiple of 360 added to the plan's U words
         self.fresh = True        # the next travel is the first of a layer: write it in full
 
@@ -184,10 +186,12 @@ class _Writer:
             self.lines.append(f"G1 {self._e(e)} F{_num(f, 0)}")
         self.primed |= mask
 
-    def travel(self, xy: np.ndarray, u: float, x_text: str | None = None, y_text: str | None = None) -> None:
+    def travel(self, xy: np.ndarray, u: float, x_text: str | None = None, y_text: str | None = None,
+               checked: bool = False) -> None:
         """Head to machine ``xy``, platform to ``u`` (already unwound). The first travel of a
         layer is written in full, so a layer's text depends on nothing before it.
-        ``x_text``/``y_text``: ``xy`` already formatted (``_num``)."""
+        ``x_text``/``y_text``: ``xy`` already formatted (``_num``); ``checked``: ``xy`` is known
+        to be inside the travel limits."""
         dx, dy = float(xy[0] - self.pos[0]), float(xy[1] - self.pos[1])
         moved = self.fresh or dx * dx + dy * dy > EPS * EPS
         turned = self.fresh or abs(u - self.u) > 1e-6
@@ -203,7 +207,7 @@ class _Writer:
         else:
             words.append(f"F{_num(self.cfg.machine.rotation_speed * 60.0, 0)}")
         self.lines.append(" ".join(words))
-        if not self.layer_safe:
+        if not checked:
             self._check(xy)
         self.pos, self.u = np.round(xy, 3), u
 
@@ -223,14 +227,17 @@ class _Writer:
             if lp is None:
                 self.travel(part_to_machine(p.origin, p.u), p.u + self.u_shift)
             else:
-                self.travel(lp.start_raw[i], p.u + self.u_shift, lp.start_raw_x[i], lp.start_raw_y[i])
+                self.travel(lp.start_raw[i], p.u + self.u_shift, lp.start_raw_x[i], lp.start_raw_y[i],
+                            checked=bool(lp.safe[i]))
         self.set_feature(p.feature)
 
-    def write_pass(self, p: Pass, keep_primed_at_end: np.ndarray, short_hop: bool) -> None:
+    def write_pass(self, p: Pass, keep_primed_at_end: np.ndarray, short_hop: bool,
+                   lp: _LayerPasses | None = None, i: int = 0) -> None:
         """One pass. ``thesis``: every nozzle primed at its start and retracted at its stop with
         the head standing (thesis 3.2.4). ``fast``: the pass's nozzles primed together before
-        it moves, each retracted on the move right after its stop (no extra stops)."""
-        self._enter(p, short_hop)
+        it moves, each retracted on the move right after its stop (no extra stops).
+        ``lp``/``i``: the layer's arrays and the pass's index in them (formatted words, checks)."""
+        self._enter(p, short_hop, lp, i)
         spans = p.spans
         k = spans[:, 0].astype(int)
         n = self.n
@@ -254,7 +261,7 @@ class _Writer:
         pts = np.round(part_to_machine(p.origin + events[:, None] * p.direction, p.u), 3)
         pts[0] = self.pos  # the head stands at the written start
         run = np.hypot(*np.diff(pts, axis=0).T)   # E from the written geometry
-        if not self.layer_safe:
+        if lp is None or not lp.safe[i]:
             self._check_points(pts)
             self._check_platform_pass(pts, p.u, dep)
         xs = _nums(pts[1:, 0])
@@ -347,7 +354,7 @@ class _Writer:
         chained[0] = True
         starts[0] = self.pos
         starts[1:][chained[1:]] = ends[:-1][chained[1:]]   # a chained edge starts where the last ended
-        if not self.violation and not self.layer_safe:
+        if not self.violation and not lp.safe[i:j].all():
             pts = np.empty((2 * m, 2))
             pts[0::2], pts[1::2] = starts, ends
             dep = np.zeros((2 * m - 1, self.n), bool)
@@ -375,22 +382,23 @@ class _Writer:
         self.pos = ends[-1]
         self.retract(self.primed & ~keep_end)
 
-    def _layer_is_safe(self, lp: _LayerPasses) -> bool:
-        """Every nozzle of every pass well inside the travel limits and the platform radius
-        (0.01 mm margin): then the exact per-pass checks can be skipped."""
-        pts = np.concatenate([lp.start, lp.end])                      # (2P, 2)
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        (x0, x1), (y0, y1) = self.limits
-        o_lo, o_hi = self.offsets.min(axis=0), self.offsets.max(axis=0)
+    def _safe_passes(self, lp: _LayerPasses) -> np.ndarray:
+        """``(P,) bool``: every nozzle well inside the travel limits at both ends of the pass
+        and every depositing nozzle well inside the platform (0.01 mm margin). Where true
+        the exact per-pass checks are skipped (the head moves straight between the ends)."""
         margin = 0.01
-        if lo[0] + o_lo[0] < x0 + margin or hi[0] + o_hi[0] > x1 - margin or \
-                lo[1] + o_lo[1] < y0 + margin or hi[1] + o_hi[1] > y1 - margin:
-            return False
-        # the head stands within the pass ends; a nozzle's part-frame distance from the axis
-        # is at most |machine point| + |offset|
-        reach = float(np.hypot(pts[:, 0], pts[:, 1]).max() + np.hypot(*self.offsets.T).max())
-        travel_from = float(np.hypot(*self.pos))
-        return max(reach, travel_from) < self.cfg.machine.platform_radius - margin
+        ends = np.stack([lp.start, lp.end], axis=1)                   # (P, 2, 2)
+        noz = ends[:, :, None, :] + self.offsets[None, None]          # (P, 2, n, 2)
+        (x0, x1), (y0, y1) = self.limits
+        inside = ((noz[..., 0] >= x0 + margin) & (noz[..., 0] <= x1 - margin)
+                  & (noz[..., 1] >= y0 + margin) & (noz[..., 1] <= y1 - margin)).all(axis=(1, 2))
+        # a nozzle's part-frame distance from the axis is |R(-U)(P + o_k)| = |P + o_k|, and
+        # along a straight move it is largest at an end
+        rad = np.hypot(noz[..., 0], noz[..., 1]).max(axis=1)           # (P, n)
+        dep = np.zeros(rad.shape, bool)
+        dep[lp.span_pass, lp.span_nozzle] = True
+        reach = np.where(dep, rad, 0.0).max(axis=1)
+        return inside & (reach < self.cfg.machine.platform_radius - margin)
 
     def write_layer(self, plan: LayerPlan, u_shift: float = 0.0) -> None:
         """One layer; its U words are the plan's plus ``u_shift`` (see :func:`unwind_shifts`)."""
@@ -410,7 +418,7 @@ class _Writer:
             return
         hops_allowed = not (self.n > 1 and self.cfg.print.strategy == "thesis")
         lp = _LayerPasses(passes, self.cfg.machine.retract_min_travel, hops_allowed, self.e_per_mm)
-        self.layer_safe = self._layer_is_safe(lp)
+        lp.safe = self._safe_passes(lp)
         for i, j in lp.groups():
             short_hop = bool(lp.hop[i] and not lp.chain[i])
             keep = self._keep_at_end(lp, j - 1)
@@ -418,7 +426,7 @@ class _Writer:
             if j - i > 1 or (lp.simple[i] and not (short_hop and others_primed)):
                 self._write_run(lp, i, j, keep, short_hop)
             else:
-                self.write_pass(passes[i], keep, short_hop)
+                self.write_pass(passes[i], keep, short_hop, lp, i)
 
 
 def header_lines(cfg: Config, offsets: np.ndarray, info: ProgramInfo) -> list[str]:

@@ -63,3 +63,24 @@ def test_written_intervals_carry_each_nozzles_own_extrusion():
     # thesis strategy: the head stands still for each prime and retraction (E-only lines)
     prime_lines = [ln for ln in body.splitlines() if ln.startswith("G1 E")]
     assert len(prime_lines) == 4
+
+
+@pytest.mark.parametrize("radius,fails", [(100.0, False), (30.0, False), (20.0, True)])
+def test_deposit_beyond_the_platform_is_refused(radius, fails):
+    """The writer's platform check (skipped only where a whole pass is provably inside):
+    nozzle 1 deposits from x = -25 to 25 at U = 0; nozzle 2 reaches x = 45 but does not
+    deposit, so only a platform smaller than 25 mm refuses the pass."""
+    from mnslice.errors import PlanError
+    from mnslice.planner.model import Pass
+
+    cfg = load_config(None, {"head": {"layout": "linear", "nozzles": 2, "pitch": 20.0},
+                             "machine": {"platform_radius": radius}})
+    layer = Layer(0, 0.2, 0.2, shapely.MultiPolygon())
+    p = Pass("Solid infill", 0.0, np.array([-25.0, 0.0]), np.array([1.0, 0.0]), 50.0,
+             np.array([[0.0, 0.0, 50.0]]), 30.0)
+    plan = [LayerPlan(layer, (p,))]
+    if fails:
+        with pytest.raises(PlanError, match="platform"):
+            write_program(plan, cfg, OFFS, ProgramInfo("t", np.eye(3, 4), {}))
+    else:
+        assert "G1 X25 Y0 E" in write_program(plan, cfg, OFFS, ProgramInfo("t", np.eye(3, 4), {}))
