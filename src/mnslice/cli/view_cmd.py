@@ -97,8 +97,9 @@ def view_command(
         raise MnsliceError(f"cannot read program {program}: no such file")
     from mnslice.gcode.reader import read_program
     from mnslice.gcode.simulate import simulate
+    from mnslice.pipeline import available_cores
 
-    prog = read_program(program)
+    prog = read_program(program, jobs=available_cores())
     times, model = vp.program_times(prog)
     sim = simulate(prog, times=times)
     header, moves, deposits = prog.header, prog.moves, sim.deposits
