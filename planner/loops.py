@@ -20,15 +20,16 @@ from .passes import build_pass
 
 def _edges(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Closed ring ``(m, 2)`` -> edge starts and ends, each ``(m, 2)``."""
-    return points, np.roll(points, -1, axis=0)
+    return points, np.concatenate([points[1:], points[:1]])  # np.roll(points, -1), without its overhead
 
 
 def rotate_to_start(points: np.ndarray, near: np.ndarray | None) -> np.ndarray:
     """Start the ring at the vertex nearest to ``near`` (the seam), keeping its orientation."""
     if near is None or len(points) == 0:
         return points
-    i = int(np.argmin(np.sum((points - near) ** 2, axis=1)))
-    return np.roll(points, -i, axis=0)
+    d = points - near
+    i = int(np.argmin(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))
+    return np.concatenate([points[i:], points[:i]])
 
 
 def polyline_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,

@@ -18,9 +18,10 @@ FEATURES = (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Pass:
-    """One straight head move at a fixed platform angle ``u`` (degrees).
+    """One straight head move at a fixed platform angle ``u`` (degrees). Treated as immutable;
+    not ``frozen`` only because a part has ~10^5 of them and frozen construction is 5x slower.
 
     Nozzle 1 runs in the part frame from ``origin`` along the unit vector ``direction`` for
     track positions ``s`` in ``[0, length]``. ``spans`` is ``(j, 3) float``, rows
