@@ -1,10 +1,11 @@
 """The whole job, STL -> G-code file, as one function the CLI, batch and benchmarks share.
 
-Layers are planned and written in contiguous chunks, one per process (``jobs``): a layer's
-plan depends only on its regions, its text only on its plan and the platform angle the
-previous layers leave (``unwind_shifts``), so the program is byte-identical for any ``jobs``.
-Chunk 0 runs in this process; the others in forked children that inherit the sliced
-layers (nothing is pickled on the way in; each child sends back its text).
+Layers are planned and written in chunks of consecutive layers by ``jobs`` processes: this
+one and forked children that inherit the sliced layers (nothing is pickled on the way in).
+Each process takes the next unplanned chunk until none is left, reports its layers' first and
+last U, gets back where each of its chunks starts, writes them and sends back the text. A
+layer's plan depends only on its regions and its text only on its plan and the platform angle
+the previous layers leave (``unwind_shifts``), so the program is byte-identical for any ``jobs``.
 """
 
 from __future__ import annotations
@@ -65,7 +66,8 @@ class _Share:
     """The chunks one process plans and writes: it takes the next unplanned chunk from the
     shared ``counter`` until none is left (the text does not depend on who writes a chunk)."""
 
-    def __init__(self, layers, chunks: list[tuple[int, int]], counter, cfg: Config):
+    def __init__(self, layers, chunks: list[tuple[int, int]], counter, cfg: Config,
+                 progress: Callable[[str, int, int], None] | None = None):
         from mnslice.gcode.writer import layer_u_ends
         from mnslice.planner.plan import LayerPlanner
 
@@ -80,6 +82,8 @@ class _Share:
             if c >= len(chunks):
                 break
             self.plans[c] = _plan_chunk(layers, *chunks[c], cfg, planner)
+            if progress:  # chunks taken so far, by every process: a fair measure of the whole
+                progress("planning", min(counter.value, len(chunks)), len(chunks))
         self.ids = sorted(self.plans)
         self.ends = {c: layer_u_ends(self.plans[c]) for c in self.ids}
 
@@ -147,12 +151,12 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
             proc.start()
             theirs.close()
             children.append((proc, mine))
-        share = _Share(layers, chunks, counter, cfg)
+        share = _Share(layers, chunks, counter, cfg, progress)
         ends = dict(share.ends)
         for _, conn in children:
             ends.update(_receive(conn, "ends"))
         if progress:
-            progress("writing", len(layers), len(layers))
+            progress("writing", len(chunks), len(chunks))
         starts, u = {}, 0.0
         for c in range(len(chunks)):  # where each chunk starts: the last one's unwound end
             starts[c] = u
