@@ -60,9 +60,11 @@ class _LayerPasses:
     """One layer's passes as arrays (``P`` passes), for grouping and formatting in bulk.
 
     ``start``/``end``: machine points of nozzle 1 at each pass's ends, rounded as written
-    ``(P, 2)``; ``simple``: one nozzle over the whole pass; ``nozzle``: its first span's
-    nozzle; ``single``: every span on one nozzle; ``hop``: pass p starts a short one-nozzle
-    hop after pass p - 1 (``hop[0]`` False).
+    ``(P, 2)`` (``start_raw`` unrounded); ``simple``: one nozzle over the whole pass;
+    ``nozzle``: its first span's nozzle; ``span_pass``/``span_nozzle`` ``(S,)``: every span's
+    pass and nozzle; ``hop``: pass p starts a short one-nozzle hop after pass p - 1 (``hop[0]``
+    False); ``*_x``/``*_y``/``f``/``e_text``: the words, formatted; ``safe`` (set by the
+    writer, ``_safe_passes``): the pass needs no exact limit checks.
     """
 
     def __init__(self, passes: tuple[Pass, ...], min_hop: float, hops_allowed: bool, e_per_mm: float):
@@ -82,7 +84,6 @@ class _LayerPasses:
         self.span_nozzle = (np.concatenate([p.spans[:, 0] for p in passes]).astype(int)
                             if P else np.zeros(0, int))                # (S,) its nozzle
         end = origin + self.length[:, None] * direction
-        self.end_part = end
         self.simple = (n_spans == 1) & (first[:, 1] <= EPS) & (first[:, 2] >= self.length - EPS)
         single = n_spans == 1
         for i in np.flatnonzero(~single):
