@@ -274,25 +274,29 @@ class _Writer:
         neg_r = _num(-r, 5)
         fast = self.prime_at_pass_start
         lines = self.lines
-        for i, (d_row, l_row) in enumerate(zip(dep.tolist(), later.tolist())):
-            primed = self.primed
+        pr = self.primed.tolist()  # fast: the primed state as a list while the rows are written
+        for row, (d_row, l_row) in enumerate(zip(dep.tolist(), later.tolist())):
             if fast:
-                done = [pr and not d and not la for pr, d, la in zip(primed.tolist(), d_row, l_row)]
+                done = [a and not d and not la for a, d, la in zip(pr, d_row, l_row)]
                 if any(done):
-                    self.primed = primed & ~np.array(done)
-                if not all(pr or not d for pr, d in zip(self.primed.tolist(), d_row)):
+                    pr = [a and not dn for a, dn in zip(pr, done)]
+                if not all(a or not d for a, d in zip(pr, d_row)):
+                    self.primed = np.array(pr)
                     self.prime(np.array(d_row))  # a chained nozzle outside the start set
+                    pr = self.primed.tolist()
             else:
                 done = [False] * n
                 d_arr = np.array(d_row)
-                self.retract(primed & ~d_arr)
+                self.retract(self.primed & ~d_arr)
                 self.prime(d_arr)
-            words = [e_dep[i] if d else (neg_r if (dn and r > 0) else "0")
+            words = [e_dep[row] if d else (neg_r if (dn and r > 0) else "0")
                      for d, dn in zip(d_row, done)]
             if any(d_row) or (r > 0 and any(done)):
-                lines.append(f"G1 X{xs[i]} Y{ys[i]} E{':'.join(words)} {f}")
+                lines.append(f"G1 X{xs[row]} Y{ys[row]} E{':'.join(words)} {f}")
             else:
-                lines.append(f"G0 X{xs[i]} Y{ys[i]} {f_travel}")
+                lines.append(f"G0 X{xs[row]} Y{ys[row]} {f_travel}")
+        if fast:
+            self.primed = np.array(pr, dtype=bool)
         self.pos = pts[-1]
         self.retract(self.primed & ~keep_primed_at_end)
 
