@@ -187,8 +187,7 @@ class _Writer:
             self.lines.append(f"G1 {self._e(e)} F{_num(f, 0)}")
         self.primed |= mask
 
-    def travel(self, xy: np.ndarray, u: float, x_text: str | None = None, y_text: str | None = None,
-               checked: bool = False) -> None:
+    def travel(self, xy: np.ndarray, u: float, x_text: str, y_text: str, checked: bool) -> None:
         """Head to machine ``xy``, platform to ``u`` (already unwound). The first travel of a
         layer is written in full, so a layer's text depends on nothing before it.
         ``x_text``/``y_text``: ``xy`` already formatted (``_num``); ``checked``: ``xy`` is known
@@ -203,8 +202,7 @@ class _Writer:
         if turned:
             words.append(f"U{_num(u)}")
         if moved:
-            words += [f"X{x_text if x_text is not None else _num(xy[0])}",
-                      f"Y{y_text if y_text is not None else _num(xy[1])}", f"F{self.f_travel}"]
+            words += [f"X{x_text}", f"Y{y_text}", f"F{self.f_travel}"]
         else:
             words.append(f"F{_num(self.cfg.machine.rotation_speed * 60.0, 0)}")
         self.lines.append(" ".join(words))
@@ -218,27 +216,24 @@ class _Writer:
             self.feature = feature
 
     # ------------------------------------------------------------ passes
-    def _enter(self, p: Pass, short_hop: bool, lp: _LayerPasses | None = None, i: int = 0) -> None:
-        """Get to the start of pass ``p`` (pass ``i`` of ``lp`` when given): unless it continues
-        the last one, retract (not after a short one-nozzle hop), turn and travel; then its
-        ``;TYPE:``."""
+    def _enter(self, lp: _LayerPasses, i: int, short_hop: bool) -> None:
+        """Get to the start of pass ``i`` of ``lp``: unless it continues the last one, retract
+        (not after a short one-nozzle hop), turn and travel; then its ``;TYPE:``."""
+        p = lp.passes[i]
         if not p.chain:
             if not short_hop and self.primed.any():
                 self.retract(self.primed.copy())
-            if lp is None:
-                self.travel(part_to_machine(p.origin, p.u), p.u + self.u_shift)
-            else:
-                self.travel(lp.start_raw[i], p.u + self.u_shift, lp.start_raw_x[i], lp.start_raw_y[i],
-                            checked=bool(lp.safe[i]))
+            self.travel(lp.start_raw[i], p.u + self.u_shift, lp.start_raw_x[i], lp.start_raw_y[i],
+                        checked=bool(lp.safe[i]))
         self.set_feature(p.feature)
 
-    def write_pass(self, p: Pass, keep_primed_at_end: np.ndarray, short_hop: bool,
-                   lp: _LayerPasses | None = None, i: int = 0) -> None:
+    def write_pass(self, lp: _LayerPasses, i: int, keep_primed_at_end: np.ndarray, short_hop: bool) -> None:
         """One pass. ``thesis``: every nozzle primed at its start and retracted at its stop with
         the head standing (thesis 3.2.4). ``fast``: the pass's nozzles primed together before
         it moves, each retracted on the move right after its stop (no extra stops).
-        ``lp``/``i``: the layer's arrays and the pass's index in them (formatted words, checks)."""
-        self._enter(p, short_hop, lp, i)
+        The pass is ``lp.passes[i]``."""
+        p = lp.passes[i]
+        self._enter(lp, i, short_hop)
         spans = p.spans
         k = spans[:, 0].astype(int)
         n = self.n
@@ -262,7 +257,7 @@ class _Writer:
         pts = np.round(part_to_machine(p.origin + events[:, None] * p.direction, p.u), 3)
         pts[0] = self.pos  # the head stands at the written start
         run = np.hypot(*np.diff(pts, axis=0).T)   # E from the written geometry
-        if lp is None or not lp.safe[i]:
+        if not lp.safe[i]:
             self._check_points(pts)
             self._check_platform_pass(pts, p.u, dep)
         xs = _nums(pts[1:, 0])
@@ -346,7 +341,7 @@ class _Writer:
         """Passes ``i..j-1``: one-nozzle edges at a fixed U, each chained to the previous one
         or a short hop away (a loop, a polyline, a one-nozzle infill zig-zag), in one go."""
         first = lp.passes[i]
-        self._enter(first, short_hop, lp, i)
+        self._enter(lp, i, short_hop)
         k = int(lp.nozzle[i])
         mask = np.zeros(self.n, bool)
         mask[k] = True
@@ -431,7 +426,7 @@ class _Writer:
             if j - i > 1 or (lp.simple[i] and not (short_hop and others_primed)):
                 self._write_run(lp, i, j, keep, short_hop)
             else:
-                self.write_pass(passes[i], keep, short_hop, lp, i)
+                self.write_pass(lp, i, keep, short_hop)
 
 
 def header_lines(cfg: Config, offsets: np.ndarray, info: ProgramInfo) -> list[str]:
