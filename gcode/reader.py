@@ -243,7 +243,7 @@ def read_program(source: str | Path, *, text: str | None = None, jobs: int = 1) 
             if text is None:
                 p = Path(source)
                 name = str(p)
-                if p.is_file() and p.stat().st_size <= PARALLEL_MAX_BYTES:
+                if p.is_file() and PARALLEL_MIN_BYTES <= p.stat().st_size <= PARALLEL_MAX_BYTES:
                     body = p.read_text(encoding="utf-8", errors="replace")
             if body is not None:
                 prog = _read_parallel(name, body, jobs)
