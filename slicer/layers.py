@@ -131,7 +131,9 @@ def section_polygons(mesh, heights: np.ndarray) -> list[shapely.MultiPolygon]:
     """
     heights = np.asarray(heights, dtype=float).reshape(-1)
     vertices = np.asarray(mesh.vertices, dtype=float)
-    m = getattr(mesh, "solid", None) or closed_manifold(vertices, mesh.faces)
+    m = getattr(mesh, "solid", None)  # a Part carries the Manifold its loading built
+    if m is None:
+        m = closed_manifold(vertices, mesh.faces)
     if m is None:
         return _sections_trimesh(vertices, np.asarray(mesh.faces), heights)
     zmin, zmax = vertices[:, 2].min(), vertices[:, 2].max()
