@@ -66,7 +66,8 @@ def test_track_offsets_frame_free():
 @lru_cache(maxsize=None)
 def _program(preset: str, model: str, strategy: str = "fast"):
     cfg = load_config(ROOT / "configs" / f"{preset}.toml", {"print": dict(FAST, strategy=strategy)})
-    text, _, _ = slice_to_text(ROOT / "models" / f"{model}.stl", cfg)
+    # two processes, as the CLI's default: the checks below see the parallel-written program
+    text, _, _ = slice_to_text(ROOT / "models" / f"{model}.stl", cfg, jobs=2)
     return cfg, text
 
 
