@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from mnslice.errors import MnsliceError
-from mnslice.files import atomic_output
+from mnslice.files import atomic_output, make_folder
 from mnslice.frames import machine_to_part, nozzle_part_positions
 from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
 
@@ -509,15 +509,18 @@ def render_all_layers(header: ProgramHeader, moves: Moves, deposits: Deposits, o
     chosen = [int(x) for x in (index.layers if layers is None else layers)]
     for L in chosen:
         index.check(L)
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    width = max(4, len(str(int(index.layers[-1]))))
+    make_folder(out_dir)
     paths = []
-    for L in chosen:
+    for L, path in zip(chosen, layer_png_paths(out_dir, chosen, index, prefix)):
         t = layer_times.get(L) if layer_times else None
-        paths.append(render_layer(header, moves, deposits, L, out_dir / f"{prefix}{L:0{width}d}.png",
-                                  layer_time_s=t, _index=index, **kwargs))
+        paths.append(render_layer(header, moves, deposits, L, path, layer_time_s=t, _index=index, **kwargs))
     return paths
+
+
+def layer_png_paths(out_dir, layers, index: LayerIndex, prefix: str = "layer_") -> list[Path]:
+    """``out_dir/layer_0000.png`` ... for ``layers`` (digits for the program's last layer)."""
+    width = max(4, len(str(int(index.layers[-1]))))
+    return [Path(out_dir) / f"{prefix}{int(L):0{width}d}.png" for L in layers]
 
 
 def preview_layer(index: LayerIndex) -> int:
@@ -546,14 +549,19 @@ def program_times(program) -> tuple[np.ndarray, str]:
 
 
 def preview_for_program(gcode_path, png_path, layer: int | None = None) -> Path:
-    """Read and simulate a program and draw one layer to ``png_path`` (``slice --preview``).
+    """Read a program and draw one layer to ``png_path`` (see :func:`render_preview`)."""
+    from mnslice.gcode.reader import read_program
+
+    return render_preview(read_program(Path(gcode_path)), png_path, layer)
+
+
+def render_preview(program, png_path, layer: int | None = None) -> Path:
+    """Simulate a read program and draw one layer to ``png_path`` (``slice --preview``).
 
     Default layer: :func:`preview_layer` (middle layer with infill). Returns the PNG path.
     """
-    from mnslice.gcode.reader import read_program
     from mnslice.gcode.simulate import simulate
 
-    program = read_program(Path(gcode_path))
     times, _model = program_times(program)
     sim = simulate(program, times=times)
     index = LayerIndex(program.moves, sim.deposits)

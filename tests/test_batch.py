@@ -128,10 +128,15 @@ def test_skip_and_force(cfgs, tmp_path):
     # another --scale re-slices
     assert [r["status"] for r in run_batch(parts, cfgs[:1], tmp_path, jobs=1, scale=0.9)] == ["ok"]
     assert [r["status"] for r in run_batch(parts, cfgs[:1], tmp_path, jobs=1, scale=0.9)] == ["skipped"]
-    # a config edited after the output was written makes the output stale
+    # touching the config changes nothing; a config with other values makes the output stale
     time.sleep(0.01)
     os.utime(cfgs[0])
-    assert [r["status"] for r in run_batch(parts, cfgs[:1], tmp_path, jobs=1, scale=0.9)] == ["ok"]
+    assert [r["status"] for r in run_batch(parts, cfgs[:1], tmp_path, jobs=1, scale=0.9)] == ["skipped"]
+    edited = tmp_path / "cfg" / cfgs[0].name
+    edited.parent.mkdir()
+    edited.write_text(cfgs[0].read_text().replace("perimeters = 2", "perimeters = 3"))
+    assert edited.read_text() != cfgs[0].read_text()
+    assert [r["status"] for r in run_batch(parts, [edited], tmp_path, jobs=1, scale=0.9)] == ["ok"]
 
 
 def test_inputs_folder_glob_and_errors(tmp_path):

@@ -9,14 +9,20 @@ orders the rows and adds the speed-up against the single-nozzle baseline.
 Row keys (:data:`COLUMNS`): ``part, config, status`` (``ok`` / ``failed`` / ``skipped``),
 ``nozzles, layers, rip, filament_mm`` (per nozzle; ``a;b;c`` in the CSV, a list in the JSON),
 ``time_s`` (trapezoidal), ``time_naive_s`` (distance / feed), ``speedup`` and
-``speedup_naive`` (baseline time / this time, same part), ``output``, ``error`` (one line) and
-``wall_s`` (seconds the job took: the only field that depends on the run).
+``speedup_naive`` (baseline time / this time, same part), ``output``, ``error`` (one line),
+``input_sha256`` (:func:`input_digest`: what the output is made from) and ``wall_s`` (seconds
+the job took: the only field that depends on the run).
+
+An output is up to date (``skipped``) when it exists and the summary of the batch that wrote it
+(or, after an interrupted batch, its progress log) records the digest its inputs have now: a
+part replaced by another mesh is re-sliced whatever the files' modification times.
 """
 
 from __future__ import annotations
 
 import csv
 import glob
+import hashlib
 import io
 import json
 import math
@@ -26,14 +32,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
-from .config import load_config
+from . import __version__
+from .config import Config, load_config
 from .errors import ConfigError, MnsliceError
+from .files import all_or_nothing, check_outputs, make_folder, write_text_atomically
 
 MESH_SUFFIXES = (".stl", ".obj", ".3mf")
 COLUMNS = ("part", "config", "status", "nozzles", "layers", "rip", "filament_mm", "time_s",
-           "time_naive_s", "speedup", "speedup_naive", "output", "error", "wall_s")
+           "time_naive_s", "speedup", "speedup_naive", "output", "error", "input_sha256", "wall_s")
 #: fields that depend on the run (timing of the batch itself), not on the G-code
 RUN_FIELDS = ("wall_s",)
+SUMMARY_FILES = ("summary.csv", "summary.json")
+#: one JSON row per finished job, appended as they finish; removed once the summary is written
+PROGRESS_LOG = ".summary.progress.jsonl"
 
 
 @dataclass(frozen=True)
@@ -48,6 +59,7 @@ class Job:
     scale: float = 1.0
     units: str = "mm"
     force: bool = False
+    recorded_sha256: str = ""   # input digest recorded for the existing output ("" = none)
 
 
 def one_line(err: BaseException) -> str:
@@ -95,10 +107,13 @@ def expand_inputs(inputs: Iterable[str | Path]) -> list[Path]:
 
 
 def plan_jobs(inputs: Iterable[str | Path], configs: Sequence[str | Path], out_dir: str | Path, *,
-              scale: float = 1.0, units: str = "mm", force: bool = False) -> list[Job]:
+              scale: float = 1.0, units: str = "mm", force: bool = False,
+              recorded: dict[str, str] | None = None) -> list[Job]:
     """One job per part and config, sorted by part (name, then path) then config order.
 
-    Every config is loaded here so that a bad one is an error before any work starts.
+    Every config is loaded here so that a bad one is an error before any work starts, and no
+    output (or summary) may be the same file as a part or a config. ``recorded``: output file
+    name -> the input digest recorded for it (:func:`recorded_digests`).
     """
     if not configs:
         raise ConfigError("--config: at least one config is needed")
@@ -124,28 +139,57 @@ def plan_jobs(inputs: Iterable[str | Path], configs: Sequence[str | Path], out_d
             jobs.append(Job(part=str(p), part_path=str(p.resolve()), config=c.stem,
                             config_path=str(c.resolve()), config_index=i,
                             output=str(out_dir / name), output_path=str((out_dir / name).resolve()),
-                            scale=float(scale), units=units, force=force))
+                            scale=float(scale), units=units, force=force,
+                            recorded_sha256=(recorded or {}).get(name, "")))
+    check_outputs([*(("output", j.output) for j in jobs), *(("summary", out_dir / f) for f in SUMMARY_FILES)],
+                  [*(("part", p) for p in parts), *(("config", c) for c in cfg_paths)])
     return jobs
 
 
-def _up_to_date(job: Job) -> bool:
-    out = Path(job.output_path)
+def input_digest(job: Job, cfg: Config) -> str:
+    """sha256 of what ``job``'s output is made from: the part file's bytes and name, the config's
+    canonical content (every value, defaults included), ``--scale``/``--units`` and the mnslice
+    version."""
     try:
-        t_out = out.stat().st_mtime_ns
-    except FileNotFoundError:
-        return False
-    if not all(t_out > Path(p).stat().st_mtime_ns for p in (job.part_path, job.config_path)):
-        return False
-    # the per-job options are in the header: another --scale / --units means re-slicing
-    keys: dict[str, str] = {}
-    with open(out, encoding="utf-8", errors="replace") as fh:
-        for _, line in zip(range(200), fh):
-            if line.startswith("; mnslice:") and "=" in line:
-                k, v = line[len("; mnslice:"):].split("=", 1)
-                keys[k.strip()] = v.strip()
-            elif keys and not line.startswith(";"):
-                break
-    return keys.get("units") == job.units and keys.get("scale") == f"{job.scale:g}"
+        with open(job.part_path, "rb") as fh:
+            digest = hashlib.file_digest(fh, "sha256")
+    except OSError as err:
+        raise MnsliceError(f"cannot read {job.part}: {err.strerror or err}") from None
+    recipe = {"part": Path(job.part_path).name, "config": cfg.model_dump(mode="json"),
+              "scale": job.scale, "units": job.units, "mnslice": __version__}
+    digest.update(json.dumps(recipe, sort_keys=True).encode())
+    return digest.hexdigest()
+
+
+def _up_to_date(job: Job, digest: str) -> bool:
+    return not job.force and digest == job.recorded_sha256 and Path(job.output_path).is_file()
+
+
+def _text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return ""
+
+
+def _json(text: str):
+    try:
+        return json.loads(text)
+    except ValueError:  # missing, edited by hand, or the torn last line of an interrupted batch
+        return None
+
+
+def recorded_digests(out_dir: str | Path) -> dict[str, str]:
+    """Output file name -> input digest, for the outputs that ``summary.json`` in ``out_dir``
+    and then the progress log of an interrupted batch record as sliced or up to date."""
+    out_dir = Path(out_dir)
+    summary = _json(_text(out_dir / "summary.json"))
+    rows = summary.get("rows") if isinstance(summary, dict) else None
+    rows = (rows if isinstance(rows, list) else []) + [_json(line) for line in
+                                                        _text(out_dir / PROGRESS_LOG).splitlines()]
+    return {Path(r["output"]).name: r["input_sha256"] for r in rows
+            if isinstance(r, dict) and r.get("status") in ("ok", "skipped")
+            and isinstance(r.get("output"), str) and isinstance(r.get("input_sha256"), str)}
 
 
 def _stats_fields(stats: dict) -> dict:
@@ -173,7 +217,8 @@ def run_job(job: Job) -> dict:
     row = empty_row(job)
     try:
         cfg = load_config(job.config_path)
-        if not job.force and _up_to_date(job):
+        row["input_sha256"] = digest = input_digest(job, cfg)
+        if _up_to_date(job, digest):
             stats = summarize(job.output_path, machine=cfg.machine)
             row["status"] = "skipped"
         else:
@@ -328,14 +373,21 @@ def rows_to_csv(rows: Sequence[dict]) -> str:
 
 
 def write_summary(out_dir: str | Path, rows: Sequence[dict], meta: dict | None = None) -> tuple[Path, Path]:
-    """``summary.csv`` and ``summary.json`` (``{"meta": ..., "rows": [...]}``), written atomically."""
-    from mnslice.files import write_text_atomically as write_atomically
-
+    """``summary.csv`` and ``summary.json`` (``{"meta": ..., "rows": [...]}``), written atomically
+    (both or neither); the progress log is removed after."""
     out_dir = Path(out_dir)
-    c = write_atomically(out_dir / "summary.csv", rows_to_csv(rows))
     doc = {"meta": meta or {}, "columns": list(COLUMNS), "rows": list(rows)}
-    j = write_atomically(out_dir / "summary.json", json.dumps(doc, indent=1) + "\n")
+    with all_or_nothing():
+        c = write_text_atomically(out_dir / "summary.csv", rows_to_csv(rows))
+        j = write_text_atomically(out_dir / "summary.json", json.dumps(doc, indent=1) + "\n")
+    (out_dir / PROGRESS_LOG).unlink(missing_ok=True)
     return c, j
+
+
+def _log_progress(out_dir: Path, row: dict) -> None:
+    """Append a finished job's row to the progress log (what an interrupted batch resumes from)."""
+    with open(out_dir / PROGRESS_LOG, "a", encoding="utf-8") as fh:
+        fh.write(json.dumps(row) + "\n")
 
 
 def choose_baseline(configs: Sequence[str | Path], baseline: str | Path | None) -> tuple[list[Path], str | None]:
@@ -387,12 +439,19 @@ def run_batch(inputs, configs, out_dir, *, jobs: int | None = None, force: bool 
     """Plan, run, order and summarise a batch; returns the rows (also in ``out_dir``)."""
     out_dir = Path(out_dir)
     cfgs, base = choose_baseline(configs, baseline)
-    job_list = plan_jobs(inputs, cfgs, out_dir, scale=scale, units=units, force=force)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    job_list = plan_jobs(inputs, cfgs, out_dir, scale=scale, units=units, force=force,
+                         recorded=recorded_digests(out_dir))
+    make_folder(out_dir)
     if on_start:
         on_start(len(job_list))
+
+    def done(row: dict) -> None:
+        _log_progress(out_dir, row)
+        if on_done:
+            on_done(row)
+
     t0 = time.perf_counter()
-    rows = run_unordered(job_list, jobs=jobs, scheduler=scheduler, on_done=on_done)
+    rows = run_unordered(job_list, jobs=jobs, scheduler=scheduler, on_done=done)
     wall = time.perf_counter() - t0
     rows = finish_rows(rows, base)
     meta = {"baseline": base, "configs": [c.stem for c in cfgs], "jobs": len(job_list),

@@ -28,6 +28,7 @@ class SliceResult:
     nozzles: int
     warnings: list[str] = field(default_factory=list)
     stats: dict = field(default_factory=dict)   # from reading the written program back
+    preview: Path | None = None                  # the preview PNG, when one was asked for
 
 
 def available_cores() -> int:
@@ -202,17 +203,29 @@ def slice_to_text(mesh_path: str | Path, cfg: Config, *, units: str = "mm", scal
 
 def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, units: str = "mm",
                scale: float = 1.0, rotate_deg: float = 0.0, with_stats: bool = True,
-               progress: Callable[[str, int, int], None] | None = None, jobs: int = 1) -> SliceResult:
-    """Slice ``mesh_path`` into ``out_path`` (written atomically: nothing is left on failure)."""
+               progress: Callable[[str, int, int], None] | None = None, jobs: int = 1,
+               preview: str | Path | None = None, preview_layer: int | None = None) -> SliceResult:
+    """Slice ``mesh_path`` into ``out_path``; with ``preview`` also draw one layer to that PNG
+    (``preview_layer``, default :func:`~mnslice.gcode.view_png.preview_layer`).
+
+    All or nothing: the program is read back and the preview drawn before either file is
+    renamed into place, so a failure anywhere leaves every existing file as it was."""
+    from mnslice.files import all_or_nothing
     from mnslice.gcode.writer import write_atomically
 
     text, n_layers, warnings = slice_to_text(mesh_path, cfg, units=units, scale=scale,
                                              rotate_deg=rotate_deg, progress=progress, jobs=jobs)
-    out = write_atomically(out_path, text)
     stats: dict = {}
-    if with_stats:  # read back exactly the text just written
-        from mnslice.gcode.reader import read_program
-        from mnslice.gcode.stats import summarize
+    with all_or_nothing():
+        out = write_atomically(out_path, text)
+        if with_stats or preview is not None:  # read back exactly the text just written
+            from mnslice.gcode.reader import read_program
+            from mnslice.gcode.stats import summarize
 
-        stats = summarize(out, machine=cfg.machine, program=read_program(out, text=text, jobs=jobs))
-    return SliceResult(out, n_layers, cfg.head.nozzles, warnings, stats)
+            program = read_program(out, text=text, jobs=jobs)
+            stats = summarize(out, machine=cfg.machine, program=program) if with_stats else {}
+        if preview is not None:
+            from mnslice.gcode.view_png import render_preview
+
+            preview = render_preview(program, preview, layer=preview_layer)
+    return SliceResult(out, n_layers, cfg.head.nozzles, warnings, stats, preview)

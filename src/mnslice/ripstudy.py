@@ -27,6 +27,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
+from .files import all_or_nothing, check_outputs, make_folder
+
 ROOT = Path(__file__).resolve().parents[2]
 MODELS = ROOT / "models"
 CONFIGS = ROOT / "configs" / "rip"
@@ -47,6 +49,7 @@ THESIS = {
 COLUMNS = ("size_mm", "nozzles", "scope", "strategy", "rip", "rip_thesis", "rip_error", "rip_head",
            "layers", "time_naive_s", "time_s", "speedup", "speedup_naive", "ideal_ratio",
            "ideal_ratio_naive", "thesis_min", "infill_mm", "perimeter_mm", "slice_s")
+OUTPUTS = ("rip.csv", "rip.md", "rip.png")
 
 
 
@@ -173,19 +176,23 @@ def run_study(out_dir: str | Path, *, sizes: Sequence[int] = SIZES, scopes: Sequ
     """Run the study in worker processes; writes ``rip.csv``, ``rip.md``, ``rip.png`` in ``out_dir``."""
     from .batch import run_local
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     plan = plan_study(sizes, scopes, strategies, config_dir=config_dir, models_dir=models_dir,
                       overrides=overrides)
+    out = Path(out_dir)
+    check_outputs([("study output", out / name) for name in OUTPUTS],
+                  [("study input", p) for job in plan for p in (job.model, job.config)])
+    make_folder(out)
     # biggest first: better load balance
     order = sorted(range(len(plan)), key=lambda i: (-plan[i].size, -plan[i].nozzles))
     if on_start:
         on_start(len(plan))
     res = run_local([plan[i] for i in order], jobs, on_done=on_done, func=run_rip_job)
     rows = finish([r for rr in res for r in rr])
-    write_csv(out / "rip.csv", rows)
-    write_markdown(out / "rip.md", rows)
-    write_plot(out / "rip.png", rows)
+    csv_path, md_path, png_path = (out / name for name in OUTPUTS)
+    with all_or_nothing():
+        write_csv(csv_path, rows)
+        write_markdown(md_path, rows)
+        write_plot(png_path, rows)
     return rows
 
 

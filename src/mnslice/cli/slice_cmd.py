@@ -11,6 +11,7 @@ import typer
 
 from ..config import load_config
 from ..errors import ConfigError
+from ..files import check_outputs
 from .app import app
 
 
@@ -60,14 +61,19 @@ def slice_command(
         raise ConfigError("--scale: must be > 0")
     if jobs < 0:
         raise ConfigError("--jobs: must be >= 0")
+    if preview_layer is not None and preview_layer < 0:
+        raise ConfigError(f"--preview-layer: must be >= 0, got {preview_layer}")
     jobs = jobs or available_cores()
     overrides = {"print": {"layer_height": layer_height, "infill_density": parse_density(infill_density),
                            "infill_pattern": infill_pattern, "perimeters": perimeters,
                            "strategy": strategy}}
     cfg = load_config(config, overrides)
     out = output if output is not None else part.with_suffix(".gcode")
+    png = out.with_suffix(".png") if preview else None
+    check_outputs([("G-code output", out), ("preview", png)], [("mesh", part), ("config", config)])
     if quiet or not sys.stderr.isatty():
-        result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate, jobs=jobs)
+        result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate, jobs=jobs,
+                            preview=png, preview_layer=preview_layer)
     else:
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn
@@ -81,13 +87,9 @@ def slice_command(
                 bar.update(task, description=stage, completed=done, total=total)
 
             result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate,
-                                progress=progress, jobs=jobs)
+                                progress=progress, jobs=jobs, preview=png, preview_layer=preview_layer)
     for w in result.warnings:
         typer.echo(f"warning: {w}", err=True)
-    if preview:
-        from mnslice.gcode.view_png import preview_for_program
-
-        preview_for_program(result.output, result.output.with_suffix(".png"), layer=preview_layer)
     if not quiet:
         s = result.stats
         fil = ", ".join(f"{v:.1f}" for v in s.get("filament_mm", []))
@@ -97,3 +99,5 @@ def slice_command(
         typer.echo(f"estimated time: {minutes:.1f} min   Rip: {s.get('rip') or float('nan'):.2f}   "
                    f"concurrency: {s.get('concurrency') or float('nan'):.2f}")
         typer.echo(f"output: {result.output}")
+        if result.preview is not None:
+            typer.echo(f"preview: {result.preview}")

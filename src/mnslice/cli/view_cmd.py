@@ -22,6 +22,7 @@ from typing import Optional
 import typer
 
 from ..errors import MnsliceError
+from ..files import all_or_nothing, check_outputs
 from .app import app
 
 
@@ -126,29 +127,32 @@ def view_command(
 
     if png is None and html is None and out_dir is None:
         html = program.with_suffix(".html")
+    sel = chosen if chosen is not None else ([layer] if layer is not None else available)
+    layer_files = vp.layer_png_paths(out_dir, sel, index) if out_dir is not None else []
+    check_outputs([("--png output", png), ("--html output", html),
+                   *(("--out-dir file", p) for p in layer_files)], [("program", program)])
     written: list[Path] = []
-    if png is not None:
-        if chosen is not None:
-            written.append(vp.render_contact_sheet(header, moves, deposits, png, layers=chosen,
-                                                   max_layers=max_layers, layer_times=layer_times,
-                                                   _index=index))
-        else:
-            L = layer if layer is not None else vp.preview_layer(index)
-            written.append(vp.render_layer(header, moves, deposits, L, png, head_at=head_row,
-                                           layer_time_s=layer_times.get(L), title_extra=note,
-                                           feature_names=names, _index=index))
-    if out_dir is not None:
-        sel = chosen if chosen is not None else ([layer] if layer is not None else available)
-        paths = vp.render_all_layers(header, moves, deposits, out_dir, layers=sel,
-                                     layer_times=layer_times, feature_names=names,
-                                     title_extra=note,
-                                     **({"head_at": head_row} if head_row is not None else {}))
-        written += paths
-    if html is not None:
-        from mnslice.gcode.view_html import write_html
+    with all_or_nothing():  # every file or none
+        if png is not None:
+            if chosen is not None:
+                written.append(vp.render_contact_sheet(header, moves, deposits, png, layers=chosen,
+                                                       max_layers=max_layers, layer_times=layer_times,
+                                                       _index=index))
+            else:
+                L = layer if layer is not None else vp.preview_layer(index)
+                written.append(vp.render_layer(header, moves, deposits, L, png, head_at=head_row,
+                                               layer_time_s=layer_times.get(L), title_extra=note,
+                                               feature_names=names, _index=index))
+        if out_dir is not None:
+            written += vp.render_all_layers(header, moves, deposits, out_dir, layers=sel,
+                                            layer_times=layer_times, feature_names=names,
+                                            title_extra=note,
+                                            **({"head_at": head_row} if head_row is not None else {}))
+        if html is not None:
+            from mnslice.gcode.view_html import write_html
 
-        written.append(write_html(header, moves, deposits, html, layer_times=layer_times,
-                                  feature_times=feature_times, move_times=times, feature_names=names))
+            written.append(write_html(header, moves, deposits, html, layer_times=layer_times,
+                                      feature_times=feature_times, move_times=times, feature_names=names))
     for p in written[:5]:
         typer.echo(f"wrote {p}")
     if len(written) > 5:
