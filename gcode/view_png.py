@@ -12,6 +12,7 @@ no global backend state, safe in threads and in tests.
 
 from __future__ import annotations
 
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mnslice.errors import MnsliceError
-from mnslice.files import atomic_output, make_folder
+from mnslice.files import make_folder, write_bytes_atomically
 from mnslice.frames import machine_to_part, nozzle_part_positions
 from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
 
@@ -250,10 +251,16 @@ def _padded(bb, radius: float) -> tuple[float, float, float, float]:
     return x0 - pad, y0 - pad, x1 + pad, y1 + pad
 
 
+def save_png(fig, path, **savefig_kwargs) -> Path:
+    """Encode ``fig`` as PNG in memory, then write the bytes atomically (the encoder seeks, so a
+    pipe or FIFO could not take it directly); returns the path."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", **savefig_kwargs)
+    return write_bytes_atomically(path, buf.getvalue(), make_parents=True)
+
+
 def _atomic_save(fig, path: Path, dpi: float) -> Path:
-    with atomic_output(path, make_parents=True) as tmp:
-        fig.savefig(tmp, format="png", dpi=dpi, metadata={"Software": "mnslice"})
-    return Path(path)
+    return save_png(fig, path, dpi=dpi, metadata={"Software": "mnslice"})
 
 
 def _new_figure(figsize, dpi):

@@ -184,7 +184,16 @@ def atomic_output(path: str | Path, make_parents: bool = False) -> Iterator[Path
 
 
 def write_text_atomically(path: str | Path, text: str, make_parents: bool = False) -> Path:
+    """Write ``text`` (UTF-8, ``\\n`` line ends) to ``path`` through :func:`atomic_output`."""
     with atomic_output(path, make_parents) as tmp:
         with open(tmp, "w", encoding="utf-8", newline="\n") as fh:
             fh.write(text)
+    return Path(path)
+
+
+def write_bytes_atomically(path: str | Path, data: bytes, make_parents: bool = False) -> Path:
+    """Write ``data`` to ``path`` through :func:`atomic_output`."""
+    with atomic_output(path, make_parents) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(data)
     return Path(path)

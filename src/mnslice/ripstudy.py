@@ -315,8 +315,6 @@ def write_plot(path: Path, rows: list[dict]) -> Path:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    from mnslice.files import atomic_output
+    from mnslice.gcode.view_png import save_png
 
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return Path(path)
+    return save_png(fig, path)
