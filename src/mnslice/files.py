@@ -142,7 +142,10 @@ def _unlink(path: Path) -> None:
 
 def _temporary_beside(path: Path, make_parents: bool) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
-    make_folder(folder) if make_parents else _writable_folder(folder)
+    if make_parents:
+        make_folder(folder)
+    else:
+        _writable_folder(folder)
     if path.is_dir():
         raise MnsliceError(f"output path is a folder, not a file: {path}")
     try:
