@@ -172,15 +172,26 @@ def config_from_dict(data: dict, source: str = "") -> Config:
         raise ConfigError("invalid config " + _format_error(err, source)) from None
 
 
+def config_path(path: str | Path) -> Path:
+    """``path`` when it is a file, else the shipped preset of that name (``square4``,
+    ``rip/square4``: see ``mnslice presets``); anything else is an error naming the presets."""
+    from .shipped import preset_names, preset_path
+
+    given = Path(path)
+    found = given if given.is_file() else preset_path(str(path))
+    if found is None:
+        raise ConfigError(f"config file not found: {given} (nor a preset: {', '.join(preset_names())})")
+    return found
+
+
 def load_config(path: str | Path | None, overrides: dict | None = None) -> Config:
-    """Read and validate a TOML file; ``overrides`` is ``{section: {key: value}}``."""
+    """Read and validate a TOML file or a preset (:func:`config_path`); ``overrides`` is
+    ``{section: {key: value}}``."""
     data: dict = {}
     source = ""
     if path is not None:
-        p = Path(path)
+        p = config_path(path)
         source = str(p)
-        if not p.is_file():
-            raise ConfigError(f"config file not found: {p}")
         try:
             data = tomllib.loads(p.read_text(encoding="utf-8"))
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:

@@ -1,7 +1,7 @@
 """The thesis' Rip study (Mhatre 2019, section 4.1-4.2, Table 6 and Fig. 41), reproduced.
 
 Squares of 25-200 mm (``models/square_<size>.stl``, 10 mm tall) are sliced with 1, 2, 3 and 4
-nozzles (``configs/rip/{single,linear2,triangle3,square4}.toml``: 20 mm pitch, a 160 mm
+nozzles (the presets ``rip/{single,linear2,triangle3,square4}``: 20 mm pitch, a 160 mm
 platform, the thesis simulator's speeds: 1000 mm/min printing, 2400 mm/min travel,
 600 mm/min Z) with both planner strategies. Each (size, nozzles, strategy) is sliced once; the
 ``first_layer`` scope takes layer 0 of that program (its deposits and per-layer times), the
@@ -27,9 +27,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
-ROOT = Path(__file__).resolve().parents[2]
-MODELS = ROOT / "models"
-CONFIGS = ROOT / "configs" / "rip"
+from .shipped import models_dir, presets_dir
+
+MODELS = models_dir()
+CONFIGS = presets_dir() / "rip"
 PRESETS = {1: "single", 2: "linear2", 3: "triangle3", 4: "square4"}
 SIZES = (25, 50, 100, 150, 200)
 SCOPES = ("first_layer", "part")

@@ -14,7 +14,7 @@ from .slice_cmd import Units
 @app.command("batch")
 def batch_command(
     inputs: List[str] = typer.Argument(..., help="mesh files, folders (their .stl/.obj/.3mf) or globs"),
-    config: List[Path] = typer.Option(..., "--config", "-c", help="TOML config; repeat for several"),
+    config: List[Path] = typer.Option(..., "--config", "-c", help="TOML config or preset name; repeat for several"),
     out: Path = typer.Option(..., "--out", "-o", help="output folder (created)"),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="worker processes (default: CPUs)"),
     force: bool = typer.Option(False, "--force", help="re-slice parts whose output is up to date"),
@@ -31,6 +31,10 @@ def batch_command(
     Exit status 1 when any part failed (its one-line error is in the summary), 0 otherwise.
     """
     from ..batch import run_batch
+    from ..config import config_path
+
+    config = [config_path(c) for c in config]   # a preset name becomes its file
+    baseline = config_path(baseline) if baseline is not None else None
 
     from rich.console import Console  # imported here: rich costs every other command start-up time
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn

@@ -12,7 +12,7 @@ from .app import app
 
 @app.command("firmware")
 def firmware_command(
-    config: Path = typer.Option(..., "--config", "-c", help="TOML config"),
+    config: Path = typer.Option(..., "--config", "-c", help="TOML config or preset name (mnslice presets)"),
 ) -> None:
     """Print the RepRapFirmware config.g lines (tool with all drives, rotary U, steps/degree)."""
     from mnslice.planner.firmware import config_g_lines

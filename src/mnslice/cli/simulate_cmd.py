@@ -23,7 +23,7 @@ def simulate_command(
     program: Path = typer.Argument(..., help="G-code program (mnslice contract or 3-axis)."),
     mesh: Optional[Path] = typer.Option(None, "--mesh", help="Part mesh for the deposition check."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
-    config: Optional[Path] = typer.Option(None, "--config", help="TOML config ([machine] limits)."),
+    config: Optional[Path] = typer.Option(None, "--config", help="TOML config or preset name ([machine] limits)."),
     jobs: int = typer.Option(0, "--jobs", "-j", help="processes for reading (0: one per core)"),
 ) -> None:
     """Simulate a program: time, filament, deposits per nozzle, Rip, concurrency, checks."""

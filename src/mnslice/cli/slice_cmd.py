@@ -36,7 +36,7 @@ def parse_density(text: str | None) -> float | None:
 @app.command("slice")
 def slice_command(
     part: Path = typer.Argument(..., help="mesh file: STL (ASCII/binary), OBJ or 3MF"),
-    config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML config (see configs/)"),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML config or preset name (mnslice presets)"),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="G-code file (default: PART.gcode)"),
     scale: float = typer.Option(1.0, "--scale", help="uniform scale factor"),
     rotate: float = typer.Option(0.0, "--rotate", help="rotation about Z, degrees"),
