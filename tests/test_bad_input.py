@@ -20,10 +20,8 @@ import trimesh
 
 from mnslice.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared" / "models"
-CONFIGS = ROOT / "configs"
-MNSLICE = Path(sys.executable).parent / "mnslice"
+from _paths import CONFIGS, MNSLICE, SHARED_MODELS as SHARED
+
 FAST = ["--layer-height", "0.4"]          # line width 0.45: 0.5 would be a config error itself
 ORIGINAL = b"; an earlier program that a failing run must not touch\nG1 X1 Y1\n"
 

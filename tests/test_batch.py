@@ -14,15 +14,15 @@ from mnslice.batch import COLUMNS, RUN_FIELDS, expand_inputs, plan_jobs, run_bat
 from mnslice.cli import typer_command
 from mnslice.errors import ConfigError
 
-ROOT = Path(__file__).resolve().parents[1]
-MODELS = ROOT / "models"
+from _paths import CONFIGS, MODELS
+
 PARTS = [MODELS / "cube_10.stl", MODELS / "ring.stl", MODELS / "square_25.stl"]
 FAST = {"layer_height = 0.2": "layer_height = 0.5", "first_layer_height = 0.2": "first_layer_height = 0.5",
         "line_width = 0.45": "line_width = 0.5"}
 
 
 def fast_config(tmp: Path, preset: str) -> Path:
-    text = (ROOT / "configs" / f"{preset}.toml").read_text()
+    text = (CONFIGS / f"{preset}.toml").read_text()
     for a, b in FAST.items():
         text = text.replace(a, b)
     p = tmp / f"{preset}.toml"

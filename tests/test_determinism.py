@@ -13,10 +13,8 @@ import pytest
 
 from mnslice.cli import main
 
-ROOT = Path(__file__).resolve().parents[1]
-MODELS = ROOT / "models"
-CONFIGS = ROOT / "configs"
-MNSLICE = Path(sys.executable).parent / "mnslice"
+from _paths import CONFIGS, MNSLICE, MODELS
+
 CASES = [(m, c) for m in ("ring.stl", "star.stl") for c in ("single", "square4")]
 
 

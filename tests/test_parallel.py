@@ -4,7 +4,6 @@ per-layer plans join up (U unwound between layers, seams aligned); worker errors
 from __future__ import annotations
 
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -17,9 +16,8 @@ from mnslice.pipeline import slice_to_text
 from mnslice.slicer.layers import slice_part
 from mnslice.slicer.mesh import load_part
 
-ROOT = Path(__file__).resolve().parents[1]
-MODELS = ROOT / "models"
-CONFIGS = ROOT / "configs"
+from _paths import CONFIGS, MODELS
+
 FAST = {"print": {"layer_height": 0.4, "first_layer_height": 0.4}}
 
 

@@ -17,20 +17,20 @@ from mnslice.pipeline import slice_file
 from mnslice.planner.firmware import config_g_lines, u_steps_per_degree
 from mnslice.planner.model import FEATURES
 
-ROOT = Path(__file__).resolve().parents[1]
+from _paths import CONFIGS, MODELS
 
 
 def _check(path: Path, model: str):
     prog = read_program(path)
     sim = simulate(prog)
-    chk = deposition_check(sim, load_part_mesh(ROOT / "models" / f"{model}.stl", prog.header.transform))
+    chk = deposition_check(sim, load_part_mesh(MODELS / f"{model}.stl", prog.header.transform))
     return prog, sim, chk
 
 
 def test_single_nozzle_cube(tmp_path):
-    cfg = load_config(ROOT / "configs" / "single.toml")
+    cfg = load_config(CONFIGS / "single.toml")
     out = tmp_path / "cube.gcode"
-    res = slice_file(ROOT / "models" / "cube_10.stl", cfg, out)
+    res = slice_file(MODELS / "cube_10.stl", cfg, out)
     text = out.read_text()
     assert res.layers == 50
     assert text.count(";LAYER_CHANGE") == 50
@@ -56,10 +56,10 @@ def test_single_nozzle_cube(tmp_path):
 def test_outer_perimeter_first_and_last(tmp_path):
     firsts = {}
     for flag in (False, True):
-        cfg = load_config(ROOT / "configs" / "single.toml",
+        cfg = load_config(CONFIGS / "single.toml",
                           {"print": {"external_perimeter_first": flag, "skirt_loops": 0}})
         out = tmp_path / f"o{flag}.gcode"
-        slice_file(ROOT / "models" / "cube_10.stl", cfg, out, with_stats=False)
+        slice_file(MODELS / "cube_10.stl", cfg, out, with_stats=False)
         body = out.read_text().split(";LAYER:5\n")[1]
         firsts[flag] = body.split(";TYPE:")[1].split("\n")[0]
     assert firsts == {False: "Perimeter", True: "External perimeter"}
@@ -71,11 +71,11 @@ def test_outer_perimeter_first_and_last(tmp_path):
 def test_concentric_infill(tmp_path, preset, model, strategy):
     """Concentric rings; the thesis plan lays n (linear) or 2 (polygon) rings at once. (The fast
     plan keeps them only where that is quicker: on these parts turning at every vertex is not.)"""
-    cfg = load_config(ROOT / "configs" / f"{preset}.toml",
+    cfg = load_config(CONFIGS / f"{preset}.toml",
                       {"print": {"infill_pattern": "concentric", "layer_height": 0.4,
                                  "first_layer_height": 0.4, "strategy": strategy}})
     out = tmp_path / f"{model}.gcode"
-    slice_file(ROOT / "models" / f"{model}.stl", cfg, out, with_stats=False)
+    slice_file(MODELS / f"{model}.stl", cfg, out, with_stats=False)
     prog, sim, chk = _check(out, model)
     assert chk["outside_share"] < 1e-4
     assert chk["coverage_min"] >= 0.97
@@ -91,7 +91,7 @@ def test_concentric_infill(tmp_path, preset, model, strategy):
 
 
 def test_firmware_lines():
-    cfg = load_config(ROOT / "configs" / "square4.toml")
+    cfg = load_config(CONFIGS / "square4.toml")
     text = "\n".join(config_g_lines(cfg))
     assert "M563 P0 D0:1:2:3" in text and "R1" in text and "M83" in text
     assert u_steps_per_degree(cfg) == pytest.approx(200 * 16 * 70 / 15 / 360)
@@ -99,13 +99,13 @@ def test_firmware_lines():
 
 
 def test_cli_firmware(capsys):
-    assert main(["firmware", "--config", str(ROOT / "configs" / "linear2.toml")]) == 0
+    assert main(["firmware", "--config", str(CONFIGS / "linear2.toml")]) == 0
     assert "M563 P0 D0:1" in capsys.readouterr().out
 
 
 def test_cli_slice_preview_and_summary(tmp_path, capsys):
     out = tmp_path / "star.gcode"
-    rc = main([str(ROOT / "models" / "star.stl"), "--config", str(ROOT / "configs" / "linear2.toml"),
+    rc = main([str(MODELS / "star.stl"), "--config", str(CONFIGS / "linear2.toml"),
                "-o", str(out), "--layer-height", "0.4", "--infill-density", "15%", "--preview"])
     assert rc == 0
     text = capsys.readouterr().out

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,7 +20,8 @@ from mnslice.planner.head import Head, thesis_polygon_angles
 from mnslice.planner.model import FEATURES
 from mnslice.slicer.layers import section_polygons
 
-ROOT = Path(__file__).resolve().parents[1]
+from _paths import CONFIGS, MODELS
+
 W = 0.45
 FAST = {"layer_height": 0.4, "first_layer_height": 0.4, "bottom_solid_layers": 2,
         "top_solid_layers": 2}
@@ -65,9 +65,9 @@ def test_track_offsets_frame_free():
 # ------------------------------------------------------------------ programs read back
 @lru_cache(maxsize=None)
 def _program(preset: str, model: str, strategy: str = "fast"):
-    cfg = load_config(ROOT / "configs" / f"{preset}.toml", {"print": dict(FAST, strategy=strategy)})
+    cfg = load_config(CONFIGS / f"{preset}.toml", {"print": dict(FAST, strategy=strategy)})
     # two processes, as the CLI's default: the checks below see the parallel-written program
-    text, _, _ = slice_to_text(ROOT / "models" / f"{model}.stl", cfg, jobs=2)
+    text, _, _ = slice_to_text(MODELS / f"{model}.stl", cfg, jobs=2)
     return cfg, text
 
 
@@ -87,7 +87,7 @@ CASES = [(p, m) for p in ("linear2", "triangle3", "square4")
 @pytest.mark.parametrize("preset,model", CASES)
 def test_deposits_inside_and_solid_covered(tmp_path_factory, preset, model):
     cfg, text, prog, sim, _ = _read(tmp_path_factory, preset, model)
-    mesh = load_part_mesh(ROOT / "models" / f"{model}.stl", prog.header.transform)
+    mesh = load_part_mesh(MODELS / f"{model}.stl", prog.header.transform)
     chk = deposition_check(sim, mesh)
     assert chk["outside_share"] < 1e-4, chk["outside_mm"]
     assert chk["coverage_min"] >= 0.97
@@ -113,7 +113,7 @@ def test_perimeters_sit_w2_and_3w2_inside(tmp_path_factory, preset, strategy):
     layer = 3
     sel = per & (d.layer == layer)
     z = prog.layers[layer][1] - prog.layers[layer][2] / 2
-    region = section_polygons(load_part_mesh(ROOT / "models" / "square_50.stl",
+    region = section_polygons(load_part_mesh(MODELS / "square_50.stl",
                                              prog.header.transform), np.array([z]))[0]
     pts = np.vstack([d.a[sel], d.b[sel], 0.5 * (d.a[sel] + d.b[sel])])
     dist = shapely.distance(region.boundary, shapely.points(pts))
@@ -203,7 +203,7 @@ def test_deterministic_output():
 def test_overtravel_that_does_not_fit_is_refused():
     from mnslice.errors import PlanError
 
-    cfg = load_config(ROOT / "configs" / "linear2.toml",
+    cfg = load_config(CONFIGS / "linear2.toml",
                       {"print": FAST, "machine": {"x_limits": [-40.0, 40.0], "y_limits": [-40.0, 40.0]}})
     with pytest.raises(PlanError, match="travel limits"):
-        slice_to_text(ROOT / "models" / "square_50.stl", cfg)
+        slice_to_text(MODELS / "square_50.stl", cfg)

@@ -25,7 +25,6 @@ from __future__ import annotations
 import math
 import os
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -45,7 +44,8 @@ from mnslice.planner.plan import plan_layers  # noqa: E402
 from mnslice.slicer.model import Layer  # noqa: E402
 from mnslice.slicer.regions import make_regions  # noqa: E402
 
-ROOT = Path(__file__).resolve().parents[1]
+from _paths import CONFIGS  # noqa: E402
+
 HEADS = ["linear2", "triangle3", "square4"]
 SLOW = os.environ.get("MNSLICE_SLOW", "") not in ("", "0")
 EXAMPLES = 2000 if SLOW else 200
@@ -175,7 +175,7 @@ _CFG_CACHE: dict = {}
 def _config(head: str, overrides: dict):
     key = (head, repr(sorted((s, tuple(sorted(v.items()))) for s, v in overrides.items())))
     if key not in _CFG_CACHE:
-        _CFG_CACHE[key] = load_config(ROOT / "configs" / f"{head}.toml", overrides)
+        _CFG_CACHE[key] = load_config(CONFIGS / f"{head}.toml", overrides)
     return _CFG_CACHE[key]
 
 

@@ -3,14 +3,14 @@
 import re
 import shutil
 import subprocess
-from pathlib import Path
 
 import pytest
 
 from mnslice.gcode.reader import read_program
 from mnslice.gcode.timing import estimate
 
-MODELS = Path(__file__).resolve().parents[1].parent / "shared" / "models"
+from _paths import SHARED_MODELS as MODELS
+
 PRUSA = shutil.which("prusa-slicer")
 CASES = [("20mm-xyz-cube.stl", 1.0), ("bolt_25x8_socket.stl", 1.0), ("torus.STL", 25.4)]
 
