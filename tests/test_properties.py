@@ -1,10 +1,11 @@
 """Property tests: random layers -> plan -> G-code -> read back -> simulate -> contract holds.
 
 Layers are built by hand (``Layer`` with a random region: stars, polygons with holes, several
-islands, thin slivers and wedges, rotated by random angles, 10-80 mm) and turned into
-``LayerRegions`` by the slicer's own :func:`make_regions` (perimeter loops at (d + 1/2) w,
-mitre joins, fill area inset by perimeters * w). Every head (linear2, triangle3, square4) plans
-them with :func:`plan_layers`, :func:`write_program` writes them, and the written text is READ
+islands, thin slivers and wedges, rotated by random angles, 10-80 mm) and go from there the
+slice command's way (:func:`mnslice.pipeline.plan_and_write`, as ``slice_to_text`` calls it after
+slicing: the slicer's :func:`make_regions` per chunk of layers, perimeter loops at (d + 1/2) w,
+mitre joins, fill area inset by perimeters * w; the planner; the writer's layer text between the
+program's head and tail) for every head (linear2, triangle3, square4). The written text is READ
 BACK (:func:`read_program`) and simulated (:func:`simulate`). Properties:
 
 - every deposit centreline (part frame) lies inside the layer's region (+0.1 mm); the skirt,
@@ -39,10 +40,9 @@ from mnslice.config import load_config  # noqa: E402
 from mnslice.errors import PlanError  # noqa: E402
 from mnslice.gcode.reader import read_program  # noqa: E402
 from mnslice.gcode.simulate import simulate  # noqa: E402
-from mnslice.gcode.writer import ProgramInfo, write_program  # noqa: E402
-from mnslice.planner.plan import plan_layers  # noqa: E402
+from mnslice.gcode.writer import ProgramInfo, program_head, program_tail  # noqa: E402
+from mnslice.pipeline import plan_and_write  # noqa: E402
 from mnslice.slicer.model import Layer  # noqa: E402
-from mnslice.slicer.regions import make_regions  # noqa: E402
 
 from _paths import CONFIGS  # noqa: E402
 
@@ -183,10 +183,12 @@ IDENTITY = np.hstack([np.eye(3), np.zeros((3, 1))])
 
 
 def run_pipeline(layers, cfg) -> str:
-    regions = make_regions(layers, cfg.print)
-    plans = plan_layers(regions, cfg)
+    """The program ``slice_to_text`` writes for these layers (two processes: the CLI default)."""
+    offsets = cfg.head.offset_array()
     info = ProgramInfo(source="property.stl", transform=IDENTITY, extra={})
-    return write_program(plans, cfg, cfg.head.offset_array(), info)
+    body = plan_and_write(layers, cfg, jobs=2)
+    lines = program_head(cfg, offsets, info) + body + program_tail(cfg, offsets, layers[-1].z, True)
+    return "\n".join(lines) + "\n"
 
 
 def check_program(text: str, layers: list[Layer], cfg) -> dict:

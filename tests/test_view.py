@@ -4,7 +4,6 @@ headless browser when Debian's chromium is installed) and `mnslice view`."""
 from __future__ import annotations
 
 import json
-import math
 import re
 import shutil
 import subprocess
@@ -13,89 +12,59 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mnslice.frames import nozzle_part_positions
-from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
+from mnslice.gcode.model import FEATURES
+
+from _paths import MODELS
 from mnslice.gcode import view_png as vp
 from mnslice.gcode.view_html import build_view_data, write_html
 
 SOLID = FEATURES.index("Solid infill")
 EXT = FEATURES.index("External perimeter")
-OFFSETS = np.array([[0.0, 0.0], [40.0, 0.0]])
+
+def contract_header(offsets: str, platform_radius: float, source: str) -> str:
+    """The contract header of a 2-nozzle program (0.4 mm nozzles, 0.45 x 0.2 mm beads), G90, M83."""
+    keys = {"contract": 1, "nozzles": 2, "offsets": offsets, "nozzle_diameters": "0.4 0.4",
+            "filament_diameter": 1.75, "line_width": 0.45, "layer_height": 0.2,
+            "first_layer_height": 0.2, "platform_radius": platform_radius,
+            "travel_limits": "-150,150 -150,150", "transform": "1 0 0 0 0 1 0 0 0 0 1 0",
+            "source": source}
+    return "".join(f"; mnslice:{k} = {v}\n" for k, v in keys.items()) + "G90\nM83\n"
 
 
-def _header(n=2, offsets=OFFSETS, radius=150.0) -> ProgramHeader:
-    return ProgramHeader(
-        nozzles=n, offsets=np.asarray(offsets, float), nozzle_diameters=np.full(n, 0.4),
-        filament_diameter=1.75, line_width=0.45, layer_height=0.2, first_layer_height=0.2,
-        platform_radius=radius, travel_limits=((-150.0, 150.0), (-150.0, 150.0)),
-        transform=np.hstack([np.eye(3), np.zeros((3, 1))]), source="test.stl", contract=1)
+def _layer(index: int, z: float) -> list[str]:
+    return [";LAYER_CHANGE", f";Z:{z:g}", ";HEIGHT:0.2", f";LAYER:{index}"]
 
 
-def _moves(rows) -> Moves:
-    """rows: (start XYZU, end XYZU, e per nozzle, layer, feature)."""
-    s = np.array([r[0] for r in rows], float)
-    e = np.array([r[1] for r in rows], float)
-    m = len(rows)
-    return Moves(start=s, end=e, e=np.array([r[2] for r in rows], float), feed=np.full(m, 1800.0),
-                 dwell=np.zeros(m), layer=np.array([r[3] for r in rows]),
-                 feature=np.array([r[4] for r in rows]), line=np.arange(1, m + 1) * 2,
-                 rapid=np.array([not np.any(np.asarray(r[2]) > 0) for r in rows]))
-
-
-def _deposits(header: ProgramHeader, moves: Moves, step_deg=2.0) -> Deposits:
-    """A small stand-in for the simulator: sample each depositing move of each nozzle."""
-    out = {k: [] for k in ("a", "b", "z", "nozzle", "move", "layer", "feature", "e")}
-    for i in range(len(moves)):
-        s, e = moves.start[i], moves.end[i]
-        du = abs(e[3] - s[3])
-        if not (np.any(s[:2] != e[:2]) or du > 0):
-            continue
-        pieces = max(1, math.ceil(du / step_deg))
-        t = np.linspace(0, 1, pieces + 1)[:, None]
-        p = s + t * (e - s)
-        q = nozzle_part_positions(p[:, :2], p[:, 3], header.offsets)  # (pieces+1, n, 2)
-        for k in range(header.nozzles):
-            if moves.e[i, k] <= 0:
-                continue
-            out["a"].append(q[:-1, k])
-            out["b"].append(q[1:, k])
-            for key, v in (("z", s[2]), ("nozzle", k), ("move", i), ("layer", moves.layer[i]),
-                           ("feature", moves.feature[i]), ("e", moves.e[i, k] / pieces)):
-                out[key].append(np.full(pieces, v))
-    return Deposits(a=np.concatenate(out["a"]), b=np.concatenate(out["b"]),
-                    z=np.concatenate(out["z"]), nozzle=np.concatenate(out["nozzle"]).astype(int),
-                    move=np.concatenate(out["move"]).astype(int),
-                    layer=np.concatenate(out["layer"]).astype(int),
-                    feature=np.concatenate(out["feature"]).astype(int), e=np.concatenate(out["e"]))
-
-
-@pytest.fixture(scope="module")
-def dataset():
-    """Two layers, two nozzles 40 mm apart along X, U = 0 while depositing.
+def dataset_program() -> str:
+    """Two layers, two nozzles 40 mm apart along X, U = 0 while depositing, F1800 throughout.
 
     Layer 0: solid raster, nozzle 1 over x in [-40, -20], y in [-10, 10] (nozzle 2 over
     x in [0, 20]), then a U-only travel 0 -> 90 deg. Layer 1: one perimeter square per nozzle.
     """
-    rows = []
-    z = 0.2
-    rows.append(([0, 0, z, 0], [-40, -10, z, 0], [0, 0], 0, -1))  # travel to the start
+    e = "E{0:g}:{0:g}".format
+    lines = contract_header("0,0 40,0", 150, "test.stl").splitlines() + _layer(0, 0.2) + ["G0 X-40 Y-10 Z0.2 U0 F1800", ";TYPE:Solid infill"]
     ys = np.arange(-10, 10.001, 0.45)
     for j, y in enumerate(ys):
-        x0, x1 = (-40, -20) if j % 2 == 0 else (-20, -40)
-        rows.append(([x0, y, z, 0], [x1, y, z, 0], [0.5, 0.5], 0, SOLID))
+        lines.append(f"G1 X{-20 if j % 2 == 0 else -40} Y{y:.3f} {e(0.5)}")
         if j + 1 < len(ys):
-            rows.append(([x1, y, z, 0], [x1, ys[j + 1], z, 0], [0.01, 0.01], 0, SOLID))
-    rows.append(([x1, ys[-1], z, 0], [x1, ys[-1], z, 0], [-0.5, -0.5], 0, -1))  # retract
-    rows.append(([x1, ys[-1], z, 0], [-30, 0, z, 0], [0, 0], 0, -1))           # travel
-    rows.append(([-30, 0, z, 0], [-30, 0, z, 90], [0, 0], 0, -1))              # U-only travel
-    z = 0.4
-    rows.append(([-30, 0, 0.2, 90], [-30, -10, z, 0], [0, 0], 1, -1))
-    sq = [(-30, -10), (-20, -10), (-20, 10), (-30, 10), (-30, -10)]
-    for (xa, ya), (xb, yb) in zip(sq[:-1], sq[1:]):
-        rows.append(([xa, ya, z, 0], [xb, yb, z, 0], [0.5, 0.5], 1, EXT))
-    header = _header()
-    moves = _moves(rows)
-    return header, moves, _deposits(header, moves)
+            lines.append(f"G1 Y{ys[j + 1]:.3f} {e(0.01)}")
+    lines += [";TYPE:Custom", f"G1 {e(-0.5)}", "G0 X-30 Y0", "G0 U90", f"G1 {e(0.5)}"]
+    lines += _layer(1, 0.4) + ["G0 X-30 Y-10 Z0.4 U0", ";TYPE:External perimeter"]
+    lines += [f"G1 X{x} Y{y} {e(0.5)}" for x, y in ((-20, -10), (-20, 10), (-30, 10), (-30, -10))]
+    lines += [";TYPE:Custom", f"G1 {e(-0.5)}"]
+    return "\n".join(lines) + "\n"
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    """``(header, moves, deposits)`` of :func:`dataset_program` read back and simulated."""
+    from mnslice.gcode.reader import read_program
+    from mnslice.gcode.simulate import simulate
+
+    prog = read_program("dataset.gcode", text=dataset_program())
+    sim = simulate(prog, times=np.ones(len(prog.moves)))
+    assert not sim.violations and sim.deposits.nozzle.tolist().count(1) > 40
+    return prog.header, prog.moves, sim.deposits
 
 
 def _color_mask(img: np.ndarray, hex_color: str, tol: float = 0.08) -> np.ndarray:
@@ -128,7 +97,7 @@ def test_travel_of_rotating_move_is_an_arc(dataset):
 
 def test_head_points_use_frames(dataset):
     header, moves, _ = dataset
-    row = len(moves) - 5  # the layer-change move: start (-30, 0) at U = 90
+    row = int(np.flatnonzero(moves.layer == 1)[0])  # the layer-change move: start (-30, 0) at U = 90
     h = vp.head_points(header, moves, row)
     np.testing.assert_allclose(h, [[0, 30], [0, -10]], atol=1e-9)  # R(-90)((-30,0)+o_k)
 
@@ -175,6 +144,61 @@ def test_render_layer_pixels_where_deposits_are(dataset, tmp_path):
     assert centroids[1] - centroids[0] == pytest.approx(40 * px_per_mm, rel=0.05)  # nozzle 2 to the right
     grey = _color_mask(img, vp.TRAVEL_COLOR, tol=0.12)  # travel drawn (faint)
     assert grey.sum() > 0
+
+
+@pytest.fixture(scope="module")
+def sliced():
+    """``(header, moves, deposits)`` of the 25 mm square sliced with linear2 (no skirt), read back."""
+    from mnslice.config import load_config
+    from mnslice.gcode.reader import read_program
+    from mnslice.gcode.simulate import simulate
+    from mnslice.pipeline import slice_to_text
+
+    cfg = load_config("linear2", {"print": {"layer_height": 0.4, "first_layer_height": 0.4,
+                                            "skirt_loops": 0}})
+    text, _, _ = slice_to_text(MODELS / "square_25.stl", cfg, jobs=2)
+    prog = read_program("square_25.gcode", text=text)
+    sim = simulate(prog)
+    assert not sim.violations
+    return prog.header, prog.moves, sim.deposits
+
+
+def test_render_sliced_layer_pixels_on_the_part(sliced, tmp_path):
+    """Layer 0 of a real program (solid bottom): both nozzles' colours fill the square, none outside."""
+    from matplotlib.image import imread
+
+    header, moves, deps = sliced
+    kw = dict(figsize=(6.0, 6.0), dpi=100, extent="part", travel=False)
+    img = imread(vp.render_layer(header, moves, deps, 0, tmp_path / "l0.png", **kw))
+    fig = vp.layer_figure(header, moves, deps, 0, **kw)
+    fig.canvas.draw()
+    ax, (H, W) = fig.axes[0], img.shape[:2]
+    ys, xs = np.mgrid[0:H, 0:W]
+    part_xy = ax.transData.inverted().transform(np.column_stack([xs.ravel(), H - ys.ravel()])).reshape(H, W, 2)
+    (x0, y0), (x1, y1) = ax.bbox.get_points()
+    in_axes = (xs >= x0) & (xs <= x1) & (H - ys >= y0) & (H - ys <= y1)   # not the legend
+    heads = vp.head_points(header, moves, vp.default_head_move(vp.LayerIndex(moves, deps), 0))
+    near_head = np.min(np.linalg.norm(part_xy[:, :, None, :] - heads, axis=-1), axis=-1) < 1.5
+    masks = [_color_mask(img, vp.nozzle_color(k)) & in_axes & ~near_head for k in range(2)]
+    for k, mask in enumerate(masks):
+        xy = part_xy[mask]
+        assert len(xy) > 500, f"nozzle {k + 1}: only {len(xy)} pixels of its colour"
+        assert np.abs(xy).max() < 12.5 + 0.5, f"nozzle {k + 1} drawn outside the 25 mm square"
+    inner = np.all(np.abs(part_xy) < 11.0, axis=-1)
+    # a solid layer: the tracks fill the square (68 % of its pixels, the rest light gaps between
+    # tracks), each nozzle a good share of it
+    assert (masks[0] | masks[1])[inner].mean() > 0.6
+    assert min(m[inner].mean() for m in masks) > 0.2
+
+
+def test_html_of_a_sliced_program(sliced):
+    header, moves, deps = sliced
+    data = build_view_data(header, moves, deps)
+    assert [L["i"] for L in data["layers"]] == sorted(set(moves.layer[moves.layer >= 0].tolist()))
+    assert data["nozzles"] == 2 and len(data["layers"]) == 25
+    for k in range(2):
+        c = np.array(data["layers"][0]["n"][k]["c"]).reshape(-1, 2) / data["scale"]
+        assert len(c) > 20 and np.abs(c).max() <= 12.5
 
 
 def test_render_layer_rejects_bad_input(dataset, tmp_path):
@@ -285,21 +309,7 @@ def test_html_in_headless_browser(dataset, tmp_path):
 
 
 # ----------------------------------------------------------------------------- CLI
-PROGRAM = """\
-; mnslice:contract = 1
-; mnslice:nozzles = 2
-; mnslice:offsets = 0,0 20,0
-; mnslice:nozzle_diameters = 0.4 0.4
-; mnslice:filament_diameter = 1.75
-; mnslice:line_width = 0.45
-; mnslice:layer_height = 0.2
-; mnslice:first_layer_height = 0.2
-; mnslice:platform_radius = 60
-; mnslice:travel_limits = -150,150 -150,150
-; mnslice:transform = 1 0 0 0 0 1 0 0 0 0 1 0
-; mnslice:source = hand.stl
-G90
-M83
+PROGRAM = contract_header("0,0 20,0", 60, "hand.stl") + """\
 ;LAYER_CHANGE
 ;Z:0.2
 ;HEIGHT:0.2
