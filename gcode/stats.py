@@ -11,7 +11,7 @@ import numpy as np
 from mnslice.config import MachineConfig
 
 from .reader import read_program
-from .simulate import simulate
+from .simulate import _PERIM, simulate
 from .timing import estimate, estimate_naive, time_by_feature, time_by_layer, time_by_nozzle
 
 
@@ -31,13 +31,32 @@ def time_and_simulate(prog, machine: MachineConfig | None = None):
         return fut.result(), sim
 
 
+def perimeter_concurrency(sim) -> float:
+    """Length laid by all nozzles on perimeter moves / length the head travels on them.
+
+    Perimeter moves are the moves of the ``External perimeter`` and ``Perimeter`` features on
+    which at least one nozzle deposits; the head's length is the machine-frame XY distance of
+    those moves, the laid length the part-frame length of their deposits (every nozzle). A
+    one-nozzle program gives 1.0 (its beads are laid at fixed U); ``nan`` without perimeters.
+    """
+    prog = sim.program
+    names = list(prog.feature_names)
+    ids = [names.index(f) for f in _PERIM if f in names]
+    mv = prog.moves
+    on = np.isin(mv.feature, ids) & sim.depositing.any(axis=1)
+    head = float(np.hypot(*(mv.end[on, :2] - mv.start[on, :2]).T).sum())
+    dep = sim.deposits
+    laid = float(dep.length[np.isin(dep.feature, ids)].sum())
+    return laid / head if head > 0 else math.nan
+
+
 def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None = None,
               *, program=None, jobs: int = 1) -> dict:
     """Read, simulate, time (and with ``mesh`` check) a program: a JSON-ready dict.
 
     Keys: ``time_s`` (trapezoidal), ``time_naive_s``, ``layers``, ``filament_mm`` (per nozzle),
     ``filament_total_mm``, ``deposited_mm`` (total) and ``deposited_mm_by_nozzle``, ``rip``,
-    ``concurrency``, ``time_by_feature_s``, ``time_by_nozzle_s``, ``time_by_layer_s``,
+    ``concurrency``, ``perimeter_concurrency`` (:func:`perimeter_concurrency`), ``time_by_feature_s``, ``time_by_nozzle_s``, ``time_by_layer_s``,
     ``u_travel_deg``, ``retract_balance_ok``, ``violations`` (counts), ``nozzles``; with
     ``mesh``: ``outside_share``, ``outside_mm``, ``coverage_min``, ``overlap_max``,
     ``flow_error_max``. NaN/inf become ``None``. ``jobs``: processes for reading (see
@@ -60,6 +79,7 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
         "deposited_mm_by_nozzle": [float(v) for v in sim.deposited_mm],
         "rip": _num(sim.rip),
         "concurrency": _num(sim.concurrency),
+        "perimeter_concurrency": _num(perimeter_concurrency(sim)),
         "time_by_feature_s": {str(k): float(v) for k, v in time_by_feature(prog, tm).items()},
         "time_by_nozzle_s": [float(v) for v in time_by_nozzle(prog, tm)],
         "time_by_layer_s": [float(v) for v in time_by_layer(prog, tm)],

@@ -20,8 +20,6 @@ larger = further from ideal; trapezoidal; ``ideal_ratio_naive`` for the naive mo
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -189,23 +187,10 @@ def run_study(out_dir: str | Path, *, sizes: Sequence[int] = SIZES, scopes: Sequ
     return rows
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return ""
-    if isinstance(v, float):
-        return "" if math.isnan(v) else repr(v)
-    return str(v)
-
-
 def write_csv(path: Path, rows: list[dict]) -> Path:
-    from mnslice.files import write_text_atomically as write_atomically
+    from .studyio import write_csv as write_rows
 
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for r in rows:
-        w.writerow([_fmt(r[c]) for c in COLUMNS])
-    return write_atomically(path, buf.getvalue())
+    return write_rows(path, rows, COLUMNS)
 
 
 def _m(v) -> str:
@@ -275,12 +260,10 @@ def write_markdown(path: Path, rows: list[dict]) -> Path:
 
 def write_plot(path: Path, rows: list[dict]) -> Path:
     """Print time (min) against Rip, one line per nozzle count and strategy (Fig. 41)."""
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
+    from .studyio import new_figure, write_png
 
     scopes = [s for s in SCOPES if any(r["scope"] == s for r in rows)]
-    fig = Figure(figsize=(6.5 * len(scopes), 4.8), dpi=100)
-    FigureCanvasAgg(fig)
+    fig = new_figure(6.5 * len(scopes), 4.8)
     colors = {1: "tab:gray", 2: "tab:blue", 3: "tab:orange", 4: "tab:green"}
     styles = {"thesis": "-", "fast": "--"}
     for i, scope in enumerate(scopes):
@@ -308,8 +291,4 @@ def write_plot(path: Path, rows: list[dict]) -> Path:
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    from mnslice.files import atomic_output
-
-    with atomic_output(path) as tmp:
-        fig.savefig(tmp, format="png")
-    return Path(path)
+    return write_png(path, fig)

@@ -1,9 +1,10 @@
-"""`mnslice bench rip`: the thesis' Rip study (Table 6 / Fig. 41) with our slicer."""
+"""`mnslice bench rip` (the thesis' Rip study, Table 6 / Fig. 41) and `mnslice bench parts` (real parts)."""
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Optional
+from typing import Iterator, List, Optional
 
 import typer
 
@@ -12,6 +13,28 @@ from .app import app
 
 bench_app = typer.Typer(no_args_is_help=True, help="Benchmarks and studies.")
 app.add_typer(bench_app, name="bench")
+
+
+@contextmanager
+def progress_bar(description: str, quiet: bool) -> Iterator[tuple]:
+    """A rich progress bar on stderr; yields the study's ``(on_start(total), on_done(result))``."""
+    from rich.console import Console  # imported here: rich costs every other command start-up time
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
+
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  console=Console(stderr=True), transient=True, disable=quiet,
+                  auto_refresh=False) as bar:
+        task = bar.add_task(description, total=None)
+
+        def on_start(n: int) -> None:
+            bar.update(task, total=n)
+            bar.refresh()
+
+        def on_done(_result) -> None:
+            bar.update(task, advance=1)
+            bar.refresh()
+
+        yield on_start, on_done
 
 
 def _choices(text: str, allowed: tuple[str, ...], option: str) -> tuple[str, ...]:
@@ -51,25 +74,12 @@ def rip_command(
     overrides = None
     if layer_height is not None:
         overrides = {"print": {"layer_height": layer_height}}
-    from rich.console import Console  # imported here: rich costs every other command start-up time
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
-
-    err = Console(stderr=True)
-    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), console=err,
-                  transient=True, disable=quiet, auto_refresh=False) as bar:
-        task = bar.add_task("rip study", total=None)
-
-        def on_start(n: int) -> None:
-            bar.update(task, total=n)
-            bar.refresh()
-
-        def on_done(_rows) -> None:
-            bar.update(task, advance=1)
-            bar.refresh()
-
+    with progress_bar("rip study", quiet) as (on_start, on_done):
         rows = run_study(out, sizes=_sizes(sizes), scopes=scopes, strategies=strategies, jobs=jobs,
                          overrides=overrides, on_start=on_start, on_done=on_done)
     if not quiet:
+        from rich.console import Console
+
         con = Console()
         for r in rows:
             if r["nozzles"] == 4:
@@ -77,3 +87,32 @@ def rip_command(
                           f"4 nozzles: {r['time_naive_s'] / 60:7.2f} min naive, speed-up "
                           f"{r['speedup_naive']:.2f} (trap. {r['speedup']:.2f})", highlight=False)
         con.print(f"wrote {out / 'rip.csv'}, {out / 'rip.md'}, {out / 'rip.png'}", highlight=False)
+
+
+@bench_app.command("parts")
+def parts_command(
+    out: Path = typer.Option(..., "--out", "-o", help="output folder"),
+    manifest: Optional[Path] = typer.Option(None, "--manifest",
+                                            help="parts manifest (default benchmarks/parts.toml)"),
+    config: Optional[List[Path]] = typer.Option(None, "--config",
+                                                help="preset (repeatable; default linear2, triangle3, square4)"),
+    jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="worker processes"),
+    force: bool = typer.Option(False, "--force", help="recompute every program (ignore parts.json)"),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+) -> None:
+    """Slice every manifest part with every preset and one nozzle; writes OUT/parts.csv, .md, .png."""
+    from ..partstudy import MANIFEST, PRESETS, geometric_mean, prepare_study, run_plan
+
+    plan = prepare_study(manifest or MANIFEST, config or PRESETS)
+    with progress_bar("parts study", quiet) as (on_start, on_done):
+        rows, notes = run_plan(plan, out, jobs=jobs, force=force, on_start=on_start, on_done=on_done)
+    if not quiet:
+        from rich.console import Console
+
+        con = Console()
+        for preset in dict.fromkeys(r["preset"] for r in rows):
+            gm = geometric_mean([r["ratio"] for r in rows if r["preset"] == preset])
+            con.print(f"{preset:>10}: time / one nozzle, geometric mean {gm:.3f}", highlight=False)
+        for name, note in notes:
+            con.print(f"left out {name}: {note}", highlight=False)
+        con.print(f"wrote {out / 'parts.csv'}, {out / 'parts.md'}, {out / 'parts.png'}", highlight=False)
