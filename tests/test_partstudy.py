@@ -152,3 +152,15 @@ def test_perimeter_concurrency_counts_laid_length_per_head_length():
     one = simulate(read_program("x", text=header(1, "0,0") + body.replace(":0.3", "").replace(":0", "")
                                 .replace(":1.2", "")))
     assert perimeter_concurrency(one) == pytest.approx(1.0)
+
+
+def test_bad_manifest_from_the_console_script(tmp_path):
+    import subprocess
+    import sys
+
+    exe = Path(sys.executable).with_name("mnslice")
+    res = subprocess.run([str(exe), "bench", "parts", "--manifest", str(tmp_path / "none.toml"),
+                          "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2 and res.stdout == ""
+    assert res.stderr == f"error: --manifest: file not found: {tmp_path / 'none.toml'}\n"
+    assert not (tmp_path / "out").exists()
