@@ -27,24 +27,25 @@ from pathlib import Path
 import numpy as np
 import shapely
 
-from mnslice.slicer.mesh import read_mesh
+from mnslice.slicer.mesh import read_closed_mesh
+from mnslice.slicer.model import Part
 from mnslice.slicer.layers import section_polygons
 
 _EXCLUDED = ("Skirt/Brim", "Support material", "Support material interface", "Wipe tower")
 
 
-def load_part_mesh(path: str | Path, transform: np.ndarray):
-    """Load a mesh file and apply the header's ``(3, 4)`` transform (mesh -> part frame): a Trimesh."""
-    import trimesh
-
-    mesh = read_mesh(Path(path), Path(path).name)
+def load_part_mesh(path: str | Path, transform: np.ndarray) -> Part:
+    """Load a mesh file as the slicer does (same checks, repairs and refusals) and apply the
+    header's ``(3, 4)`` transform (mesh -> part frame)."""
     A = np.asarray(transform, float).reshape(3, 4)
-    v = mesh.vertices @ A[:, :3].T + A[:, 3]
-    return trimesh.Trimesh(vertices=v, faces=mesh.faces, process=False)
+    p = Path(path)
+    vertices, faces, _, solid, _ = read_closed_mesh(p, p.name, lambda v, unit: A)
+    return Part(vertices, faces, A, str(path), (), solid)
 
 
 def layer_regions(program, mesh_or_regions) -> list:
-    """Regions per ``program.layers`` entry from a mesh path, a Trimesh (part frame) or a list."""
+    """Regions per ``program.layers`` entry from a mesh path, a mesh (part frame: a Part, a
+    Trimesh) or a list."""
     if isinstance(mesh_or_regions, (list, tuple)):
         regs = list(mesh_or_regions)
         if len(regs) != len(program.layers):

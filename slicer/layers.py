@@ -9,11 +9,13 @@ by even-odd containment depth, so holes nest correctly.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import shapely
 
 from mnslice.config import PrintConfig
+from mnslice.errors import MeshError
 
 from .mesh import closed_manifold
 from .model import Layer, Part
@@ -163,19 +165,27 @@ def layer_heights(height: float, cfg: PrintConfig) -> tuple[np.ndarray, np.ndarr
     return z, h
 
 
+MAX_LAYERS = 20_000  # more is a mistake (a 0.01 mm layer height), not a print: refused before slicing
+
+
 def slice_part(part: Part, cfg: PrintConfig) -> list[Layer]:
     """Slice ``part`` into layers; layer ``i``'s region is the section at ``z - height / 2``.
 
-    Empty layers are dropped only at the bottom and top; indices run 0..n-1.
+    Empty layers are dropped only at the bottom and top; indices run 0..n-1. A part with no
+    printable layer or more than :data:`MAX_LAYERS` layers is a one-line :class:`MeshError`.
     """
+    name = Path(part.source).name
     height = float(part.vertices[:, 2].max())
     z, h = layer_heights(height, cfg)
-    if len(z) == 0:
-        return []
+    if len(z) > MAX_LAYERS:
+        raise MeshError(f"{name}: {len(z)} layers of {cfg.layer_height:g} mm; at most {MAX_LAYERS} "
+                        "are sliced (use a larger --layer-height)")
     regions = section_polygons(part, z - h / 2.0)
     nonempty = [i for i, r in enumerate(regions) if not r.is_empty]
     if not nonempty:
-        return []
+        ext = part.bounds[1] - part.bounds[0]
+        raise MeshError(f"{name}: no printable layer: the part is {ext[0]:.3g} x {ext[1]:.3g} x "
+                        f"{ext[2]:.3g} mm and the first layer is {cfg.first_layer_height:g} mm thick")
     lo, hi = nonempty[0], nonempty[-1]
     return [Layer(index=i - lo, z=float(z[i]), height=float(h[i]), region=regions[i])
             for i in range(lo, hi + 1)]

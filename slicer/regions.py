@@ -229,3 +229,36 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
         out.append(LayerRegions(layer=layer, loops=loops, solid=_clean(solid), top=_clean(top),
                                 sparse=_clean(sparse), skirt=skirt))
     return out
+
+
+def thin_feature_warning(layers: list[Layer], cfg: PrintConfig, name: str) -> str | None:
+    """One line naming the heights where whole islands are narrower than a line width
+    (their external perimeter, ``w / 2`` inside, vanishes: they print nothing), else None.
+
+    An island's inradius is at least area / boundary length, so only islands with
+    ``2 area / length < w`` are offset to check.
+    """
+    w = cfg.line_width
+    thin_z = []
+    for layer in layers:
+        islands = np.asarray(layer.region.geoms)
+        if len(islands) == 0:
+            continue
+        narrow = islands[2.0 * shapely.area(islands) < w * shapely.length(islands)]
+        if len(narrow) and shapely.is_empty(_inset(narrow, w / 2.0)).any():
+            thin_z.append(layer.z)
+    if not thin_z:
+        return None
+    return (f"{name}: features thinner than the {w:g} mm line width print nothing at "
+            f"z = {_ranges(thin_z, cfg.layer_height)} mm ({len(thin_z)} layers)")
+
+
+def _ranges(zs: list[float], step: float) -> str:
+    """``[0.2, 0.4, 0.6, 1.4]`` with step 0.2 -> ``"0.2-0.6, 1.4"``."""
+    runs: list[list[float]] = []
+    for z in zs:
+        if runs and z - runs[-1][-1] <= step * 1.5:
+            runs[-1].append(z)
+        else:
+            runs.append([z])
+    return ", ".join(f"{r[0]:g}" if len(r) == 1 else f"{r[0]:g}-{r[-1]:g}" for r in runs)

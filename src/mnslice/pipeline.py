@@ -186,9 +186,11 @@ def slice_to_text(mesh_path: str | Path, cfg: Config, *, units: str = "mm", scal
     from mnslice.gcode.writer import ProgramInfo, program_head, program_tail
     from mnslice.slicer.layers import slice_part
     from mnslice.slicer.mesh import load_part
+    from mnslice.slicer.regions import thin_feature_warning
 
     part = load_part(mesh_path, units=units, scale=scale, rotate_deg=rotate_deg, machine=cfg.machine)
     layers = slice_part(part, cfg.print)
+    thin = thin_feature_warning(layers, cfg.print, Path(mesh_path).name)
     if progress:
         progress("sliced", len(layers), len(layers))
     body = plan_and_write(layers, cfg, jobs, progress)
@@ -197,7 +199,7 @@ def slice_to_text(mesh_path: str | Path, cfg: Config, *, units: str = "mm", scal
     offsets = cfg.head.offset_array()
     last_z = layers[-1].z if layers else 0.0
     lines = program_head(cfg, offsets, info) + body + program_tail(cfg, offsets, last_z, bool(layers))
-    return "\n".join(lines) + "\n", len(layers), list(getattr(part, "warnings", ()))
+    return "\n".join(lines) + "\n", len(layers), list(part.warnings) + ([thin] if thin else [])
 
 
 def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, units: str = "mm",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import sys
 from enum import Enum
 from pathlib import Path
@@ -31,6 +32,13 @@ def parse_density(text: str | None) -> float | None:
     if s.endswith("%") or v > 1.0:
         v /= 100.0
     return v
+
+
+def _figure(value: float | None, factor: float = 1.0, spec: str = ".2f") -> str:
+    """A summary number, or ``-`` when there is none (never ``nan``)."""
+    if value is None or not math.isfinite(value):
+        return "-"
+    return format(value * factor, spec)
 
 
 @app.command("slice")
@@ -91,9 +99,8 @@ def slice_command(
     if not quiet:
         s = result.stats
         fil = ", ".join(f"{v:.1f}" for v in s.get("filament_mm", []))
-        minutes = s.get("time_s", float("nan")) / 60.0
         typer.echo(f"layers: {result.layers}   nozzles: {result.nozzles}   "
                    f"filament per nozzle (mm): {fil}")
-        typer.echo(f"estimated time: {minutes:.1f} min   Rip: {s.get('rip') or float('nan'):.2f}   "
-                   f"concurrency: {s.get('concurrency') or float('nan'):.2f}")
+        typer.echo(f"estimated time: {_figure(s.get('time_s'), 1 / 60, '.1f')} min   "
+                   f"Rip: {_figure(s.get('rip'))}   concurrency: {_figure(s.get('concurrency'))}")
         typer.echo(f"output: {result.output}")
