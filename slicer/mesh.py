@@ -173,14 +173,24 @@ def enclosing_winding(vertices: np.ndarray, faces: np.ndarray, labels: np.ndarra
 
     Each closed body adds +1 around a point inside it (-1 if inside-out), 0 outside: around
     a void inside a solid it is 1 at every vertex, around a body inside a void inside a solid 0
-    (outward bodies: the nesting depth). Solid angles by Van Oosterom and Strackee.
+    (outward bodies: the nesting depth). Only bodies whose bounding box holds the probed one's
+    are summed. Solid angles by Van Oosterom and Strackee.
     """
+    corners = vertices[faces]                                   # (m, 3, 3)
+    count = int(labels.max()) + 1
+    lo = np.full((count, 3), np.inf)
+    hi = np.full((count, 3), -np.inf)
+    np.minimum.at(lo, labels, corners.min(axis=1))
+    np.maximum.at(hi, labels, corners.max(axis=1))
     out = np.zeros((len(bodies), 6))
     for row, body in enumerate(bodies):
-        own = labels == body
-        pts = vertices[np.unique(faces[own])]
+        holders = np.all((lo <= lo[body]) & (hi >= hi[body]), axis=1)
+        holders[body] = False
+        if not holders.any():
+            continue
+        pts = vertices[np.unique(faces[labels == body])]
         probes = pts[np.r_[pts.argmin(axis=0), pts.argmax(axis=0)]]
-        tri = vertices[faces[~own]]
+        tri = corners[holders[labels]]
         for col, p in enumerate(probes):
             a, b, c = (tri[:, k] - p for k in range(3))
             la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
