@@ -57,7 +57,9 @@ def read_stl_triangles(path: Path, name: str) -> np.ndarray | None:
     data = path.read_bytes()
     found = _ASCII_VERTEX.findall(data)
     if not found or len(found) % 3 or data.count(b"facet") < 2 * (len(found) // 3):
-        _refuse_truncated_ascii(data, name)
+        error = _ascii_stl_error(data, name)
+        if error:
+            raise error
         return None
     try:
         v = np.array(found, dtype=np.float64)
@@ -88,11 +90,14 @@ def ascii_stl_problem(data: bytes) -> tuple[str, int] | None:
     return "truncated", lines[-1]
 
 
-def _refuse_truncated_ascii(data: bytes, name: str) -> None:
-    """A one-line MeshError when an ASCII STL ends inside a facet."""
+def _ascii_stl_error(data: bytes, name: str) -> MeshError | None:
+    """The one-line MeshError for an ASCII STL that is truncated or malformed, else None."""
     problem = ascii_stl_problem(data)
-    if problem and problem[0] == "truncated":
-        raise MeshError(f"{name}: truncated ASCII STL: the file ends inside a facet (line {problem[1]})")
+    if problem is None:
+        return None
+    kind, line = problem
+    what = "the file ends inside a facet" if kind == "truncated" else "unexpected text"
+    return MeshError(f"{name}: {kind} ASCII STL: {what} (line {line})")
 
 
 def _unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -270,11 +275,7 @@ def _unreadable(path: Path, name: str, detail: str) -> MeshError:
     suffix = path.suffix.lower()
     if suffix == ".3mf" and _threemf_has_objects(path) is False:
         return MeshError(f"{name}: the 3MF holds no objects (no <object> in its model)")
-    if suffix == ".stl":
-        problem = ascii_stl_problem(path.read_bytes())
-        if problem:
-            return MeshError(f"{name}: {problem[0]} ASCII STL (line {problem[1]})")
-    return MeshError(f"{name}: {detail}")
+    return (suffix == ".stl" and _ascii_stl_error(path.read_bytes(), name)) or MeshError(f"{name}: {detail}")
 
 
 def read_mesh(path: Path, name: str):
@@ -394,7 +395,6 @@ def read_closed_mesh(path: Path, name: str,
     ``manifold3d.Manifold`` (None when built later) and the declared unit.
     Every failure is a one-line :class:`MeshError` naming the file.
     """
-    check_mesh_file(path, name)
     unit = solid = None
     with quiet_loading():
         plain = _plain_stl(path, name)
