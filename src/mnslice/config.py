@@ -7,52 +7,97 @@ Lengths are mm, speeds mm/s (U: deg/s), accelerations mm/s^2 (U: deg/s^2), angle
 from __future__ import annotations
 
 import math
+import stat
 import tomllib
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+import annotated_types
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
+from pydantic.fields import FieldInfo
 
 from .errors import ConfigError
 
-Pos = Annotated[float, Field(gt=0)]
-NonNeg = Annotated[float, Field(ge=0)]
+@dataclass(frozen=True)
+class Unit:
+    """Annotated marker: the unit a bounded field's error message states."""
+
+    name: str
+
+
+def _listed_tuple(value):
+    """TOML arrays are lists; strict validation wants a tuple for a ``tuple[...]`` field."""
+    return tuple(value) if isinstance(value, list) else value
+
+
+def bounded(lo: float, hi: float, unit: str, *, above: bool = False):
+    """A float in ``[lo, hi]`` (``(lo, hi]`` when ``above``); every float here is also finite."""
+    return Annotated[float, Field(gt=lo) if above else Field(ge=lo), Field(le=hi), Unit(unit)]
+
+
+# The sane ranges, all in this one place (PrusaSlicer's where it has one). Besides these, the
+# layer heights and the line width are bounded by the nozzle diameter: see NOZZLE_BOUNDS.
+Coord = bounded(-10_000.0, 10_000.0, "mm")
+Limits = Annotated[tuple[Coord, Coord], BeforeValidator(_listed_tuple)]
+Distance = bounded(0.0, 1000.0, "mm")
+Spacing = bounded(0.0, 1000.0, "mm", above=True)
+Speed = bounded(0.0, 1000.0, "mm/s", above=True)
+AngularSpeed = bounded(0.0, 36_000.0, "deg/s", above=True)
+Accel = bounded(0.0, 100_000.0, "mm/s^2", above=True)
+AngularAccel = bounded(0.0, 1_000_000.0, "deg/s^2", above=True)
+Jerk = bounded(0.0, 1000.0, "mm/s")
+AngularJerk = bounded(0.0, 36_000.0, "deg/s")
+Count = bounded(0.0, 100_000.0, "", above=True)
+Temperature = bounded(0.0, 500.0, "degC")
+LayerHeight = bounded(0.02, 2.0, "mm")
+Angle = bounded(-360.0, 360.0, "deg")
+
+# {field: (low, high)} as multiples of head.nozzle_diameter (PrusaSlicer: a layer no higher
+# than the nozzle, an extrusion narrower than 3 nozzles); checked once the whole config is read.
+NOZZLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
+    "layer_height": (None, 1.0),
+    "first_layer_height": (None, 1.0),
+    "line_width": (1.0, 3.0),
+}
+
+RANGE_ERRORS = {"greater_than", "greater_than_equal", "less_than", "less_than_equal"}
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, allow_inf_nan=False)
 
 
 class MachineConfig(_Section):
-    platform_radius: Pos = 100.0
-    x_limits: tuple[float, float] = (-150.0, 150.0)
-    y_limits: tuple[float, float] = (-150.0, 150.0)
-    max_z: Pos = 150.0
+    platform_radius: Spacing = 100.0
+    x_limits: Limits = (-150.0, 150.0)
+    y_limits: Limits = (-150.0, 150.0)
+    max_z: Spacing = 150.0
     # per-axis limits for the time model and the firmware lines
-    max_speed_xy: Pos = 200.0
-    max_speed_z: Pos = 12.0
-    max_speed_u: Pos = 180.0
-    max_speed_e: Pos = 60.0
-    accel_xy: Pos = 1000.0
-    accel_z: Pos = 200.0
-    accel_u: Pos = 720.0
-    accel_e: Pos = 3000.0
-    jerk_xy: NonNeg = 8.0
-    jerk_z: NonNeg = 0.4
-    jerk_u: NonNeg = 10.0
-    jerk_e: NonNeg = 5.0
-    travel_speed: Pos = 120.0
-    z_speed: Pos = 10.0
-    rotation_speed: Pos = 90.0
-    retract_length: NonNeg = 0.8
-    retract_speed: Pos = 35.0
-    retract_min_travel: NonNeg = 2.0
+    max_speed_xy: Speed = 200.0
+    max_speed_z: Speed = 12.0
+    max_speed_u: AngularSpeed = 180.0
+    max_speed_e: Speed = 60.0
+    accel_xy: Accel = 1000.0
+    accel_z: Accel = 200.0
+    accel_u: AngularAccel = 720.0
+    accel_e: Accel = 3000.0
+    jerk_xy: Jerk = 8.0
+    jerk_z: Jerk = 0.4
+    jerk_u: AngularJerk = 10.0
+    jerk_e: Jerk = 5.0
+    travel_speed: Speed = 120.0
+    z_speed: Speed = 10.0
+    rotation_speed: AngularSpeed = 90.0
+    retract_length: bounded(0.0, 20.0, "mm") = 0.8
+    retract_speed: Speed = 35.0
+    retract_min_travel: Distance = 2.0
     # firmware: U drive = 15-tooth pinion on a 70-tooth platform gear (thesis table 5)
-    u_motor_steps: Pos = 200.0
-    u_microsteps: Pos = 16.0
-    u_pinion_teeth: Pos = 15.0
-    u_gear_teeth: Pos = 70.0
+    u_motor_steps: Count = 200.0
+    u_microsteps: bounded(0.0, 256.0, "", above=True) = 16.0
+    u_pinion_teeth: Count = 15.0
+    u_gear_teeth: Count = 70.0
     start_gcode: str = "G28 X Y Z\n"
     end_gcode: str = "M104 S0\nG28 X\nM84\n"
 
@@ -68,13 +113,13 @@ class MachineConfig(_Section):
 class HeadConfig(_Section):
     layout: Literal["linear", "polygon", "custom"] = "linear"
     nozzles: Annotated[int, Field(ge=1, le=16)] = 1
-    pitch: Pos = 20.0
-    side: Pos = 20.0
-    offsets: list[tuple[float, float]] | None = None
-    nozzle_diameter: Pos = 0.4
-    filament_diameter: Pos = 1.75
-    temperature: NonNeg = 210.0
-    bed_temperature: NonNeg = 0.0
+    pitch: Spacing = 20.0
+    side: Spacing = 20.0
+    offsets: list[Limits] | None = None
+    nozzle_diameter: bounded(0.05, 2.0, "mm") = 0.4
+    filament_diameter: bounded(1.0, 3.5, "mm") = 1.75
+    temperature: Temperature = 210.0
+    bed_temperature: bounded(0.0, 200.0, "degC") = 0.0
 
     @model_validator(mode="after")
     def _offsets(self) -> "HeadConfig":
@@ -98,34 +143,28 @@ class HeadConfig(_Section):
 
 
 class PrintConfig(_Section):
-    layer_height: Pos = 0.2
-    first_layer_height: Pos = 0.2
-    line_width: Pos = 0.45
+    layer_height: LayerHeight = 0.2
+    first_layer_height: LayerHeight = 0.2
+    line_width: bounded(0.0, 6.0, "mm", above=True) = 0.45
     perimeters: Annotated[int, Field(ge=0, le=20)] = 2
     top_solid_layers: Annotated[int, Field(ge=0, le=100)] = 3
     bottom_solid_layers: Annotated[int, Field(ge=0, le=100)] = 3
     infill_pattern: Literal["rectilinear", "concentric"] = "rectilinear"
-    infill_density: Annotated[float, Field(ge=0, le=1)] = 0.2
-    infill_angle: float = 45.0
+    infill_density: bounded(0.0, 1.0, "") = 0.2
+    infill_angle: Angle = 45.0
     external_perimeter_first: bool = False
     skirt_loops: Annotated[int, Field(ge=0, le=20)] = 1
-    skirt_distance: NonNeg = 3.0
-    perimeter_speed: Pos = 40.0
-    external_perimeter_speed: Pos = 30.0
-    infill_speed: Pos = 60.0
-    solid_infill_speed: Pos = 40.0
-    top_solid_infill_speed: Pos = 30.0
-    skirt_speed: Pos = 30.0
-    first_layer_speed: Pos = 20.0
+    skirt_distance: Distance = 3.0
+    perimeter_speed: Speed = 40.0
+    external_perimeter_speed: Speed = 30.0
+    infill_speed: Speed = 60.0
+    solid_infill_speed: Speed = 40.0
+    top_solid_infill_speed: Speed = 30.0
+    skirt_speed: Speed = 30.0
+    first_layer_speed: Speed = 20.0
     # planner: "thesis" = Mhatre 2019 as published (uni-directional passes, perimeter pairs
     # turning at every vertex); "fast" = bi-directional serpentine bands, one-nozzle perimeters
     strategy: Literal["thesis", "fast"] = "fast"
-
-    @model_validator(mode="after")
-    def _heights(self) -> "PrintConfig":
-        if self.layer_height > 0 and self.line_width < self.layer_height:
-            raise ValueError("line_width: must not be smaller than layer_height")
-        return self
 
 
 class Config(_Section):
@@ -135,6 +174,8 @@ class Config(_Section):
 
     @model_validator(mode="after")
     def _cross(self) -> "Config":
+        for key, relative in NOZZLE_BOUNDS.items():
+            _check_nozzle_bound(key, getattr(self.print, key), relative, self.head.nozzle_diameter)
         if self.head.nozzles > 1:
             offs = self.head.offset_array()
             d = np.linalg.norm(offs[:, None, :] - offs[None, :, :], axis=-1)
@@ -154,13 +195,64 @@ class Config(_Section):
         return self.print.line_width * height / self.filament_area
 
 
+def _bounds(field: FieldInfo) -> tuple[float, float, bool, str]:
+    """``(low, high, low_is_open, unit)`` of a :func:`bounded` field (infinite ends when unbounded)."""
+    lo, hi, lo_open, unit = -math.inf, math.inf, False, ""
+    for m in field.metadata:
+        if isinstance(m, annotated_types.Ge):
+            lo = m.ge
+        elif isinstance(m, annotated_types.Gt):
+            lo, lo_open = m.gt, True
+        elif isinstance(m, annotated_types.Le):
+            hi = m.le
+        elif isinstance(m, Unit):
+            unit = m.name
+    return lo, hi, lo_open, unit
+
+
+def _range_text(lo: float, hi: float, lo_open: bool, unit: str) -> str:
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}]" + (f" {unit}" if unit else "")
+
+
+def _check_nozzle_bound(key: str, value: float, relative: tuple[float | None, float | None],
+                        nozzle: float) -> None:
+    lo, hi, lo_open, unit = _bounds(PrintConfig.model_fields[key])
+    if relative[0] is not None and relative[0] * nozzle >= lo:
+        lo, lo_open = relative[0] * nozzle, False
+    if relative[1] is not None:
+        hi = min(hi, relative[1] * nozzle)
+    if value < lo or (lo_open and value == lo) or value > hi:
+        raise ValueError(f"print.{key}: {value:g} {unit} is outside the sane range "
+                         f"{_range_text(lo, hi, lo_open, unit)} for head.nozzle_diameter = {nozzle:g} mm")
+
+
+def _field(loc: tuple) -> FieldInfo | None:
+    """The section field at ``loc`` (``(section, key, ...)``), None for anything else."""
+    section = Config.model_fields.get(loc[0]) if loc else None
+    if section is None or len(loc) != 2:
+        return None
+    return section.annotation.model_fields.get(loc[1])
+
+
+def _nozzle_note(key: str) -> str:
+    lo, hi = NOZZLE_BOUNDS.get(key, (None, None))
+    notes = [f"{word} {f:g} x head.nozzle_diameter" for word, f in (("at least", lo), ("at most", hi))
+             if f is not None]
+    return f", and {' and '.join(notes)}" if notes else ""
+
+
 def _format_error(err: ValidationError, source: str) -> str:
     first = err.errors()[0]
-    loc = ".".join(str(p) for p in first["loc"] if not isinstance(p, int) or len(first["loc"]) == 1)
-    msg = first["msg"]
+    loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in first["loc"]).lstrip(".")
+    msg = first["msg"].removeprefix("Value error, ")
+    field = _field(first["loc"])
     if first["type"] == "extra_forbidden":
         msg = "unknown key"
-    msg = msg.removeprefix("Value error, ")
+    elif field is not None and first["type"] in RANGE_ERRORS:
+        msg = (f"{first['input']:g} is outside the sane range {_range_text(*_bounds(field))}"
+               f"{_nozzle_note(first['loc'][1])}")
+    elif not isinstance(first["input"], (dict, list, tuple)):
+        msg += f", got {first['input']!r}"
     where = f"{source}: " if source else ""
     return f"{where}{loc}: {msg}" if loc else f"{where}{msg}"
 
@@ -172,6 +264,39 @@ def config_from_dict(data: dict, source: str = "") -> Config:
         raise ConfigError("invalid config " + _format_error(err, source)) from None
 
 
+FILE_KINDS = ((stat.S_ISDIR, "a directory"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+              (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
+              (stat.S_ISSOCK, "a socket"))
+
+
+def _read_config_text(p: Path) -> str:
+    """The text of the config file ``p``; anything but a readable regular file is a ConfigError."""
+    try:
+        mode = p.stat().st_mode
+        for is_kind, kind in FILE_KINDS:
+            if is_kind(mode):
+                raise ConfigError(f"config {p} is {kind}, not a file")
+        return p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"config file not found: {p}") from None
+    except UnicodeDecodeError as err:
+        raise ConfigError(f"invalid config {p}: not valid TOML ({err})") from None
+    except OSError as err:
+        raise ConfigError(f"cannot read config {p}: {err.strerror}") from None
+
+
+def _check_sections(data: dict, source: str) -> None:
+    """Each section present is one TOML table (``[print]``), not an array of them or a value."""
+    for section in Config.model_fields:
+        value = data.get(section, {})
+        if isinstance(value, list):
+            raise ConfigError(f"invalid config {source}: {section}: an array of tables "
+                              f"[[{section}]]; write one table [{section}]")
+        if not isinstance(value, dict):
+            raise ConfigError(f"invalid config {source}: {section}: must be a table "
+                              f"[{section}], got {value!r}")
+
+
 def load_config(path: str | Path | None, overrides: dict | None = None) -> Config:
     """Read and validate a TOML file; ``overrides`` is ``{section: {key: value}}``."""
     data: dict = {}
@@ -179,12 +304,11 @@ def load_config(path: str | Path | None, overrides: dict | None = None) -> Confi
     if path is not None:
         p = Path(path)
         source = str(p)
-        if not p.is_file():
-            raise ConfigError(f"config file not found: {p}")
         try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
-        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as err:
+            data = tomllib.loads(_read_config_text(p))
+        except tomllib.TOMLDecodeError as err:
             raise ConfigError(f"invalid config {p}: not valid TOML ({err})") from None
+        _check_sections(data, source)
     for section, values in (overrides or {}).items():
         sec = dict(data.get(section, {}))
         sec.update({k: v for k, v in values.items() if v is not None})

@@ -1,5 +1,3 @@
-import sys
+from mnslice.cli import run
 
-from mnslice.cli import main
-
-sys.exit(main())
+run()

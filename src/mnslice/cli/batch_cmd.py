@@ -8,7 +8,7 @@ from typing import List, Optional
 import typer
 
 from .app import app
-from .slice_cmd import Units
+from .slice_cmd import Units, check_transform
 
 
 @app.command("batch")
@@ -31,6 +31,8 @@ def batch_command(
     Exit status 1 when any part failed (its one-line error is in the summary), 0 otherwise.
     """
     from ..batch import run_batch
+
+    check_transform(scale, 0.0)
 
     from rich.console import Console  # imported here: rich costs every other command start-up time
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn

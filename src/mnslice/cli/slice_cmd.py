@@ -20,17 +20,30 @@ class Units(str, Enum):
 
 
 def parse_density(text: str | None) -> float | None:
-    """``20%``, ``20`` or ``0.2`` -> 0.2."""
+    """``20%`` or ``0.2`` -> 0.2; a plain number is a fraction ``0..1``, anything above is refused."""
     if text is None:
         return None
     s = text.strip()
+    percent = s.endswith("%")
     try:
-        v = float(s.rstrip("%"))
+        v = float(s.removesuffix("%"))
     except ValueError:
-        raise ConfigError(f"--infill-density: not a number: {text!r}") from None
-    if s.endswith("%") or v > 1.0:
-        v /= 100.0
-    return v
+        raise ConfigError(f"--infill-density: not a number: {text!r} (write e.g. 20% or 0.2)") from None
+    if percent and 0.0 <= v <= 100.0:
+        return v / 100.0
+    if not percent and 0.0 <= v <= 1.0:
+        return v
+    if not percent and 1.0 < v <= 100.0:
+        raise ConfigError(f"--infill-density: {text} is not a fraction 0..1: write {v:g}% or {v / 100:g}")
+    raise ConfigError(f"--infill-density: {text} is outside 0..1 (or 0%..100%)")
+
+
+def check_transform(scale: float, rotate: float) -> None:
+    """``--scale`` in (0, 1000], ``--rotate`` in [-360, 360] degrees; nan and inf refused."""
+    if not 0.0 < scale <= 1000.0:    # false for nan as well
+        raise ConfigError(f"--scale: {scale:g} is outside (0, 1000]")
+    if not -360.0 <= rotate <= 360.0:
+        raise ConfigError(f"--rotate: {rotate:g} is outside [-360, 360] degrees")
 
 
 @app.command("slice")
@@ -56,10 +69,9 @@ def slice_command(
 
     from ..pipeline import available_cores
 
-    if scale <= 0:
-        raise ConfigError("--scale: must be > 0")
+    check_transform(scale, rotate)
     if jobs < 0:
-        raise ConfigError("--jobs: must be >= 0")
+        raise ConfigError(f"--jobs: {jobs} is negative (0: one process per core)")
     jobs = jobs or available_cores()
     overrides = {"print": {"layer_height": layer_height, "infill_density": parse_density(infill_density),
                            "infill_pattern": infill_pattern, "perimeters": perimeters,
@@ -94,6 +106,7 @@ def slice_command(
         minutes = s.get("time_s", float("nan")) / 60.0
         typer.echo(f"layers: {result.layers}   nozzles: {result.nozzles}   "
                    f"filament per nozzle (mm): {fil}")
+        typer.echo(f"infill density: {100 * cfg.print.infill_density:g} %")
         typer.echo(f"estimated time: {minutes:.1f} min   Rip: {s.get('rip') or float('nan'):.2f}   "
                    f"concurrency: {s.get('concurrency') or float('nan'):.2f}")
         typer.echo(f"output: {result.output}")
