@@ -17,7 +17,7 @@ from mnslice.errors import ConfigError
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
 PARTS = [MODELS / "cube_10.stl", MODELS / "ring.stl", MODELS / "square_25.stl"]
-FAST = {"layer_height = 0.2": "layer_height = 0.5", "first_layer_height = 0.2": "first_layer_height = 0.5",
+FAST = {"layer_height = 0.2": "layer_height = 0.4", "first_layer_height = 0.2": "first_layer_height = 0.4",
         "line_width = 0.45": "line_width = 0.5"}
 
 

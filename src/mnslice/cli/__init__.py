@@ -3,13 +3,15 @@
 ``mnslice PART.stl --config C.toml`` is rewritten to ``mnslice slice PART.stl ...``.
 Every :class:`~mnslice.errors.MnsliceError`, usage error (unknown option, bad value, extra
 argument) and operating-system error (a name too long, standard output closed or full) ends as
-one line on stderr and exit status 2. Python warnings (numpy, trimesh) are not shown.
+one line on stderr and exit status 2. Python warnings and trimesh's log (numpy's overflow,
+a mesh repair note) are not shown; MNSLICE_DEBUG=1 shows them and raises the tracebacks.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import os
 import sys
 import unicodedata
@@ -101,6 +103,14 @@ def _os_error_message(err: OSError) -> str:
     return f"{names}: {err.strerror}"
 
 
+def _silence_libraries() -> None:
+    """No Python warning and no trimesh log record reaches stderr (inside ``catch_warnings``)."""
+    warnings.simplefilter("ignore")
+    log = logging.getLogger("trimesh")
+    if not any(isinstance(h, logging.NullHandler) for h in log.handlers):
+        log.addHandler(logging.NullHandler())   # else logging's last resort prints to stderr
+
+
 def typer_command():
     import typer.main
 
@@ -116,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     debug = bool(os.environ.get("MNSLICE_DEBUG"))
     with warnings.catch_warnings(), _guarded_stdout():
         if not debug:
-            warnings.simplefilter("ignore")
+            _silence_libraries()
         return _run(cmd, args, debug)
 
 
