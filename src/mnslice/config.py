@@ -13,12 +13,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated, Literal
 
-import numpy as np
 import annotated_types
+import numpy as np
 from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, ValidationError, model_validator
 from pydantic.fields import FieldInfo
 
 from .errors import ConfigError
+
 
 @dataclass(frozen=True)
 class Unit:
@@ -39,6 +40,7 @@ def bounded(lo: float, hi: float, unit: str, *, above: bool = False):
 
 # The sane ranges, all in this one place (PrusaSlicer's where it has one). Besides these, the
 # layer heights and the line width are bounded by the nozzle diameter: see NOZZLE_BOUNDS.
+Fraction = bounded(0.0, 1.0, "")
 Coord = bounded(-10_000.0, 10_000.0, "mm")
 Limits = Annotated[tuple[Coord, Coord], BeforeValidator(_listed_tuple)]
 Distance = bounded(0.0, 1000.0, "mm")
@@ -53,6 +55,12 @@ Count = bounded(0.0, 100_000.0, "", above=True)
 Temperature = bounded(0.0, 500.0, "degC")
 LayerHeight = bounded(0.02, 2.0, "mm")
 Angle = bounded(-360.0, 360.0, "deg")
+LineWidth = bounded(0.0, 6.0, "mm", above=True)
+RetractLength = bounded(0.0, 20.0, "mm")
+Microsteps = bounded(0.0, 256.0, "", above=True)
+NozzleDiameter = bounded(0.05, 2.0, "mm")
+FilamentDiameter = bounded(1.0, 3.5, "mm")
+BedTemperature = bounded(0.0, 200.0, "degC")
 
 # {field: (low, high)} as multiples of head.nozzle_diameter (PrusaSlicer: a layer no higher
 # than the nozzle, an extrusion narrower than 3 nozzles); checked once the whole config is read.
@@ -90,12 +98,12 @@ class MachineConfig(_Section):
     travel_speed: Speed = 120.0
     z_speed: Speed = 10.0
     rotation_speed: AngularSpeed = 90.0
-    retract_length: bounded(0.0, 20.0, "mm") = 0.8
+    retract_length: RetractLength = 0.8
     retract_speed: Speed = 35.0
     retract_min_travel: Distance = 2.0
     # firmware: U drive = 15-tooth pinion on a 70-tooth platform gear (thesis table 5)
     u_motor_steps: Count = 200.0
-    u_microsteps: bounded(0.0, 256.0, "", above=True) = 16.0
+    u_microsteps: Microsteps = 16.0
     u_pinion_teeth: Count = 15.0
     u_gear_teeth: Count = 70.0
     start_gcode: str = "G28 X Y Z\n"
@@ -116,10 +124,10 @@ class HeadConfig(_Section):
     pitch: Spacing = 20.0
     side: Spacing = 20.0
     offsets: list[Limits] | None = None
-    nozzle_diameter: bounded(0.05, 2.0, "mm") = 0.4
-    filament_diameter: bounded(1.0, 3.5, "mm") = 1.75
+    nozzle_diameter: NozzleDiameter = 0.4
+    filament_diameter: FilamentDiameter = 1.75
     temperature: Temperature = 210.0
-    bed_temperature: bounded(0.0, 200.0, "degC") = 0.0
+    bed_temperature: BedTemperature = 0.0
 
     @model_validator(mode="after")
     def _offsets(self) -> "HeadConfig":
@@ -145,12 +153,12 @@ class HeadConfig(_Section):
 class PrintConfig(_Section):
     layer_height: LayerHeight = 0.2
     first_layer_height: LayerHeight = 0.2
-    line_width: bounded(0.0, 6.0, "mm", above=True) = 0.45
+    line_width: LineWidth = 0.45
     perimeters: Annotated[int, Field(ge=0, le=20)] = 2
     top_solid_layers: Annotated[int, Field(ge=0, le=100)] = 3
     bottom_solid_layers: Annotated[int, Field(ge=0, le=100)] = 3
     infill_pattern: Literal["rectilinear", "concentric"] = "rectilinear"
-    infill_density: bounded(0.0, 1.0, "") = 0.2
+    infill_density: Fraction = 0.2
     infill_angle: Angle = 45.0
     external_perimeter_first: bool = False
     skirt_loops: Annotated[int, Field(ge=0, le=20)] = 1
