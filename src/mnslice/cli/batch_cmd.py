@@ -8,7 +8,7 @@ from typing import List, Optional
 import typer
 
 from .app import app
-from .slice_cmd import Units
+from .slice_cmd import Units, check_transform
 
 
 @app.command("batch")
@@ -35,6 +35,8 @@ def batch_command(
 
     config = [config_path(c) for c in config]   # a preset name becomes its file
     baseline = config_path(baseline) if baseline is not None else None
+
+    check_transform(scale, 0.0)
 
     from rich.console import Console  # imported here: rich costs every other command start-up time
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn
