@@ -274,13 +274,21 @@ def config_from_dict(data: dict, source: str = "") -> Config:
 
 
 def config_path(path: str | Path) -> Path:
-    """``path`` when something is there (a file, or whatever `_read_config_text` then names),
-    else the shipped preset of that name (``square4``, ``rip/square4``: see ``mnslice presets``);
-    anything else is an error naming the presets."""
+    """``path`` when something is there (`_read_config_text` then says what it is), else the
+    shipped preset of that name (``square4``, ``rip/square4``: see ``mnslice presets``). A path
+    that does not exist and is no preset is an error naming the presets; one that cannot even
+    be looked up (a name too long) is left to the reader's error."""
     from .shipped import preset_names, preset_path
 
     given = Path(path)
-    found = given if os.path.lexists(given) else preset_path(str(path))
+    try:
+        os.lstat(given)
+        return given
+    except FileNotFoundError:
+        pass
+    except OSError:
+        return given
+    found = preset_path(str(path))
     if found is None:
         raise ConfigError(f"config file not found: {given} (nor a preset: {', '.join(preset_names())})")
     return found
