@@ -88,20 +88,80 @@ class Program:
         return self.header.nozzles
 
 
-def _floats(text: str, line: int, key: str) -> list[float]:
+#: the most nozzles a program may declare (a larger header count is refused before allocating)
+MAX_NOZZLES = 64
+#: the largest size of any X, Y, Z, U, E or F value (mm, degrees, mm/min): beyond it the
+#: squares and sums of the estimate and the simulation would overflow long before
+MAX_ABS = 1e9
+#: the longest number text of one value (digits, sign, point, exponent)
+MAX_NUMBER_CHARS = 64
+
+
+def _shown(text: str, limit: int = 40) -> str:
+    """``repr`` of a word for a one-line message, cut short when it is long."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + "..."
+
+
+def _value_problem(v: float, lowest: float = -MAX_ABS) -> str | None:
+    """Why ``v`` is no usable program value (None: it is): NaN/inf, beyond ``MAX_ABS``, below ``lowest``."""
+    if not math.isfinite(v):
+        return "not a finite number"
+    if abs(v) > MAX_ABS:
+        return f"out of range (beyond {MAX_ABS:g} in size)"
+    if v < lowest:
+        return "must not be negative"
+    return None
+
+
+def _number(word: str, text: str, line: int, lowest: float = -MAX_ABS) -> float:
+    """One value ``text`` of G-code word ``word`` on ``line``, checked (:func:`_value_problem`)."""
+    if len(text) > MAX_NUMBER_CHARS:
+        raise GcodeError(f"number of {len(text)} characters in word {_shown(word)} "
+                         f"(at most {MAX_NUMBER_CHARS})", line)
     try:
-        return [float(v) for v in text.replace(",", " ").split()]
+        v = float(text)
     except ValueError:
-        raise GcodeError(f"header {key}: not a number list: {text!r}", line) from None
+        raise GcodeError(f"bad number in word {_shown(word)}", line) from None
+    problem = _value_problem(v, lowest)
+    if problem is not None:
+        raise GcodeError(f"bad value in word {_shown(word)}: {problem}", line)
+    return v
+
+
+def _floats(text: str, line: int, key: str) -> list[float]:
+    """The numbers of header line ``key`` (space or comma separated), each finite."""
+    vals = text.replace(",", " ").split()
+    try:
+        out = [float(v) for v in vals if len(v) <= MAX_NUMBER_CHARS]
+    except ValueError:
+        out = []
+    if len(out) != len(vals) or not all(abs(v) <= MAX_ABS for v in out):
+        raise GcodeError(f"header {key}: not a list of finite numbers (each at most "
+                         f"{MAX_ABS:g} in size): {_shown(text)}", line)
+    return out
+
+
+def _nozzle_count(keys: dict) -> int:
+    """The header's ``nozzles`` (1 when absent), a whole number from 1 to ``MAX_NOZZLES``."""
+    text, line = keys.get("nozzles", ("1", None))
+    try:
+        v = float(text)
+    except ValueError:
+        raise GcodeError(f"header nozzles: not a number: {_shown(text)}", line) from None
+    if not (1 <= v <= MAX_NOZZLES and v == int(v)):
+        raise GcodeError(f"header nozzles: {_shown(text)} is not a whole number "
+                         f"from 1 to {MAX_NOZZLES}", line)
+    return int(v)
 
 
 def _make_header(keys: dict, comments: dict) -> ProgramHeader:
     if "contract" not in keys:
         def cfg(name, default):
             try:
-                return float(str(comments.get(name, "")).split(",")[0])
+                v = float(str(comments.get(name, "")).split(",")[0])
             except ValueError:
                 return default
+            return v if math.isfinite(v) and v > 0 else default
         return ProgramHeader(
             nozzles=1, offsets=np.zeros((1, 2)),
             nozzle_diameters=np.array([cfg("nozzle_diameter", 0.4)]),
@@ -116,7 +176,8 @@ def _make_header(keys: dict, comments: dict) -> ProgramHeader:
     get = {k: v for k, (v, _) in keys.items()}
     ln = {k: n for k, (_, n) in keys.items()}
 
-    def num(key, default=None):
+    def num(key, default=None, zero_ok=False):
+        """Header number ``key`` (``default`` when absent): positive (or zero if ``zero_ok``)."""
         if key not in get:
             if default is None:
                 raise GcodeError(f"contract header lacks '; mnslice:{key} = ...'", ln.get("contract"))
@@ -124,15 +185,16 @@ def _make_header(keys: dict, comments: dict) -> ProgramHeader:
         vals = _floats(get[key], ln[key], key)
         if len(vals) != 1:
             raise GcodeError(f"header {key}: expected one number", ln[key])
+        if vals[0] < 0 or (vals[0] == 0 and not zero_ok):
+            raise GcodeError(f"header {key}: must be {'at least' if zero_ok else 'more than'} 0",
+                             ln[key])
         return vals[0]
 
-    try:
-        contract = int(float(get["contract"]))
-    except ValueError:
-        raise GcodeError(f"header contract: not a number: {get['contract']!r}", ln["contract"]) from None
-    n = int(num("nozzles", 1))
-    if n < 1:
-        raise GcodeError("header nozzles: must be at least 1", ln.get("nozzles"))
+    contract = num("contract")
+    if contract != int(contract):
+        raise GcodeError(f"header contract: not a whole number: {get['contract']!r}", ln["contract"])
+    contract = int(contract)
+    n = _nozzle_count(keys)
     if "offsets" in get:
         offs = _floats(get["offsets"], ln["offsets"], "offsets")
         if len(offs) != 2 * n:
@@ -148,6 +210,9 @@ def _make_header(keys: dict, comments: dict) -> ProgramHeader:
             nd = np.repeat(nd, n)
         if len(nd) != n:
             raise GcodeError(f"header nozzle_diameters: {len(nd)} values for {n} nozzles",
+                             ln["nozzle_diameters"])
+        if not (nd > 0).all():
+            raise GcodeError("header nozzle_diameters: each must be more than 0",
                              ln["nozzle_diameters"])
     else:
         nd = np.full(n, 0.4)
@@ -171,20 +236,14 @@ def _make_header(keys: dict, comments: dict) -> ProgramHeader:
         nozzles=n, offsets=offsets, nozzle_diameters=nd,
         filament_diameter=num("filament_diameter", 1.75), line_width=num("line_width", 0.45),
         layer_height=lh, first_layer_height=num("first_layer_height", lh),
-        platform_radius=num("platform_radius", 0.0), travel_limits=tl, transform=tf,
+        platform_radius=num("platform_radius", 0.0, zero_ok=True), travel_limits=tl, transform=tf,
         source=get.get("source", ""), contract=contract,
         extra={k: v for k, v in get.items() if k not in known})
 
 
 def _mcode_words(words: list[str], line: int) -> dict:
-    out = {}
-    for w in words:
-        k = w[0].upper()
-        try:
-            out[k] = float(w[1:].split(":")[0])
-        except ValueError:
-            raise GcodeError(f"bad number in word {w!r}", line) from None
-    return out
+    """``{letter: first value}`` of the words of an M-code or ``G92`` line, each checked."""
+    return {w[0].upper(): _number(w, w[1:].split(":")[0], line) for w in words}
 
 
 def _limits(mcodes: list, flavor: str) -> dict:
@@ -373,20 +432,22 @@ def _header(name: str, head: str) -> tuple[dict, int]:
         c = s.split(None, 1)[0].upper()
         if c in ("G0", "G1", "G2", "G3"):
             break
-    n = 1
-    if "contract" in keys:
-        try:
-            n = int(float(keys.get("nozzles", ("1", 0))[0]))
-        except ValueError:
-            raise GcodeError("header nozzles: not a number", keys["nozzles"][1]) from None
-        n = max(n, 1)
-    return keys, n
+    return keys, _nozzle_count(keys) if "contract" in keys else 1
 
 
 #: the reader's state before the first line: position, feed, modes, E position, layer open
 _START = (0.0, 0.0, 0.0, 0.0, 0.0, True, False, None, False)
-#: ... and at the start of a run of layers scanned on its own: position and feed unknown
-_UNKNOWN = (math.nan, math.nan, math.nan, math.nan, math.nan, True, False, None, False)
+#: "not known yet": a NaN of its own bit pattern, so that a run of layers scanned on its own
+#: (:func:`_read_parallel`) tells the position it does not know from a NaN the program wrote
+_UNSET_BITS = 0x7FF8_0000_0000_0BAD
+_UNSET = float(np.array(_UNSET_BITS, dtype=np.int64).view(np.float64))
+#: ... the state a run of layers scanned on its own starts with: position and feed unknown
+_UNKNOWN = (_UNSET, _UNSET, _UNSET, _UNSET, _UNSET, True, False, None, False)
+
+
+def _is_unset(a: np.ndarray) -> np.ndarray:
+    """``a`` (float) -> bool of the same shape: the value is ``_UNSET``."""
+    return a.view(np.int64) == _UNSET_BITS
 
 
 @dataclass
@@ -450,21 +511,12 @@ def _scan(line_iter, n: int, state: tuple) -> _Raw:
                 layer_open = True
             elif raw.startswith(";Z:"):
                 if layers:
-                    try:
-                        layers[-1][1] = float(raw[3:])
-                    except ValueError:
-                        raise GcodeError(f"bad number in {raw.strip()!r}", i) from None
+                    layers[-1][1] = _number(raw.strip(), raw[3:].strip(), i)
             elif raw.startswith(";HEIGHT:"):
                 if layers:
-                    try:
-                        layers[-1][2] = float(raw[8:])
-                    except ValueError:
-                        raise GcodeError(f"bad number in {raw.strip()!r}", i) from None
+                    layers[-1][2] = _number(raw.strip(), raw[8:].strip(), i)
             elif raw.startswith(";LAYER:"):
-                try:
-                    idx = int(float(raw[7:]))
-                except ValueError:
-                    raise GcodeError(f"bad number in {raw.strip()!r}", i) from None
+                idx = int(_number(raw.strip(), raw[7:].strip(), i))
                 if layer_open and layers:
                     layers[-1][0] = idx
                 else:                       # Cura-style: ;LAYER:n alone opens a layer
@@ -480,7 +532,8 @@ def _scan(line_iter, n: int, state: tuple) -> _Raw:
         if not parts:
             continue
         np_ = len(parts)
-        if (np_ == 4 or np_ == 5) and parts[0] == "G1" and abs_pos and not abs_e:
+        if (np_ == 4 or np_ == 5) and parts[0] == "G1" and abs_pos and not abs_e and \
+                (len(code) <= MAX_NUMBER_CHARS or _numbers_short(parts)):
             # fast path for the usual print move: G1 X.. Y.. E.. [F..]
             px, py, pe = parts[1], parts[2], parts[3]
             pf = parts[4] if np_ == 5 else "F"
@@ -511,40 +564,32 @@ def _scan(line_iter, n: int, state: tuple) -> _Raw:
         if cmd in _MOVES:
             ev = None
             moved = False
-            try:
-                for w in parts[1:]:
-                    k = w[0]
-                    if k == "E":
-                        if n == 1:
-                            ev = (float(w[1:]),)
-                        else:
-                            vs = w[1:].split(":")
-                            if len(vs) != n:
-                                raise GcodeError(
-                                    f"E word {w!r} has {len(vs)} value(s) for {n} nozzles", i)
-                            ev = tuple(map(float, vs))
-                    elif k == "X":
-                        x = float(w[1:]) if abs_pos else x + float(w[1:])
-                        moved = True
+            for w in parts[1:]:
+                k = w[0]
+                if k == "E":
+                    vs = w[1:].split(":") if n > 1 else (w[1:],)
+                    if len(vs) != n:
+                        raise GcodeError(
+                            f"E word {_shown(w)} has {len(vs)} value(s) for {n} nozzles", i)
+                    ev = tuple([_number(w, v, i) for v in vs])
+                elif k == "F":
+                    f = _number(w, w[1:], i, 0.0)
+                elif k in "XYZU":
+                    v = _number(w, w[1:], i)
+                    if k == "X":
+                        x = v if abs_pos else x + v
                     elif k == "Y":
-                        y = float(w[1:]) if abs_pos else y + float(w[1:])
-                        moved = True
-                    elif k == "F":
-                        f = float(w[1:])
+                        y = v if abs_pos else y + v
                     elif k == "Z":
-                        z = float(w[1:]) if abs_pos else z + float(w[1:])
-                        moved = True
-                    elif k == "U":
-                        u = float(w[1:]) if abs_pos else u + float(w[1:])
-                        moved = True
+                        z = v if abs_pos else z + v
                     else:
-                        kk = k.upper()
-                        if kk != k and kk in "XYZUEF":
-                            raise GcodeError(f"lower-case word {w!r} is not supported", i)
-                        unknown += 1
-            except ValueError:
-                bad = next((w for w in parts[1:] if not _is_num(w[1:], n)), parts[-1])
-                raise GcodeError(f"bad number in word {bad!r}", i) from None
+                        u = v if abs_pos else u + v
+                    moved = True
+                else:
+                    kk = k.upper()
+                    if kk != k and kk in "XYZUEF":
+                        raise GcodeError(f"lower-case word {_shown(w)} is not supported", i)
+                    unknown += 1
             if ev is not None and abs_e:
                 rel = tuple(v - p for v, p in zip(ev, epos))
                 epos = list(ev)
@@ -563,14 +608,11 @@ def _scan(line_iter, n: int, state: tuple) -> _Raw:
         cu = cmd.upper()
         if cu == "G4" or cu == "G04":
             t = 0.0
-            try:
-                for w in parts[1:]:
-                    if w[0] in "Pp":
-                        t += float(w[1:]) / 1000.0
-                    elif w[0] in "Ss":
-                        t += float(w[1:])
-            except ValueError:
-                raise GcodeError(f"bad number in {code.strip()!r}", i) from None
+            for w in parts[1:]:
+                if w[0] in "Pp":
+                    t += _number(w, w[1:], i, 0.0) / 1000.0
+                elif w[0] in "Ss":
+                    t += _number(w, w[1:], i, 0.0)
             dwells[len(feeds)] = t
             ends_extend((x, y, z, u))
             es_extend(zeros)
@@ -586,11 +628,8 @@ def _scan(line_iter, n: int, state: tuple) -> _Raw:
             z = w.get("Z", z)
             u = w.get("U", u)
             if "E" in w:
-                vals = parts[[p[0].upper() for p in parts].index("E")][1:].split(":")
-                try:
-                    vv = [float(v) for v in vals]
-                except ValueError:
-                    raise GcodeError(f"bad number in {code.strip()!r}", i) from None
+                word = parts[[p[0].upper() for p in parts].index("E")]
+                vv = [_number(word, v, i) for v in word[1:].split(":")]
                 epos = (vv * n)[:n] if len(vv) == 1 else (vv + [0.0] * n)[:n]
             resets[len(feeds)] = (x, y, z, u)
         elif cu == "G90":
@@ -645,6 +684,8 @@ def _assemble(name: str, keys: dict, pieces: list[_Raw]) -> Program:
                 start[r] = pos
     e = (np.frombuffer(es, dtype=float).copy() if isinstance(es, array) else es).reshape(m, nz)
     feed = np.frombuffer(feeds, dtype=float).copy() if isinstance(feeds, array) else feeds
+    line = np.frombuffer(line_no, dtype=np.int64).copy() if isinstance(line_no, array) else line_no
+    _check_values(end, e, feed, line)
     dwell = np.zeros(m)
     if dwells:
         idx = np.fromiter(dwells.keys(), int)
@@ -673,14 +714,42 @@ def _assemble(name: str, keys: dict, pieces: list[_Raw]) -> Program:
         else:
             flavor = "marlin2" if fl in ("marlin2", "") else fl
     moves = Moves(start=start, end=end, e=e, feed=feed, dwell=dwell, layer=layer,
-                  feature=feature, rapid=rapid,
-                  line=np.frombuffer(line_no, dtype=np.int64).copy() if isinstance(line_no, array) else line_no)
+                  feature=feature, rapid=rapid, line=line)
     return Program(header=header, moves=moves, machine_limits=_limits(mcodes, flavor),
                    layers=[tuple(L) for L in layers], unknown_lines=unknown,
                    feature_names=FEATURE_NAMES, flavor=flavor, comments=comments,
                    source=name, line_count=i)
 
 
+
+
+def _check_values(end: np.ndarray, e: np.ndarray, feed: np.ndarray, line: np.ndarray) -> None:
+    """Refuse a NaN, infinite or too large X/Y/Z/U (``end`` ``(m, 4)``) or E (``e`` ``(m, n)``),
+    or such or a negative F (``feed`` ``(m,)``), naming the first row's line (``line`` ``(m,)``).
+
+    The words the general path reads are checked as they are read (:func:`_number`); this
+    checks what the fast path read, vectorised, and maps the first bad row to its line.
+    """
+    if len(line) == 0:
+        return
+    lo, hi = np.minimum(end.min(), e.min()), np.maximum(end.max(), e.max())  # NaN stays NaN
+    if -MAX_ABS <= lo and hi <= MAX_ABS and 0 <= feed.min() and feed.max() <= MAX_ABS:
+        return
+    bad_end = ~(np.abs(end) <= MAX_ABS)
+    bad_e = ~(np.abs(e) <= MAX_ABS)
+    bad_f = ~((feed >= 0) & (feed <= MAX_ABS))
+    row = int(np.argmax(bad_end.any(axis=1) | bad_e.any(axis=1) | bad_f))
+    lowest = -MAX_ABS
+    if bad_end[row].any():
+        col = int(np.argmax(bad_end[row]))
+        word, v = "XYZU"[col] + f"{end[row, col]:g}", end[row, col]
+    elif bad_e[row].any():
+        word = "E" + ":".join(f"{v:g}" for v in e[row])
+        v = e[row, int(np.argmax(bad_e[row]))]
+    else:
+        word, v, lowest = f"F{feed[row]:g}", feed[row], 0.0
+    problem = _value_problem(float(v), lowest)
+    raise GcodeError(f"bad value in word {_shown(word)}: {problem}", int(line[row]))
 
 
 def _join(pieces: list[_Raw]) -> _Raw:
@@ -699,9 +768,9 @@ def _join(pieces: list[_Raw]) -> _Raw:
         lo, hi = rows[k], rows[k + 1]
         for col, value in enumerate(before):
             seg = ends[lo:hi, col] if col < 4 else feeds[lo:hi]
-            known = ~np.isnan(seg)
-            seg[:int(np.argmax(known)) if known.any() else len(seg)] = value
-        before = tuple(b if math.isnan(v) else v for v, b in zip(pieces[k].state[:5], before))
+            seg[_is_unset(seg)] = value
+        after = np.array(pieces[k].state[:5])
+        before = tuple(np.where(_is_unset(after), before, after).tolist())
     dwells, resets, comments = {}, {}, {}
     rapids, feat_marks, layer_marks, layers, mcodes = [], [], [], [], []
     for k, p in enumerate(pieces):
@@ -721,13 +790,9 @@ def _join(pieces: list[_Raw]) -> _Raw:
 _MOVES = frozenset(("G1", "G0", "g1", "g0"))
 
 
-def _is_num(s: str, n: int) -> bool:
-    try:
-        for v in s.split(":"):
-            float(v)
-        return True
-    except ValueError:
-        return False
+def _numbers_short(parts: list[str]) -> bool:
+    """No number in the words ``parts`` is longer than ``MAX_NUMBER_CHARS``."""
+    return all(len(v) <= MAX_NUMBER_CHARS for w in parts for v in w[1:].split(":"))
 
 
 def _expand(marks: list[tuple[int, int]], m: int) -> np.ndarray:

@@ -40,6 +40,7 @@ from mnslice.gcode.view_png import (
     feature_times_from,
     layer_times_from,
     naive_move_times,
+    no_layers_message,
     nozzle1_paths,
     travel_mask,
 )
@@ -225,7 +226,7 @@ def write_html(header: ProgramHeader, moves: Moves, deposits: Deposits, path, *,
                            feature_times=feature_times, move_times=move_times,
                            max_vertices=max_vertices, feature_names=feature_names)
     if not data["layers"]:
-        raise MnsliceError("program has no layers (no ;LAYER: markers and no deposits)")
+        raise MnsliceError(no_layers_message(deposits))
     text = render_html(data, title)
     path = Path(path)
     write_text_atomically(path, text, make_parents=True)

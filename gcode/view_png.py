@@ -71,6 +71,15 @@ def feature_name(f: int, names=None) -> str:
 
 
 # ----------------------------------------------------------------------------- data prep
+def no_layers_message(deposits: Deposits) -> str:
+    """Why a program has no layer to draw: no layer marker before any of its moves."""
+    d = len(deposits.move)
+    if d == 0:
+        return "program has no layers (no ;LAYER_CHANGE or ;LAYER: markers and no deposits)"
+    return (f"program has no layer markers (;LAYER_CHANGE or ;LAYER:) before its moves, "
+            f"so none of its {d} deposits belongs to a layer")
+
+
 class LayerIndex:
     """Rows of ``Moves`` and ``Deposits`` per layer (built once: sort by layer, stable)."""
 
@@ -107,7 +116,7 @@ class LayerIndex:
     def check(self, layer: int) -> None:
         """Raise a one-line :class:`MnsliceError` unless ``layer`` is in the program."""
         if len(self.layers) == 0:
-            raise MnsliceError("program has no layers (no ;LAYER: markers and no deposits)")
+            raise MnsliceError(no_layers_message(self.deposits))
         if layer not in set(self.layers.tolist()):
             n = len(self.layers)
             if self.layers[0] == 0 and self.layers[-1] == n - 1:
@@ -457,7 +466,7 @@ def render_contact_sheet(header: ProgramHeader, moves: Moves, deposits: Deposits
 
     index = _index or LayerIndex(moves, deposits)
     if len(index) == 0:
-        raise MnsliceError("program has no layers (no ;LAYER: markers and no deposits)")
+        raise MnsliceError(no_layers_message(index.deposits))
     if layers is None:
         chosen = pick_layers(index.layers, max_layers)
     else:
@@ -505,7 +514,7 @@ def render_all_layers(header: ProgramHeader, moves: Moves, deposits: Deposits, o
     """
     index = LayerIndex(moves, deposits)
     if len(index) == 0:
-        raise MnsliceError("program has no layers (no ;LAYER: markers and no deposits)")
+        raise MnsliceError(no_layers_message(index.deposits))
     chosen = [int(x) for x in (index.layers if layers is None else layers)]
     for L in chosen:
         index.check(L)
@@ -524,7 +533,7 @@ def preview_layer(index: LayerIndex) -> int:
     """Layer for a preview: the middle one of the layers with infill, else the middle layer
     with deposits, else the middle layer."""
     if len(index) == 0:
-        raise MnsliceError("program has no layers (no ;LAYER: markers and no deposits)")
+        raise MnsliceError(no_layers_message(index.deposits))
     dep = index.deposits
     infill = [FEATURES.index(f) for f in INFILL_FEATURES if f in FEATURES]
     for mask in (np.isin(np.asarray(dep.feature), infill), np.ones(len(dep.layer), bool)):

@@ -19,6 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 from ..errors import MnsliceError
@@ -26,39 +27,36 @@ from .app import app
 
 
 def parse_layers(text: str, available: list[int]) -> list[int]:
-    """``all`` | ``3`` | ``0,5,9`` | ``10-20`` | ``0-40:5`` (step) -> layer numbers, checked."""
+    """``all`` | ``3`` | ``0,5,9`` | ``10-20`` | ``0-40:5`` (step) -> layer numbers, checked.
+
+    A range is intersected with ``available`` (never expanded itself: ``0-10000000000`` is fine).
+    """
     s = text.strip().lower()
     if s == "all":
         return list(available)
-    have = set(available)
+    have = np.asarray(available, dtype=np.int64)
+    usage = f"--layers: expected 'all', N, N,M or N-M[:STEP], got {text!r}"
     out: list[int] = []
     for part in s.split(","):
         part = part.strip()
-        if not part:
-            continue
         try:
-            step = 1
-            if ":" in part:
-                part, st = part.split(":", 1)
-                step = int(st)
-                if step < 1:
-                    raise ValueError
-            if "-" in part:
-                a, b = part.split("-", 1)
-                lo, hi = int(a), int(b)
-                out += [L for L in range(lo, hi + 1, step) if L in have]
-                if lo not in have and hi not in have:
-                    raise MnsliceError(f"--layers {text}: no layers in {lo}-{hi} "
-                                       f"(program has {len(available)} layers)")
-            else:
-                L = int(part)
-                if L not in have:
-                    raise MnsliceError(f"layer {L} out of range (program has {len(available)} layers)")
-                out.append(L)
+            rng, _, st = part.partition(":")
+            step = int(st) if st else 1
+            a, dash, b = rng.partition("-")
+            lo, hi = int(a), int(b if dash else a)
         except ValueError:
-            raise MnsliceError(f"--layers: expected 'all', N, N,M or N-M[:STEP], got {text!r}") from None
-    if not out:
-        raise MnsliceError(f"--layers {text}: no layers selected")
+            raise MnsliceError(usage) from None
+        if step < 1 or lo > hi:
+            raise MnsliceError(usage)
+        if not dash and lo not in available:
+            raise MnsliceError(f"layer {lo} out of range (program has {len(have)} layers)")
+        hi = min(hi, int(have.max(initial=-1)))           # no layer above the last one
+        step = min(step, max(hi - lo, 0) + 1)             # a longer step picks lo alone
+        sel = have[(have >= lo) & (have <= hi) & ((have - lo) % step == 0)] if lo <= hi else []
+        if not len(sel):
+            raise MnsliceError(f"--layers {text}: no layers in {part} "
+                               f"(program has {len(have)} layers)")
+        out += sel.tolist()
     return sorted(dict.fromkeys(out))
 
 
@@ -66,8 +64,6 @@ def _move_at_line(moves, line: int) -> int:
     lines = moves.line
     if len(lines) == 0:
         raise MnsliceError("program has no moves")
-    import numpy as np
-
     i = int(np.searchsorted(lines, line, side="left"))
     if i >= len(lines):
         raise MnsliceError(f"--head-at {line}: no move at or after line {line} "
@@ -93,6 +89,10 @@ def view_command(
         raise MnsliceError("give --layer or --layers, not both")
     if head_at is not None and layers is not None:
         raise MnsliceError("--head-at needs a single layer (--layer), not --layers")
+    if head_at is not None and head_at < 1:
+        raise MnsliceError(f"--head-at {head_at}: a G-code line number starts at 1")
+    if max_layers < 1:
+        raise MnsliceError(f"--max-layers {max_layers}: must be at least 1")
     if not program.is_file():
         raise MnsliceError(f"cannot read program {program}: no such file")
     from mnslice.gcode.reader import read_program
@@ -106,7 +106,7 @@ def view_command(
     names = getattr(prog, "feature_names", None)
     index = vp.LayerIndex(moves, deposits)
     if len(index) == 0:
-        raise MnsliceError(f"{program}: program has no layers (no ;LAYER: markers and no deposits)")
+        raise MnsliceError(f"{program}: {vp.no_layers_message(deposits)}")
     available = [int(x) for x in index.layers]
     layer_times = vp.layer_times_from(moves, times)
     feature_times = vp.feature_times_from(moves, times, names)
