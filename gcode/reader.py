@@ -122,10 +122,9 @@ def _number(word: str, text: str, line: int, lowest: float = -MAX_ABS) -> float:
         v = float(text)
     except ValueError:
         raise GcodeError(f"bad number in word {_shown(word)}", line) from None
-    problem = _value_problem(v, lowest)
-    if problem is not None:
-        raise GcodeError(f"bad value in word {_shown(word)}: {problem}", line)
-    return v
+    if lowest <= v <= MAX_ABS:
+        return v
+    raise GcodeError(f"bad value in word {_shown(word)}: {_value_problem(v, lowest)}", line)
 
 
 def _floats(text: str, line: int, key: str) -> list[float]:
@@ -495,6 +494,7 @@ def _scan(line_iter, n: int, state: tuple) -> _Raw:
     es_extend = es.extend
     feeds_append = feeds.append
     line_append = line_no.append
+    max_chars = MAX_NUMBER_CHARS
 
     i = 0
     for i, raw in enumerate(line_iter, 1):
@@ -533,7 +533,7 @@ def _scan(line_iter, n: int, state: tuple) -> _Raw:
             continue
         np_ = len(parts)
         if (np_ == 4 or np_ == 5) and parts[0] == "G1" and abs_pos and not abs_e and \
-                (len(code) <= MAX_NUMBER_CHARS or _numbers_short(parts)):
+                (len(code) <= max_chars or _numbers_short(parts)):
             # fast path for the usual print move: G1 X.. Y.. E.. [F..]
             px, py, pe = parts[1], parts[2], parts[3]
             pf = parts[4] if np_ == 5 else "F"
