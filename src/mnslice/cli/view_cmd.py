@@ -19,7 +19,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import typer
 
 from ..errors import MnsliceError
@@ -31,6 +30,8 @@ def parse_layers(text: str, available: list[int]) -> list[int]:
 
     A range is intersected with ``available`` (never expanded itself: ``0-10000000000`` is fine).
     """
+    import numpy as np
+
     s = text.strip().lower()
     if s == "all":
         return list(available)
@@ -64,6 +65,8 @@ def _move_at_line(moves, line: int) -> int:
     lines = moves.line
     if len(lines) == 0:
         raise MnsliceError("program has no moves")
+    import numpy as np
+
     i = int(np.searchsorted(lines, line, side="left"))
     if i >= len(lines):
         raise MnsliceError(f"--head-at {line}: no move at or after line {line} "
