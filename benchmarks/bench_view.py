@@ -17,7 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from mnslice.frames import head_offsets, nozzle_part_positions
-from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
+from mnslice.features import Feature
+from mnslice.gcode.model import Deposits, Moves, ProgramHeader
 
 
 def synthetic(nozzles: int = 4, lines: int = 450, size: float = 200.0, pieces: int = 20,
@@ -45,7 +46,7 @@ def synthetic(nozzles: int = 4, lines: int = 450, size: float = 200.0, pieces: i
     dep = np.abs(s[:, 1] - e[:, 1]) < 1e-12
     ee = np.where(dep[:, None], 0.03, 0.0) * np.ones((1, nozzles))
     moves = Moves(start=s, end=e, e=ee, feed=np.full(m, 3000.0), dwell=np.zeros(m),
-                  layer=np.array(layer_of), feature=np.where(dep, FEATURES.index("Solid infill"), -1),
+                  layer=np.array(layer_of), feature=np.where(dep, int(Feature.SOLID_INFILL), -1),
                   line=np.arange(1, m + 1), rapid=~dep)
     rows = np.flatnonzero(dep)
     t = np.linspace(0, 1, pieces + 1)

@@ -6,8 +6,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from mnslice.planner.model import FEATURES  # noqa: F401  (feature index -> ;TYPE: name)
-
 
 @dataclass(frozen=True)
 class ProgramHeader:
@@ -35,7 +33,7 @@ class Moves:
     ``start``/``end`` are ``(m, 4)`` X, Y, Z, U (machine frame, nozzle 1), ``e`` is ``(m, n)``
     relative filament per nozzle, ``feed`` ``(m,)`` the F in force (mm/min, deg/min for U-only),
     ``dwell`` ``(m,)`` seconds (G4), ``layer``/``feature`` ``(m,)`` int (-1 = none; feature
-    indexes ``FEATURES``), ``line`` ``(m,)`` 1-based source line, ``rapid`` ``(m,)`` bool (G0).
+    indexes ``mnslice.features.FEATURE_NAMES``), ``line`` ``(m,)`` 1-based source line, ``rapid`` ``(m,)`` bool (G0).
     """
 
     start: np.ndarray

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from mnslice.errors import GcodeError
-from mnslice.planner.model import FEATURES
+from mnslice.features import PLANNED_FEATURES as FEATURES
 
 from .model import Moves, ProgramHeader
 

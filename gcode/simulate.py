@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mnslice.frames import machine_to_part, nozzle_part_positions
-from mnslice.planner.model import FEATURES
+from mnslice.features import PLANNED_FEATURES as FEATURES
 
 from .model import Deposits
 

@@ -21,7 +21,8 @@ import numpy as np
 from mnslice.errors import MnsliceError
 from mnslice.files import atomic_output
 from mnslice.frames import machine_to_part, nozzle_part_positions
-from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
+from mnslice.features import FEATURE_NAMES, INFILL_FEATURES, feature_color  # noqa: F401
+from mnslice.gcode.model import Deposits, Moves, ProgramHeader
 
 # Nozzle colours: tab10 without its grey (grey is travel), then tab20's light shades.
 NOZZLE_COLORS = (
@@ -29,18 +30,10 @@ NOZZLE_COLORS = (
     "#bcbd22", "#17becf", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5",
     "#c49c94", "#f7b6d2", "#dbdb8d", "#9edae5",
 )
-# PrusaSlicer's G-code viewer colours per feature (same order as FEATURES).
-FEATURE_COLORS = ("#ff7d38", "#ffe64d", "#b03029", "#9654cc", "#f04040", "#00876e")
-_EXTRA_FEATURE_COLORS = {
-    "Overhang perimeter": "#0000ff", "Bridge infill": "#4d80ba", "Gap fill": "#aaaaaa",
-    "Support material": "#00c000", "Support material interface": "#008000",
-    "Wipe tower": "#b3e3ab", "Ironing": "#ff8c69", "Custom": "#5ed194",
-}
 TRAVEL_COLOR = "#9a9a9a"
 HEAD_COLOR = "#000000"
 PLATFORM_COLOR = "#4d4d4d"
 
-INFILL_FEATURES = ("Internal infill", "Solid infill", "Top solid infill")
 _ROT_SAMPLE_DEG = 2.0  # sample rotating moves every 2 degrees of U
 
 
@@ -50,23 +43,12 @@ def nozzle_color(k: int) -> str:
 
 
 def default_feature_names() -> tuple[str, ...]:
-    """Names for ``Moves.feature`` indexes: the reader's list when present (``FEATURES`` first)."""
-    try:
-        from mnslice.gcode.reader import FEATURE_NAMES
-
-        return tuple(FEATURE_NAMES)
-    except Exception:  # noqa: BLE001  reader absent or broken: the contract names suffice
-        return tuple(FEATURES)
-
-
-def feature_color(name: str) -> str:
-    if name in FEATURES:
-        return FEATURE_COLORS[FEATURES.index(name)]
-    return _EXTRA_FEATURE_COLORS.get(name, "#808080")
+    """Names for ``Moves.feature`` indexes (:data:`mnslice.features.FEATURE_NAMES`)."""
+    return FEATURE_NAMES
 
 
 def feature_name(f: int, names=None) -> str:
-    names = FEATURES if names is None else names
+    names = FEATURE_NAMES if names is None else names
     return names[f] if 0 <= f < len(names) else "other"
 
 
@@ -204,7 +186,7 @@ def feature_times_from(moves: Moves, move_times: np.ndarray, names=None) -> dict
     fe = np.asarray(moves.feature, dtype=np.int64)
     t = np.asarray(move_times, float)
     out: dict[str, float] = {}
-    for i, name in enumerate(FEATURES if names is None else names):
+    for i, name in enumerate(FEATURE_NAMES if names is None else names):
         m = fe == i
         if m.any():
             out[name] = float(t[m].sum())
@@ -526,7 +508,7 @@ def preview_layer(index: LayerIndex) -> int:
     if len(index) == 0:
         raise MnsliceError("program has no layers (no ;LAYER: markers and no deposits)")
     dep = index.deposits
-    infill = [FEATURES.index(f) for f in INFILL_FEATURES if f in FEATURES]
+    infill = [int(f) for f in INFILL_FEATURES]
     for mask in (np.isin(np.asarray(dep.feature), infill), np.ones(len(dep.layer), bool)):
         ls = np.unique(np.asarray(dep.layer)[mask])
         ls = ls[ls >= 0]

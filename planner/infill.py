@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from mnslice.features import Feature
 from mnslice.frames import rotate
 
 from .head import Band
@@ -103,7 +104,7 @@ def flatten_segments(segments: dict[int, np.ndarray]) -> tuple[np.ndarray, np.nd
 
 
 def band_passes(segments: tuple[np.ndarray, np.ndarray], band: Band, spacing: float, y0: float,
-                angle_deg: float, u: float, offsets: np.ndarray, feature: str, speed: float,
+                angle_deg: float, u: float, offsets: np.ndarray, feature: Feature, speed: float,
                 serpentine: bool, phase: int = 0) -> list[Pass]:
     """Group the line pieces into passes of ``band`` and build them in lateral order.
 

@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 
 from .head import Head
@@ -33,7 +34,7 @@ def rotate_to_start(points: np.ndarray, near: np.ndarray | None) -> np.ndarray:
 
 
 def polyline_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
-                    feature: str, speed: float, closed: bool = True) -> list[Pass]:
+                    feature: Feature, speed: float, closed: bool = True) -> list[Pass]:
     """Nozzle ``nozzle`` prints the polyline ``points (m, 2)`` (a ring when ``closed``) at a
     fixed ``u``: one chained pass per edge. Nozzle 1 runs ``r_k = R(-u) o_k`` behind it."""
     pts = np.asarray(points, dtype=float)
@@ -56,7 +57,7 @@ def polyline_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarr
 
 
 def single_loop_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
-                       feature: str, speed: float) -> list[Pass]:
+                       feature: Feature, speed: float) -> list[Pass]:
     """Nozzle ``nozzle`` prints the closed ring ``points (m, 2)`` at fixed ``u``: chained passes."""
     return polyline_passes(points, nozzle, u, offsets, feature, speed, closed=True)
 
@@ -94,7 +95,7 @@ def match_edges(outer: np.ndarray, inner: np.ndarray, spacing: float, tol: float
 
 
 def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: float, head: Head,
-                      features: list[str], speeds: list[float], min_edge: float,
+                      features: list[Feature], speeds: list[float], min_edge: float,
                       u_start: float) -> tuple[list[Pass], float]:
     """Print the parallel rings (ring j lies ``j * spacing`` inside ring 0) with one nozzle each.
 

@@ -1,4 +1,5 @@
-"""Data type handed from the planner to the G-code writer: ordered passes per layer."""
+"""The planner's data types: passes, ordered per layer (``planner.emit`` turns a layer's
+passes into its toolpath, the hand-off to the writer)."""
 
 from __future__ import annotations
 
@@ -6,16 +7,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from mnslice.features import Feature
 from mnslice.slicer.model import Layer
-
-FEATURES = (
-    "External perimeter",
-    "Perimeter",
-    "Internal infill",
-    "Solid infill",
-    "Top solid infill",
-    "Skirt/Brim",
-)
 
 
 @dataclass(slots=True)
@@ -31,7 +24,7 @@ class Pass:
     nozzle depositing on both sides): its nozzles stay primed across the joint.
     """
 
-    feature: str
+    feature: Feature
     u: float
     origin: np.ndarray
     direction: np.ndarray

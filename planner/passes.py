@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from mnslice.features import Feature
 from mnslice.frames import track_offsets
 
 from .model import Pass
@@ -14,7 +15,7 @@ from .model import Pass
 MIN_SPAN = 1e-3  # mm: shorter pieces are dropped (they would round to no motion)
 
 
-def build_pass(feature: str, u: float, t: np.ndarray, base: np.ndarray, segments: np.ndarray,
+def build_pass(feature: Feature, u: float, t: np.ndarray, base: np.ndarray, segments: np.ndarray,
                offsets: np.ndarray, speed: float, chain: bool = False) -> Pass | None:
     """A pass at platform angle ``u`` along part-frame unit direction ``t (2,)``.
 

@@ -17,6 +17,7 @@ import shapely
 
 from mnslice.config import Config
 from mnslice.errors import PlanError
+from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
@@ -81,7 +82,7 @@ def _band_for(head: Head, geo: InfillGeometry, angle: float, u_now: float) -> tu
     return Band(geo.band.phi_deg, geo.band.pitch, lat, ahead), u
 
 
-def _fill_area_passes(area, feature: str, angle: float, spacing_wanted: float, solid: bool,
+def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: float, solid: bool,
                       head: Head, cfg: Config, layer_index: int, speed: float,
                       u_now: float) -> list[Pass]:
     """The cheapest plan over the candidate bands (and, in ``fast``, one nozzle alone)."""
@@ -160,7 +161,7 @@ SEAM_HINT = np.array([0.0, 1.0e4])
 class LayerPlanner:
     """Plans one layer at a time. Each layer starts afresh at platform angle 0 with its seam
     at the rear (``SEAM_HINT``), so a layer's plan depends on its regions alone and layers
-    can be planned in parallel; the writer unwinds U between layers (``unwind_shifts``)."""
+    can be planned in parallel; the cross-layer step unwinds U between layers (``planner.crosslayer``)."""
 
     def __init__(self, cfg: Config):
         self.cfg = cfg
@@ -183,7 +184,7 @@ class LayerPlanner:
             groups = sorted(groups, key=lambda g: (g[0].island, -g[0].depth))
         for group in groups:
             rings = [rotate_to_start(lp.points, self.cursor) for lp in group]
-            feats = ["External perimeter" if lp.depth == 0 else "Perimeter" for lp in group]
+            feats = [Feature.EXTERNAL_PERIMETER if lp.depth == 0 else Feature.PERIMETER for lp in group]
             speeds = [self._speed("external_perimeter_speed" if lp.depth == 0 else "perimeter_speed",
                                   layer_index) for lp in group]
             if len(group) == 1:
@@ -197,7 +198,7 @@ class LayerPlanner:
             out += passes
         return out
 
-    def _pair_passes(self, group: list[Loop], rings: list[np.ndarray], feats: list[str],
+    def _pair_passes(self, group: list[Loop], rings: list[np.ndarray], feats: list[Feature],
                      speeds: list[float]) -> list[Pass]:
         """Two perimeter loops by the perimeter pair (see :meth:`_group_passes`)."""
         rings = [rings[0]] + [rotate_to_start(r, rings[0][0]) for r in rings[1:]]
@@ -205,7 +206,7 @@ class LayerPlanner:
                                   feats, speeds)
 
     def _group_passes(self, rings: list[np.ndarray], nozzles: list[int], spacing: float,
-                      feats: list[str], speeds: list[float]) -> list[Pass]:
+                      feats: list[Feature], speeds: list[float]) -> list[Pass]:
         """Parallel rings by a nozzle group. ``thesis`` groups every edge; ``fast`` costs
         grouping every edge, only edges longer than the stagger, and no grouping (each ring by
         nozzle 1 without turning), and keeps the cheapest."""
@@ -266,13 +267,13 @@ class LayerPlanner:
         top = reg.top if reg.top is not None else shapely.MultiPolygon()
         solid_inner = _drop_slivers(reg.solid.difference(top), pc.line_width) if not top.is_empty \
             else reg.solid
-        jobs = [(solid_inner, "Solid infill", pc.line_width, True, "solid_infill_speed"),
-                (top, "Top solid infill", pc.line_width, True, "top_solid_infill_speed")]
+        jobs = [(solid_inner, Feature.SOLID_INFILL, pc.line_width, True, "solid_infill_speed"),
+                (top, Feature.TOP_SOLID_INFILL, pc.line_width, True, "top_solid_infill_speed")]
         if pc.infill_density > 0 and reg.sparse is not None and not reg.sparse.is_empty:
             if pc.infill_density >= 0.999:
-                jobs.append((reg.sparse, "Solid infill", pc.line_width, True, "solid_infill_speed"))
+                jobs.append((reg.sparse, Feature.SOLID_INFILL, pc.line_width, True, "solid_infill_speed"))
             else:
-                jobs.append((reg.sparse, "Internal infill", pc.line_width / pc.infill_density,
+                jobs.append((reg.sparse, Feature.INTERNAL_INFILL, pc.line_width / pc.infill_density,
                              False, "infill_speed"))
         out: list[Pass] = []
         for area, feature, spacing, solid, speed_name in jobs:
@@ -290,7 +291,7 @@ class LayerPlanner:
             out += passes
         return out
 
-    def _concentric(self, area, feature: str, spacing: float, speed: float, idx: int) -> list[Pass]:
+    def _concentric(self, area, feature: Feature, spacing: float, speed: float, idx: int) -> list[Pass]:
         """Rings of ``area`` every ``spacing`` (the first ``spacing/2`` inside), in nozzle groups."""
         head = self.head
         rings: list[list[np.ndarray]] = []
@@ -349,7 +350,7 @@ class LayerPlanner:
         passes: list[Pass] = []
         for ring in reg.skirt:
             ring = rotate_to_start(np.asarray(ring, float), self.cursor)
-            passes += single_loop_passes(ring, 0, self.u, self.head.offsets, "Skirt/Brim",
+            passes += single_loop_passes(ring, 0, self.u, self.head.offsets, Feature.SKIRT_BRIM,
                                          self._speed("skirt_speed", idx))
             if passes:
                 self.cursor = passes[-1].end

@@ -10,7 +10,10 @@ import shapely
 
 from mnslice.config import load_config
 from mnslice.frames import track_offsets
-from mnslice.gcode.writer import ProgramInfo, write_program
+from mnslice.features import Feature
+from mnslice.gcode.writer import ProgramInfo
+from mnslice.pipeline import write_toolpaths
+from mnslice.planner.emit import emit_layers
 from mnslice.planner.head import Head
 from mnslice.planner.model import LayerPlan
 from mnslice.planner.passes import build_pass
@@ -18,6 +21,10 @@ from mnslice.slicer.model import Layer
 
 OFFS = np.array([[0.0, 0.0], [20.0, 0.0]])
 W = 0.45
+
+
+def _write(plans, cfg) -> str:
+    return write_toolpaths(emit_layers(plans, cfg), cfg, ProgramInfo("t", np.eye(3, 4), {}))
 
 
 def _pair_pass(length: float):
@@ -28,7 +35,7 @@ def _pair_pass(length: float):
     lat, ahead = track_offsets(OFFS, u, t)
     assert lat[1] == pytest.approx(W) and ahead[1] == pytest.approx(-math.sqrt(400 - W * W))
     # nozzle 1 on the outer edge [0, L], nozzle 2 on the (shorter) inner edge [w, L - w]
-    return build_pass("External perimeter", u, t, np.zeros(2),
+    return build_pass(Feature.EXTERNAL_PERIMETER, u, t, np.zeros(2),
                       [(0, 0.0, length), (1, W, length - W)], OFFS, 30.0), -ahead[1]
 
 
@@ -52,7 +59,7 @@ def test_written_intervals_carry_each_nozzles_own_extrusion():
                              "print": {"strategy": "thesis"}})
     p, lag = _pair_pass(30.0)
     layer = Layer(0, 0.2, 0.2, shapely.MultiPolygon())
-    text = write_program([LayerPlan(layer, (p,))], cfg, OFFS, ProgramInfo("t", np.eye(3, 4), {}))
+    text = _write([LayerPlan(layer, (p,))], cfg)
     body = text.split(";TYPE:External perimeter\n")[1].split(";TYPE:Custom")[0]
     moves = [ln for ln in body.splitlines() if ln.startswith("G1 X")]
     e = np.array([[float(v) for v in ln.split(" E")[1].split()[0].split(":")] for ln in moves])
@@ -67,7 +74,7 @@ def test_written_intervals_carry_each_nozzles_own_extrusion():
 
 @pytest.mark.parametrize("radius,fails", [(100.0, False), (30.0, False), (20.0, True)])
 def test_deposit_beyond_the_platform_is_refused(radius, fails):
-    """The writer's platform check (skipped only where a whole pass is provably inside):
+    """The platform check (``planner.limits``):
     nozzle 1 deposits from x = -25 to 25 at U = 0; nozzle 2 reaches x = 45 but does not
     deposit, so only a platform smaller than 25 mm refuses the pass."""
     from mnslice.errors import PlanError
@@ -76,11 +83,11 @@ def test_deposit_beyond_the_platform_is_refused(radius, fails):
     cfg = load_config(None, {"head": {"layout": "linear", "nozzles": 2, "pitch": 20.0},
                              "machine": {"platform_radius": radius}})
     layer = Layer(0, 0.2, 0.2, shapely.MultiPolygon())
-    p = Pass("Solid infill", 0.0, np.array([-25.0, 0.0]), np.array([1.0, 0.0]), 50.0,
+    p = Pass(Feature.SOLID_INFILL, 0.0, np.array([-25.0, 0.0]), np.array([1.0, 0.0]), 50.0,
              np.array([[0.0, 0.0, 50.0]]), 30.0)
     plan = [LayerPlan(layer, (p,))]
     if fails:
         with pytest.raises(PlanError, match="platform"):
-            write_program(plan, cfg, OFFS, ProgramInfo("t", np.eye(3, 4), {}))
+            _write(plan, cfg)
     else:
-        assert "G1 X25 Y0 E" in write_program(plan, cfg, OFFS, ProgramInfo("t", np.eye(3, 4), {}))
+        assert "G1 X25 Y0 E" in _write(plan, cfg)

@@ -10,12 +10,12 @@ import pytest
 
 from mnslice.cli import main
 from mnslice.config import load_config
+from mnslice.features import Feature
 from mnslice.gcode.check import deposition_check, load_part_mesh
 from mnslice.gcode.reader import read_program
 from mnslice.gcode.simulate import simulate
 from mnslice.pipeline import slice_file
 from mnslice.planner.firmware import config_g_lines, u_steps_per_degree
-from mnslice.planner.model import FEATURES
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -82,7 +82,7 @@ def test_concentric_infill(tmp_path, preset, model, strategy):
     assert chk["overlap_max"] <= 0.05
     assert sim.retract_balance_ok
     d = sim.deposits
-    infill = d.feature == FEATURES.index("Internal infill")
+    infill = d.feature == Feature.INTERNAL_INFILL
     assert infill.any()
     if strategy == "thesis":  # rings laid at once
         pairs = np.unique(np.column_stack([d.move[infill], d.nozzle[infill]]), axis=0)

@@ -18,7 +18,7 @@ from mnslice.gcode.simulate import simulate
 from mnslice.gcode.timing import estimate
 from mnslice.pipeline import slice_to_text
 from mnslice.planner.head import Head, thesis_polygon_angles
-from mnslice.planner.model import FEATURES
+from mnslice.features import Feature
 from mnslice.slicer.layers import section_polygons
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -109,7 +109,7 @@ def test_deposits_inside_and_solid_covered(tmp_path_factory, preset, model):
 def test_perimeters_sit_w2_and_3w2_inside(tmp_path_factory, preset, strategy):
     cfg, text, prog, sim, _ = _read(tmp_path_factory, preset, "square_50", strategy)
     d = sim.deposits
-    per = np.isin(d.feature, [FEATURES.index("External perimeter"), FEATURES.index("Perimeter")])
+    per = np.isin(d.feature, [Feature.EXTERNAL_PERIMETER, Feature.PERIMETER])
     layer = 3
     sel = per & (d.layer == layer)
     z = prog.layers[layer][1] - prog.layers[layer][2] / 2
@@ -129,8 +129,8 @@ def test_infill_line_spacing(tmp_path_factory, preset):
     cfg, text, prog, sim, _ = _read(tmp_path_factory, preset, "square_50")
     d = sim.deposits
     head = Head(prog.header.offsets, cfg.head.layout)
-    for feature, wanted in (("Solid infill", W), ("Internal infill", W / cfg.print.infill_density)):
-        sel = (d.feature == FEATURES.index(feature))
+    for feature, wanted in ((Feature.SOLID_INFILL, W), (Feature.INTERNAL_INFILL, W / cfg.print.infill_density)):
+        sel = d.feature == feature
         layers = np.unique(d.layer[sel])
         assert len(layers)
         lay = layers[len(layers) // 2]
@@ -159,7 +159,7 @@ def test_infill_concurrency_on_100mm_square(tmp_path_factory, preset):
     cfg, text, prog, sim, tm = _read(tmp_path_factory, preset, "square_100")
     n = cfg.head.nozzles
     d = sim.deposits
-    sel = d.feature == FEATURES.index("Internal infill")
+    sel = d.feature == Feature.INTERNAL_INFILL
     pairs = np.unique(np.column_stack([d.move[sel], d.nozzle[sel]]), axis=0)
     moves, count = np.unique(pairs[:, 0], return_counts=True)
     run = np.linalg.norm(prog.moves.end[moves, :2] - prog.moves.start[moves, :2], axis=1)

@@ -4,7 +4,7 @@ Layers are built by hand (``Layer`` with a random region: stars, polygons with h
 islands, thin slivers and wedges, rotated by random angles, 10-80 mm) and turned into
 ``LayerRegions`` by the slicer's own :func:`make_regions` (perimeter loops at (d + 1/2) w,
 mitre joins, fill area inset by perimeters * w). Every head (linear2, triangle3, square4) plans
-them with :func:`plan_layers`, :func:`write_program` writes them, and the written text is READ
+them with :func:`plan_layers`, :func:`write_toolpaths` writes their toolpaths, and the written text is READ
 BACK (:func:`read_program`) and simulated (:func:`simulate`). Properties:
 
 - every deposit centreline (part frame) lies inside the layer's region (+0.1 mm); the skirt,
@@ -40,7 +40,9 @@ from mnslice.config import load_config  # noqa: E402
 from mnslice.errors import PlanError  # noqa: E402
 from mnslice.gcode.reader import read_program  # noqa: E402
 from mnslice.gcode.simulate import simulate  # noqa: E402
-from mnslice.gcode.writer import ProgramInfo, write_program  # noqa: E402
+from mnslice.gcode.writer import ProgramInfo  # noqa: E402
+from mnslice.pipeline import write_toolpaths  # noqa: E402
+from mnslice.planner.emit import emit_layers  # noqa: E402
 from mnslice.planner.plan import plan_layers  # noqa: E402
 from mnslice.slicer.model import Layer  # noqa: E402
 from mnslice.slicer.regions import make_regions  # noqa: E402
@@ -186,7 +188,7 @@ def run_pipeline(layers, cfg) -> str:
     regions = make_regions(layers, cfg.print)
     plans = plan_layers(regions, cfg)
     info = ProgramInfo(source="property.stl", transform=IDENTITY, extra={})
-    return write_program(plans, cfg, cfg.head.offset_array(), info)
+    return write_toolpaths(emit_layers(plans, cfg), cfg, info)
 
 
 def check_program(text: str, layers: list[Layer], cfg) -> dict:

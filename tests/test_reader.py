@@ -3,7 +3,7 @@ import pytest
 
 from mnslice.errors import GcodeError
 from mnslice.gcode.reader import FEATURE_NAMES, read_program
-from mnslice.planner.model import FEATURES
+from mnslice.features import FEATURE_NAMES as ALL_FEATURES, PLANNED_FEATURES
 
 from _progs import DATA, header
 
@@ -24,7 +24,8 @@ def test_contract_two_nozzles():
     assert mv.line[1] == 21 and mv.line[7] == 28
     assert p.layers == [(0, 0.2, 0.2)]
     assert mv.feature.tolist() == [-1, 1, 1, 1, 1, 2, 2, 2]
-    assert FEATURE_NAMES[: len(FEATURES)] == tuple(FEATURES)
+    assert FEATURE_NAMES[: len(PLANNED_FEATURES)] == PLANNED_FEATURES
+    assert FEATURE_NAMES == ALL_FEATURES[: len(FEATURE_NAMES)]   # one index per name everywhere
     assert (mv.layer == 0).all()
 
 

@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 
 from mnslice.frames import nozzle_part_positions
-from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
+from mnslice.features import Feature
+from mnslice.gcode.model import Deposits, Moves, ProgramHeader
 from mnslice.gcode import view_png as vp
 from mnslice.gcode.view_html import build_view_data, write_html
 
-SOLID = FEATURES.index("Solid infill")
-EXT = FEATURES.index("External perimeter")
+SOLID = int(Feature.SOLID_INFILL)
+EXT = int(Feature.EXTERNAL_PERIMETER)
 OFFSETS = np.array([[0.0, 0.0], [40.0, 0.0]])
 
 

@@ -1,11 +1,14 @@
 """The whole job, STL -> G-code file, as one function the CLI, batch and benchmarks share.
 
-Layers are planned and written in chunks of consecutive layers by ``jobs`` processes: this
-one and forked children that inherit the sliced layers (nothing is pickled on the way in).
-Each process takes the next unplanned chunk until none is left, reports its layers' first and
-last U, gets back where each of its chunks starts, writes them and sends back the text. A
-layer's plan depends only on its regions and its text only on its plan and the platform angle
-the previous layers leave (``unwind_shifts``), so the program is byte-identical for any ``jobs``.
+mesh -> layers (slicer) -> per layer: regions -> passes (planner) -> toolpath (``planner.emit``)
+-> the cross-layer step (``planner.crosslayer.unwind``) -> the limit checks (``planner.limits``)
+-> text (``gcode.writer``). Layers are planned and written in chunks of consecutive layers by
+``jobs`` processes: this one and forked children that inherit the sliced layers (nothing is
+pickled on the way in). Each process takes the next unplanned chunk until none is left,
+reports its layers' first and last U, gets back where each of its chunks starts, unwinds,
+checks and writes them and sends back the text. A layer's toolpath depends only on its
+regions and its text only on its toolpath and the platform angle the previous layers leave,
+so the program is byte-identical for any ``jobs``.
 """
 
 from __future__ import annotations
@@ -62,42 +65,46 @@ def _plan_chunk(layers, lo: int, hi: int, cfg: Config, planner):
     return [planner.plan(reg) for reg in make_regions(layers, cfg.print, lo, hi)]
 
 
+def _write_chunk(toolpaths, cfg: Config, u0: float) -> tuple[str, str | None]:
+    """Consecutive layers' text from the platform angle ``u0`` they start at, and their first
+    limit violation (then no text)."""
+    from mnslice.gcode.writer import layers_text
+    from mnslice.planner.crosslayer import unwind
+    from mnslice.planner.limits import limit_violation
+
+    toolpaths = unwind(toolpaths, u0)
+    violation = limit_violation(toolpaths, cfg.machine, cfg.head.offset_array())
+    return ("" if violation else layers_text(toolpaths)), violation
+
+
 class _Share:
     """The chunks one process plans and writes: it takes the next unplanned chunk from the
     shared ``counter`` until none is left (the text does not depend on who writes a chunk)."""
 
     def __init__(self, layers, chunks: list[tuple[int, int]], counter, cfg: Config,
                  progress: Callable[[str, int, int], None] | None = None):
-        from mnslice.gcode.writer import layer_u_ends
+        from mnslice.planner.crosslayer import layer_u_ends
+        from mnslice.planner.emit import emit_layers
         from mnslice.planner.plan import LayerPlanner
 
         planner = LayerPlanner(cfg)  # one per process: its head's band solutions are cached
         self.cfg = cfg
-        self.chunks = chunks
-        self.plans: dict[int, list] = {}
+        self.toolpaths: dict[int, list] = {}
         while True:
             with counter.get_lock():
                 c = counter.value
                 counter.value += 1
             if c >= len(chunks):
                 break
-            self.plans[c] = _plan_chunk(layers, *chunks[c], cfg, planner)
+            self.toolpaths[c] = emit_layers(_plan_chunk(layers, *chunks[c], cfg, planner), cfg)
             if progress:  # chunks taken so far, by every process: a fair measure of the whole
                 progress("planning", min(counter.value, len(chunks)), len(chunks))
-        self.ids = sorted(self.plans)
-        self.ends = {c: layer_u_ends(self.plans[c]) for c in self.ids}
+        self.ids = sorted(self.toolpaths)
+        self.ends = {c: layer_u_ends(self.toolpaths[c]) for c in self.ids}
 
     def write(self, starts: dict[int, float]) -> dict[int, tuple[str, str | None]]:
         """Each chunk's text and first limit violation, from the U it starts at."""
-        from mnslice.gcode.writer import layer_lines, unwind_shifts
-
-        out = {}
-        for c in self.ids:
-            shifts = unwind_shifts(self.ends[c], starts[c])
-            lines, violation = layer_lines(self.plans[c], shifts, self.cfg, self.cfg.head.offset_array(),
-                                           program_start=self.chunks[c][0] == 0)
-            out[c] = ("\n".join(lines), violation)
-        return out
+        return {c: _write_chunk(self.toolpaths[c], self.cfg, starts[c]) for c in self.ids}
 
 
 def _child(conn, layers, chunks, counter, cfg: Config) -> None:
@@ -129,11 +136,12 @@ def _receive(conn, expect: str):
 
 def plan_and_write(layers, cfg: Config, jobs: int = 1,
                    progress: Callable[[str, int, int], None] | None = None) -> list[str]:
-    """Regions, plans and G-code lines of every layer, in ``jobs`` processes (fork).
+    """Regions, plans, toolpaths and G-code lines of every layer, in ``jobs`` processes (fork).
 
-    Returns the layers' text as a list of line groups (join with newlines).
+    Returns the layers' text as a list of line groups (join with newlines). Raises
+    :class:`PlanError` for the first move (in program order) that breaks a machine limit.
     """
-    from mnslice.gcode.writer import unwind_shifts, unwound_end
+    from mnslice.planner.crosslayer import unwound_end
 
     if jobs > 1 and "fork" not in multiprocessing.get_all_start_methods():
         jobs = 1  # pragma: no cover - no fork on this platform
@@ -160,7 +168,7 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
         starts, u = {}, 0.0
         for c in range(len(chunks)):  # where each chunk starts: the last one's unwound end
             starts[c] = u
-            u = unwound_end(ends[c], unwind_shifts(ends[c], u), u)
+            u = unwound_end(ends[c], u)
         for _, conn in children:
             conn.send(starts)
         gc.unfreeze()
@@ -179,11 +187,31 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
     return [texts[c][0] for c in range(len(chunks))]
 
 
+def write_toolpaths(toolpaths, cfg: Config, info) -> str:
+    """The program of these layers' toolpaths (the platform starting at U = 0), ``info`` a
+    :class:`mnslice.gcode.writer.ProgramInfo`; raises :class:`PlanError` on a limit."""
+    from mnslice.gcode.writer import program_text
+
+    text, violation = _write_chunk(toolpaths, cfg, 0.0)
+    if violation:
+        raise PlanError(violation)
+    return program_text(cfg, info, [text] if toolpaths else [],
+                        toolpaths[-1].print_z if toolpaths else 0.0)
+
+
+def program_info(mesh_path: str | Path, part, units: str, scale: float, rotate_deg: float):
+    """The header's description of the part (``ProgramInfo``)."""
+    from mnslice.gcode.writer import ProgramInfo
+
+    return ProgramInfo(source=Path(mesh_path).name, transform=part.transform,
+                       extra={"units": units, "scale": f"{scale:g}", "rotate": f"{rotate_deg:g}"})
+
+
 def slice_to_text(mesh_path: str | Path, cfg: Config, *, units: str = "mm", scale: float = 1.0,
                   rotate_deg: float = 0.0, progress: Callable[[str, int, int], None] | None = None,
                   jobs: int = 1):
     """Load, slice, plan and write; returns ``(gcode_text, layers, warnings)``."""
-    from mnslice.gcode.writer import ProgramInfo, program_head, program_tail
+    from mnslice.gcode.writer import program_text
     from mnslice.slicer.layers import slice_part
     from mnslice.slicer.mesh import load_part
 
@@ -192,12 +220,9 @@ def slice_to_text(mesh_path: str | Path, cfg: Config, *, units: str = "mm", scal
     if progress:
         progress("sliced", len(layers), len(layers))
     body = plan_and_write(layers, cfg, jobs, progress)
-    info = ProgramInfo(source=Path(mesh_path).name, transform=part.transform,
-                       extra={"units": units, "scale": f"{scale:g}", "rotate": f"{rotate_deg:g}"})
-    offsets = cfg.head.offset_array()
-    last_z = layers[-1].z if layers else 0.0
-    lines = program_head(cfg, offsets, info) + body + program_tail(cfg, offsets, last_z, bool(layers))
-    return "\n".join(lines) + "\n", len(layers), list(getattr(part, "warnings", ()))
+    info = program_info(mesh_path, part, units, scale, rotate_deg)
+    text = program_text(cfg, info, body, layers[-1].z if layers else 0.0)
+    return text, len(layers), list(getattr(part, "warnings", ()))
 
 
 def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, units: str = "mm",

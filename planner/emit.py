@@ -1,0 +1,372 @@
+"""A layer's passes -> its :class:`~.toolpath.Toolpath` (every move, prime and retraction).
+
+Each pass becomes one move per interval between consecutive on/off events, every nozzle's E
+its own length on that interval times ``w h / A_filament`` (0 when off). Priming follows the
+strategy: ``thesis`` primes each nozzle at its start and retracts it at its stop with the head
+standing (thesis 3.2.4); ``fast`` primes a pass's nozzles together before it moves and
+retracts each on the move right after its stop. Between passes the platform turns and the head
+travels with every nozzle retracted, except where a pass continues the last one (chained) or
+a one-nozzle pass follows a short hop. Runs of one-nozzle edges at one U (loops, polylines,
+one-nozzle zig-zags) are emitted in bulk.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mnslice.config import Config
+from mnslice.features import NO_FEATURE
+from mnslice.frames import part_to_machine
+
+from .model import LayerPlan, Pass
+from .toolpath import WORD_E, WORD_F, WORD_U, WORD_XY, WORD_Z, MoveKind, Toolpath
+
+EPS = 5e-4  # mm: events closer than this merge (positions are written to 1e-3)
+
+_LAYER, _TRAVEL, _RETRACT, _PRIME, _DEPOSIT = (int(k) for k in MoveKind)
+_W_MOVE = WORD_XY | WORD_E | WORD_F
+_W_GAP = WORD_XY | WORD_F
+
+
+class _LayerPasses:
+    """One layer's passes as arrays (``P`` passes), for grouping in bulk.
+
+    ``start``/``end``: machine points of nozzle 1 at each pass's ends, rounded as written
+    ``(P, 2)`` (``start_raw`` unrounded); ``simple``: one nozzle over the whole pass;
+    ``nozzle``: its first span's nozzle; ``hop``: pass p starts a short one-nozzle hop after
+    pass p - 1 (``hop[0]`` False); ``e``: each edge's E as if it starts where the last one
+    ended (chained) or at its own start (``nominal_start``; a run fixes its first).
+    """
+
+    def __init__(self, passes: tuple[Pass, ...], min_hop: float, hops_allowed: bool, e_per_mm: float):
+        P = len(passes)
+        self.passes = passes
+        origin = np.array([p.origin for p in passes], dtype=float).reshape(P, 2)
+        direction = np.array([p.direction for p in passes], dtype=float).reshape(P, 2)
+        self.length = np.array([p.length for p in passes], dtype=float)
+        self.u = np.array([p.u for p in passes], dtype=float)
+        self.chain = np.array([p.chain for p in passes], dtype=bool)
+        self.feature = np.array([int(p.feature) for p in passes], dtype=int)
+        self.speed = np.array([p.speed for p in passes], dtype=float)
+        n_spans = np.array([len(p.spans) for p in passes])
+        first = np.array([p.spans[0] for p in passes], dtype=float).reshape(P, 3)
+        self.nozzle = first[:, 0].astype(int)
+        end = origin + self.length[:, None] * direction
+        self.simple = (n_spans == 1) & (first[:, 1] <= EPS) & (first[:, 2] >= self.length - EPS)
+        single = n_spans == 1
+        for i in np.flatnonzero(~single):
+            k = passes[i].spans[:, 0]
+            single[i] = k.min() == k.max()
+        self.start_raw = part_to_machine(origin, self.u)
+        self.start = np.round(self.start_raw, 3)
+        self.end = np.round(part_to_machine(end, self.u), 3)
+        hop = np.zeros(P, bool)
+        if hops_allowed and P > 1:
+            gap = origin[1:] - end[:-1]
+            hop[1:] = (single[1:] & single[:-1] & (self.nozzle[1:] == self.nozzle[:-1])
+                       & (self.u[1:] == self.u[:-1])
+                       & (gap[:, 0] * gap[:, 0] + gap[:, 1] * gap[:, 1] < min_hop * min_hop))
+        self.hop = hop
+        nominal = self.start.copy()
+        chained = self.chain.copy()
+        chained[0] = False
+        nominal[1:][chained[1:]] = self.end[:-1][chained[1:]]
+        self.nominal_start = nominal
+        self.e = np.hypot(*(self.end - nominal).T) * e_per_mm
+
+    def groups(self) -> list[tuple[int, int]]:
+        """``[i, j)`` ranges: runs of simple passes (same U, feature and nozzle, each chained
+        to or a short hop after the previous one) and every other pass on its own."""
+        P = len(self.passes)
+        joins = np.zeros(P, bool)
+        if P > 1:
+            joins[1:] = (self.simple[1:] & self.simple[:-1] & (self.u[1:] == self.u[:-1])
+                         & (self.feature[1:] == self.feature[:-1])
+                         & (self.nozzle[1:] == self.nozzle[:-1])
+                         & (self.chain[1:] | self.hop[1:]))
+        starts = np.flatnonzero(~joins)
+        ends = np.r_[starts[1:], P]
+        return list(zip(starts.tolist(), ends.tolist()))
+
+
+class _Emitter:
+    """Collects one layer's rows (flat lists, turned into arrays once by :meth:`toolpath`).
+
+    The state is the head position ``pos`` (rounded as written), the platform angle ``u``, the
+    nozzles' primed state and the feature in force."""
+
+    def __init__(self, cfg: Config, n: int, plan: LayerPlan):
+        m = cfg.machine
+        self.n = n
+        self.layer = plan.layer
+        self.thesis = cfg.print.strategy == "thesis"
+        self.r = m.retract_length
+        self.f_retract = m.retract_speed * 60.0
+        self.f_travel = m.travel_speed * 60.0
+        self.f_rotate = m.rotation_speed * 60.0
+        self.e_per_mm = cfg.e_per_mm(plan.layer.height)
+        self.kind: list[int] = []
+        self.words: list[int] = []
+        self.x: list[float] = []
+        self.y: list[float] = []
+        self.u_col: list[float] = []
+        self.feed: list[float] = []
+        self.feat: list[int] = []
+        self.e_row: list[int] = []    # the nonzero E values: row, nozzle, value
+        self.e_col: list[int] = []
+        self.e_val: list[float] = []
+        self.pos = (float("nan"), float("nan"))
+        self.u = float("nan")
+        self.primed = [False] * n
+        self.fresh = True   # the next travel is the layer's first: written in full
+        self.feature = NO_FEATURE
+
+    # ------------------------------------------------------------ rows
+    def _row(self, kind: int, words: int, x: float, y: float, feed: float) -> int:
+        self.kind.append(kind)
+        self.words.append(words)
+        self.x.append(x)
+        self.y.append(y)
+        self.u_col.append(self.u)
+        self.feed.append(feed)
+        self.feat.append(self.feature)
+        return len(self.kind) - 1
+
+    def _e(self, row: int, nozzles, value: float) -> None:
+        for k in nozzles:
+            self.e_row.append(row)
+            self.e_col.append(k)
+            self.e_val.append(value)
+
+    def _standing(self, kind: int, nozzles: list[int], value: float) -> None:
+        """An E-only row moving ``nozzles`` by ``value`` each (none when nothing retracts)."""
+        if nozzles and self.r > 0:
+            row = self._row(kind, WORD_E | WORD_F, *self.pos, self.f_retract * len(nozzles))
+            self._e(row, nozzles, value)
+
+    def retract(self, mask) -> None:
+        ks = [k for k, (want, p) in enumerate(zip(mask, self.primed)) if want and p]
+        self._standing(_RETRACT, ks, -self.r)
+        for k in ks:
+            self.primed[k] = False
+
+    def prime(self, mask) -> None:
+        ks = [k for k, (want, p) in enumerate(zip(mask, self.primed)) if want and not p]
+        self._standing(_PRIME, ks, self.r)
+        for k in ks:
+            self.primed[k] = True
+
+    def retract_all_but(self, keep) -> None:
+        self.retract([not k for k in keep])
+
+    def travel(self, xy: np.ndarray, u: float) -> None:
+        """Head to machine ``xy`` (unrounded), platform to ``u``. The first travel of a layer
+        is written in full, so a layer's text depends on nothing before it."""
+        x, y = float(xy[0]), float(xy[1])
+        dx, dy = x - self.pos[0], y - self.pos[1]
+        moved = self.fresh or dx * dx + dy * dy > EPS * EPS
+        turned = self.fresh or abs(u - self.u) > 1e-6
+        self.fresh = False
+        if not (moved or turned):
+            return
+        self.u = u
+        self.pos = tuple(np.round(xy, 3).tolist())
+        words = (WORD_U if turned else 0) | WORD_F
+        if moved:
+            self._row(_TRAVEL, words | WORD_XY, x, y, self.f_travel)
+        else:  # a turn on the spot (the head within EPS of the target)
+            self._row(_TRAVEL, words, *self.pos, self.f_rotate)
+
+    # ------------------------------------------------------------ passes
+    def _enter(self, lp: _LayerPasses, i: int, short_hop: bool) -> None:
+        """Get to the start of pass ``i``: unless it continues the last one, retract (not
+        after a short one-nozzle hop), turn and travel; then its feature is in force."""
+        p = lp.passes[i]
+        if not p.chain:
+            if not short_hop and any(self.primed):
+                self.retract([True] * self.n)
+            self.travel(lp.start_raw[i], p.u)
+        self.feature = int(lp.feature[i])
+
+    def write_pass(self, lp: _LayerPasses, i: int, keep_primed_at_end: list[bool], short_hop: bool) -> None:
+        """One pass, priming by the strategy (see the module docstring)."""
+        p = lp.passes[i]
+        self._enter(lp, i, short_hop)
+        spans = p.spans
+        k = spans[:, 0].astype(int)
+        n = self.n
+        fast = not self.thesis
+        if fast:
+            members = [False] * n
+            for kc in k.tolist():
+                members[kc] = True
+            self.prime(members)
+        if len(spans) == 1 and spans[0, 1] <= EPS and spans[0, 2] >= p.length - EPS:
+            events = np.array([0.0, p.length])  # one nozzle over the whole pass
+        else:
+            events = np.unique(np.round(np.concatenate([[0.0, p.length], spans[:, 1], spans[:, 2]]) / EPS) * EPS)
+            events = events[(events >= -EPS) & (events <= p.length + EPS)]
+        mid = 0.5 * (events[:-1] + events[1:])
+        on = (spans[None, :, 1] <= mid[:, None]) & (spans[None, :, 2] >= mid[:, None])   # (m, j)
+        starts_later = spans[None, :, 1] >= mid[:, None]
+        dep = np.zeros((len(mid), n), bool)
+        later = np.zeros((len(mid), n), bool)
+        for c, kc in enumerate(k):
+            dep[:, kc] |= on[:, c]
+            later[:, kc] |= starts_later[:, c]
+        pts = np.round(part_to_machine(p.origin + events[:, None] * p.direction, p.u), 3)
+        pts[0] = self.pos  # the head stands at the written start
+        run = np.hypot(*np.diff(pts, axis=0).T)   # E from the written geometry
+        e_dep = (run * self.e_per_mm).tolist()
+        xs, ys = pts[:, 0].tolist(), pts[:, 1].tolist()
+        any_dep = dep.any(axis=1).tolist()
+        f, f_travel, u, feature = p.speed * 60.0, self.f_travel, self.u, self.feature
+        r = self.r
+        kinds, words, x_col, y_col, u_col, feed, feat = (self.kind, self.words, self.x, self.y,
+                                                         self.u_col, self.feed, self.feat)
+        e_row, e_col, e_val = self.e_row, self.e_col, self.e_val
+        nozzles = range(n)
+        retracting = False
+        for row, (d_row, l_row) in enumerate(zip(dep.tolist(), later.tolist())):
+            if fast:
+                pr = self.primed
+                done = [a and not d and not la for a, d, la in zip(pr, d_row, l_row)]
+                if True in done:
+                    for kc in nozzles:
+                        if done[kc]:
+                            pr[kc] = False
+                    retracting = r > 0
+                else:
+                    retracting = False
+                if not all(a or not d for a, d in zip(pr, d_row)):
+                    self.pos = (xs[row], ys[row])
+                    self.prime(d_row)  # a chained nozzle outside the start set
+            else:
+                self.pos = (xs[row], ys[row])
+                self.retract([not d for d in d_row])
+                self.prime(d_row)
+            at = len(kinds)
+            kinds.append(_DEPOSIT if any_dep[row] or retracting else _TRAVEL)
+            words.append(_W_MOVE if any_dep[row] or retracting else _W_GAP)
+            x_col.append(xs[row + 1])
+            y_col.append(ys[row + 1])
+            u_col.append(u)
+            feed.append(f if any_dep[row] or retracting else f_travel)
+            feat.append(feature)
+            if any_dep[row] or retracting:
+                e = e_dep[row]
+                for kc in nozzles:
+                    if d_row[kc]:
+                        e_row.append(at)
+                        e_col.append(kc)
+                        e_val.append(e)
+                    elif retracting and done[kc]:
+                        e_row.append(at)
+                        e_col.append(kc)
+                        e_val.append(-r)
+        self.pos = (xs[-1], ys[-1])
+        self.retract_all_but(keep_primed_at_end)
+
+    def write_run(self, lp: _LayerPasses, i: int, j: int, keep_end: list[bool], short_hop: bool) -> None:
+        """Passes ``i..j-1``: one-nozzle edges at a fixed U, each chained to the previous one
+        or a short hop away (a loop, a polyline, a one-nozzle infill zig-zag), in one go."""
+        self._enter(lp, i, short_hop)
+        k = int(lp.nozzle[i])
+        mask = [False] * self.n
+        mask[k] = True
+        self.retract([not v for v in mask])
+        self.prime(mask)
+        m = j - i
+        starts = lp.start[i:j].copy()
+        ends = lp.end[i:j]
+        chained = lp.chain[i:j].copy()
+        chained[0] = True
+        starts[0] = self.pos
+        starts[1:][chained[1:]] = ends[:-1][chained[1:]]   # a chained edge starts where the last ended
+        es = lp.e[i:j].copy()
+        if starts[0, 0] != lp.nominal_start[i, 0] or starts[0, 1] != lp.nominal_start[i, 1]:
+            es[0] = float(np.hypot(*(ends[0] - starts[0]))) * self.e_per_mm
+        feeds = lp.speed[i:j] * 60.0
+        hops = ~chained
+        n_rows = m + int(hops.sum())
+        dep_rows = np.arange(m) + np.cumsum(hops)          # each edge's row (after its hop)
+        kind = np.full(n_rows, _DEPOSIT)
+        words = np.full(n_rows, _W_MOVE)
+        x = np.empty(n_rows)
+        y = np.empty(n_rows)
+        feed = np.empty(n_rows)
+        x[dep_rows], y[dep_rows], feed[dep_rows] = ends[:, 0], ends[:, 1], feeds
+        hop_rows = dep_rows[hops] - 1
+        kind[hop_rows], words[hop_rows] = _TRAVEL, _W_GAP
+        x[hop_rows], y[hop_rows], feed[hop_rows] = starts[hops, 0], starts[hops, 1], self.f_travel
+        base = len(self.kind)
+        self.kind += kind.tolist()
+        self.words += words.tolist()
+        self.x += x.tolist()
+        self.y += y.tolist()
+        self.u_col += [self.u] * n_rows
+        self.feed += feed.tolist()
+        self.feat += [self.feature] * n_rows
+        self.e_row += (dep_rows + base).tolist()
+        self.e_col += [k] * m
+        self.e_val += es.tolist()
+        self.pos = (float(ends[-1, 0]), float(ends[-1, 1]))
+        self.retract_all_but(keep_end)
+
+    def _keep_at_end(self, lp: _LayerPasses, i: int) -> list[bool]:
+        """Which nozzles stay primed after pass ``i``: those the chained next pass continues;
+        all after a one-nozzle pass followed by a short hop (as single-nozzle slicers)."""
+        keep = [False] * self.n
+        if i + 1 >= len(lp.passes):
+            return keep
+        if lp.chain[i + 1]:
+            p, nxt = lp.passes[i], lp.passes[i + 1]
+            ending = p.spans[p.spans[:, 2] >= p.length - EPS, 0].astype(int)
+            starting = nxt.spans[nxt.spans[:, 1] <= EPS, 0].astype(int)
+            for kc in np.intersect1d(ending, starting).tolist():
+                keep[kc] = True
+        elif lp.hop[i + 1]:
+            keep = [True] * self.n
+        return keep
+
+    def emit(self, plan: LayerPlan, cfg: Config) -> None:
+        self._row(_LAYER, WORD_Z | WORD_F, *self.pos, cfg.machine.z_speed * 60.0)
+        passes = plan.passes
+        if not passes:
+            return
+        hops_allowed = not (self.n > 1 and self.thesis)
+        lp = _LayerPasses(passes, cfg.machine.retract_min_travel, hops_allowed, self.e_per_mm)
+        for i, j in lp.groups():
+            short_hop = bool(lp.hop[i] and not lp.chain[i])
+            keep = self._keep_at_end(lp, j - 1)
+            others_primed = any(p for kc, p in enumerate(self.primed) if kc != lp.nozzle[i])
+            if j - i > 1 or (lp.simple[i] and not (short_hop and others_primed)):
+                self.write_run(lp, i, j, keep, short_hop)
+            else:
+                self.write_pass(lp, i, keep, short_hop)
+
+    def toolpath(self, line_width: float) -> Toolpath:
+        m, n = len(self.kind), self.n
+        e = np.zeros((m, n))
+        e[self.e_row, self.e_col] = self.e_val
+        kind = np.array(self.kind, np.int8)
+        moving = (np.array(self.words, np.uint8) & (WORD_XY | WORD_U)) != 0
+        feature = np.repeat(np.array(self.feat, np.int16)[:, None], n, axis=1)
+        layer = self.layer
+        return Toolpath(index=layer.index, print_z=layer.z, height=layer.height, kind=kind,
+                        words=np.array(self.words, np.uint8),
+                        xy=np.column_stack([self.x, self.y]).reshape(m, 2),
+                        u=np.array(self.u_col, float), z=np.full(m, layer.z),
+                        feed=np.array(self.feed, float), e=e, feature=feature,
+                        width=np.where((e > 0) & moving[:, None], line_width, 0.0))
+
+
+def emit_layer(plan: LayerPlan, cfg: Config) -> Toolpath:
+    """The toolpath of one layer; it starts and ends with every nozzle retracted."""
+    em = _Emitter(cfg, cfg.head.nozzles, plan)
+    em.emit(plan, cfg)
+    return em.toolpath(cfg.print.line_width)
+
+
+def emit_layers(plans: list[LayerPlan], cfg: Config) -> list[Toolpath]:
+    return [emit_layer(p, cfg) for p in plans]
