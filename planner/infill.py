@@ -144,7 +144,7 @@ def band_passes(segments: tuple[np.ndarray, np.ndarray], band: Band, spacing: fl
             k, s_on, s_off = k[keep], s_on[keep], s_off[keep]
             s0 = float(s_on.min())
             o = np.lexsort((k, s_on))
-            if n == 1:  # one nozzle: a pass per piece, so the writer retracts over long gaps
+            if n == 1:  # one nozzle: a pass per piece, so the toolpath retracts over long gaps
                 for kk, a, b in zip(k[o].tolist(), s_on[o].tolist(), s_off[o].tolist()):
                     passes.append(Pass(feature, float(u), base + a * d, d, b - a,
                                        np.array([[kk, 0.0, b - a]]), float(speed)))
