@@ -286,30 +286,31 @@ class _Emitter:
         es = lp.e[i:j].copy()
         if starts[0, 0] != lp.nominal_start[i, 0] or starts[0, 1] != lp.nominal_start[i, 1]:
             es[0] = float(np.hypot(*(ends[0] - starts[0]))) * self.e_per_mm
-        feeds = lp.speed[i:j] * 60.0
-        hops = ~chained
-        n_rows = m + int(hops.sum())
-        dep_rows = np.arange(m) + np.cumsum(hops)          # each edge's row (after its hop)
-        kind = np.full(n_rows, _DEPOSIT)
-        words = np.full(n_rows, _W_MOVE)
-        x = np.empty(n_rows)
-        y = np.empty(n_rows)
-        feed = np.empty(n_rows)
-        x[dep_rows], y[dep_rows], feed[dep_rows] = ends[:, 0], ends[:, 1], feeds
-        hop_rows = dep_rows[hops] - 1
-        kind[hop_rows], words[hop_rows] = _TRAVEL, _W_GAP
-        x[hop_rows], y[hop_rows], feed[hop_rows] = starts[hops, 0], starts[hops, 1], self.f_travel
-        base = len(self.kind)
-        self.kind += kind.tolist()
-        self.words += words.tolist()
-        self.x += x.tolist()
-        self.y += y.tolist()
-        self.u_col += [self.u] * n_rows
-        self.feed += feed.tolist()
-        self.feat += [self.feature] * n_rows
-        self.e_row += (dep_rows + base).tolist()
-        self.e_col += [k] * m
-        self.e_val += es.tolist()
+        feeds = (lp.speed[i:j] * 60.0).tolist()
+        es = es.tolist()
+        xe, ye = ends[:, 0].tolist(), ends[:, 1].tolist()
+        u, feature = self.u, self.feature
+        if chained[1:].all():   # a loop or polyline: one row per edge
+            base = len(self.kind)
+            self.kind += [_DEPOSIT] * m
+            self.words += [_W_MOVE] * m
+            self.x += xe
+            self.y += ye
+            self.u_col += [u] * m
+            self.feed += feeds
+            self.feat += [feature] * m
+            self.e_row += range(base, base + m)
+            self.e_col += [k] * m
+            self.e_val += es
+        else:                   # a hop before every edge that does not continue the last
+            xs, ys = starts[:, 0].tolist(), starts[:, 1].tolist()
+            for q, ch in enumerate(chained.tolist()):
+                if not ch:
+                    self._row(_TRAVEL, _W_GAP, xs[q], ys[q], self.f_travel)
+                row = self._row(_DEPOSIT, _W_MOVE, xe[q], ye[q], feeds[q])
+                self.e_row.append(row)
+                self.e_col.append(k)
+                self.e_val.append(es[q])
         self.pos = (float(ends[-1, 0]), float(ends[-1, 1]))
         self.retract_all_but(keep_end)
 
