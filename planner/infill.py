@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from mnslice.features import Feature
 from mnslice.frames import rotate
 
 from .head import Band
@@ -103,7 +104,7 @@ def flatten_segments(segments: dict[int, np.ndarray]) -> tuple[np.ndarray, np.nd
 
 
 def band_passes(segments: tuple[np.ndarray, np.ndarray], band: Band, spacing: float, y0: float,
-                angle_deg: float, u: float, offsets: np.ndarray, feature: str, speed: float,
+                angle_deg: float, u: float, offsets: np.ndarray, feature: Feature, speed: float,
                 serpentine: bool, phase: int = 0) -> list[Pass]:
     """Group the line pieces into passes of ``band`` and build them in lateral order.
 
@@ -143,7 +144,7 @@ def band_passes(segments: tuple[np.ndarray, np.ndarray], band: Band, spacing: fl
             k, s_on, s_off = k[keep], s_on[keep], s_off[keep]
             s0 = float(s_on.min())
             o = np.lexsort((k, s_on))
-            if n == 1:  # one nozzle: a pass per piece, so the writer retracts over long gaps
+            if n == 1:  # one nozzle: a pass per piece, so the toolpath retracts over long gaps
                 for kk, a, b in zip(k[o].tolist(), s_on[o].tolist(), s_off[o].tolist()):
                     passes.append(Pass(feature, float(u), base + a * d, d, b - a,
                                        np.array([[kk, 0.0, b - a]]), float(speed)))

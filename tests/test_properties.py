@@ -40,7 +40,7 @@ from mnslice.config import load_config  # noqa: E402
 from mnslice.errors import PlanError  # noqa: E402
 from mnslice.gcode.reader import read_program  # noqa: E402
 from mnslice.gcode.simulate import simulate  # noqa: E402
-from mnslice.gcode.writer import ProgramInfo, program_head, program_tail  # noqa: E402
+from mnslice.gcode.writer import ProgramInfo, program_text  # noqa: E402
 from mnslice.pipeline import plan_and_write  # noqa: E402
 from mnslice.slicer.model import Layer  # noqa: E402
 
@@ -187,8 +187,7 @@ def run_pipeline(layers, cfg) -> str:
     offsets = cfg.head.offset_array()
     info = ProgramInfo(source="property.stl", transform=IDENTITY, extra={})
     body = plan_and_write(layers, cfg, jobs=2)
-    lines = program_head(cfg, offsets, info) + body + program_tail(cfg, offsets, layers[-1].z, True)
-    return "\n".join(lines) + "\n"
+    return program_text(cfg, info, body, layers[-1].z)
 
 
 def check_program(text: str, layers: list[Layer], cfg) -> dict:

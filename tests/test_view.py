@@ -12,14 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mnslice.gcode.model import FEATURES
+from mnslice.features import Feature
 
 from _paths import MODELS
 from mnslice.gcode import view_png as vp
 from mnslice.gcode.view_html import build_view_data, write_html
 
-SOLID = FEATURES.index("Solid infill")
-EXT = FEATURES.index("External perimeter")
+SOLID = int(Feature.SOLID_INFILL)
+EXT = int(Feature.EXTERNAL_PERIMETER)
 
 def contract_header(offsets: str, platform_radius: float, source: str) -> str:
     """The contract header of a 2-nozzle program (0.4 mm nozzles, 0.45 x 0.2 mm beads), G90, M83."""
