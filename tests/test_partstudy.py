@@ -24,9 +24,9 @@ PRESETS = ("linear2", "square4")
 
 
 def coarse_preset(folder: Path, name: str) -> Path:
-    """``configs/NAME.toml`` with 0.45 mm layers (0.3 mm first): a quick program."""
+    """``configs/NAME.toml`` with 0.4 mm layers (0.3 mm first): a quick program."""
     text = (CONFIGS / f"{name}.toml").read_text()
-    text = text.replace("\nlayer_height = 0.2", "\nlayer_height = 0.45")
+    text = text.replace("\nlayer_height = 0.2", "\nlayer_height = 0.4")
     text = text.replace("\nfirst_layer_height = 0.2", "\nfirst_layer_height = 0.3")
     out = folder / f"{name}.toml"
     out.write_text(text)

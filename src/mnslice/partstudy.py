@@ -12,7 +12,7 @@ preset's programs with the part's mesh for the deposition check, as ``mnslice si
 Rows (:data:`COLUMNS`, manifest order then preset order): ``time_s`` (trapezoidal),
 ``single_time_s``, ``ratio`` = ``time_s / single_time_s``, ``concurrency`` (nozzles depositing,
 time-weighted), ``perimeter_concurrency`` (:func:`~mnslice.gcode.stats.perimeter_concurrency`),
-``time_<feature>_s`` per :data:`~mnslice.planner.model.FEATURES` name (``time_other_s``: moves
+``time_<feature>_s`` per :data:`~mnslice.features.PLANNED_FEATURES` name (``time_other_s``: moves
 of no feature, e.g. the start G-code), the deposition figures ``outside_share``,
 ``coverage_min``, ``overlap_max``, ``flow_error_max`` and ``slice_s`` (seconds to slice, plan
 and write the preset's program: the only figure that depends on the run).
@@ -50,9 +50,9 @@ def _slug(name: str) -> str:
 
 
 def _feature_columns() -> dict[str, str]:
-    from mnslice.planner.model import FEATURES
+    from mnslice.features import PLANNED_FEATURES
 
-    cols = {f: f"time_{_slug(f)}_s" for f in FEATURES}
+    cols = {f: f"time_{_slug(f)}_s" for f in PLANNED_FEATURES}
     cols["none"] = "time_other_s"
     return cols
 
