@@ -1,0 +1,506 @@
+"""Coupled passes: two nozzles lay two loops (or stretches of loops) at once while the
+platform turns (``../shared/design/coupled-pairs.md``).
+
+Nozzle a at machine offset ``o_a`` and nozzle b at ``o_b`` (``d = o_b - o_a``, ``|d| = D``)
+lay part points ``A(s)`` and ``B(t)`` at the same moment exactly when ``|B(t) - A(s)| = D``;
+the platform angle is then ``U = angle(d) - angle(B - A)`` and nozzle 1's machine position
+``P = R(U) A - o_a``. A *coupling* is a monotone ``t(s)`` along which that holds, with nozzle
+b's speed ``|dt/ds|`` times nozzle a's within bounds.
+
+- :func:`find_couplings` finds the couplings of two closed polylines (all circle-segment
+  intersections at samples of A, vectorised, then each branch followed from sample to sample).
+- :func:`coupled_moves` turns one into machine states ``(U, X, Y)`` whose linear interpolation
+  (as the firmware moves) keeps both nozzles within ``w / 20`` of their loops, with per-move
+  path lengths (for E) and feeds that keep U within ``max_speed_u`` / ``accel_u``.
+- :func:`coupled_vs_single` times the coupled pass and the same two stretches laid one after the
+  other by one nozzle, with the project's estimator (:func:`mnslice.gcode.timing.estimate`).
+
+Arc lengths ``s`` (on A) and ``t`` (on B) are unwrapped: a position ``s`` means ``A(s mod L_A)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import numpy as np
+
+from mnslice.config import Config, MachineConfig
+from mnslice.frames import nozzle_part_positions, part_to_machine
+
+#: samples of every move in the dense check of the interpolated motion
+CHECK_SAMPLES = 16
+#: on one loop, a partner less than this many D of arc away is the same wall or gentle curve
+#: (nozzle b in line behind nozzle a), not another stretch of the loop: not a partner
+SAME_LOOP_ARC = 1.1
+_CHUNK = 1 << 20   # (samples x segments) pairs per block of the circle-segment test
+
+
+class Ring:
+    """A closed polyline ``(m, 2)`` (no closing repeat) with its arc-length parametrisation."""
+
+    def __init__(self, points: np.ndarray):
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        step = np.roll(pts, -1, axis=0) - pts
+        keep = np.hypot(step[:, 0], step[:, 1]) > 1e-12
+        self.points = pts[keep]
+        self.delta = np.roll(self.points, -1, axis=0) - self.points      # (m, 2) segment vectors
+        self.seg_len = np.hypot(self.delta[:, 0], self.delta[:, 1])       # (m,)
+        self.cum = np.concatenate([[0.0], np.cumsum(self.seg_len)])     # (m + 1,)
+        self.length = float(self.cum[-1])
+
+    def segment(self, s: np.ndarray) -> np.ndarray:
+        """Index ``(k,)`` of the segment that holds arc positions ``s (k,)`` (unwrapped)."""
+        f = np.mod(s, self.length)
+        return np.clip(np.searchsorted(self.cum, f, side="right") - 1, 0, len(self.seg_len) - 1)
+
+    def at(self, s) -> np.ndarray:
+        """Points ``(k, 2)`` at arc positions ``s (k,)`` (unwrapped)."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        j = self.segment(s)
+        lam = (np.mod(s, self.length) - self.cum[j]) / self.seg_len[j]
+        return self.points[j] + lam[:, None] * self.delta[j]
+
+    def vertices_within(self, lo: float, hi: float) -> np.ndarray:
+        """Unwrapped arc positions ``(k,)`` of the vertices strictly inside ``(lo, hi)``, sorted."""
+        laps = np.arange(math.floor(lo / self.length), math.floor(hi / self.length) + 1)
+        v = (self.cum[:-1][None, :] + self.length * laps[:, None]).ravel()
+        return np.sort(v[(v > lo + 1e-9) & (v < hi - 1e-9)])
+
+    def piece(self, a: float, b: float) -> np.ndarray:
+        """The polyline ``(k, 2)`` from arc position ``a`` to ``b`` (either way), vertices included."""
+        inner = self.vertices_within(min(a, b), max(a, b))
+        return self.at(np.concatenate([[a], inner if b > a else inner[::-1], [b]]))
+
+    def wrap_diff(self, t: np.ndarray) -> np.ndarray:
+        """``t`` taken into ``[-L/2, L/2)`` (the short way round the ring)."""
+        return np.mod(t + 0.5 * self.length, self.length) - 0.5 * self.length
+
+
+def circle_segment_roots(centre: np.ndarray, radius: float, p0: np.ndarray,
+                         p1: np.ndarray) -> np.ndarray:
+    """Where circles meet segments: ``lambda`` of ``p0 + lambda (p1 - p0)`` at distance ``radius``
+    from ``centre``; all arrays broadcast over their leading axes (``(..., 2)``).
+
+    Returns ``(..., 2)``, the two roots in increasing order (``nan`` where the line misses)."""
+    e = p1 - p0
+    f = p0 - centre
+    a = np.einsum("...i,...i->...", e, e)
+    b = np.einsum("...i,...i->...", f, e)
+    c = np.einsum("...i,...i->...", f, f) - radius * radius
+    disc = b * b - a * c
+    with np.errstate(invalid="ignore"):
+        root = np.sqrt(disc)
+    return np.stack([(-b - root) / a, (-b + root) / a], axis=-1)
+
+
+def _hits(ring: Ring, centres: np.ndarray, radius: float) -> list[np.ndarray]:
+    """Per centre ``(n, 2)``: the sorted arc positions on ``ring`` at distance ``radius``."""
+    n, k = len(centres), len(ring.seg_len)
+    rows_per = max(1, _CHUNK // max(k, 1))
+    rows, ts = [], []
+    p0, p1 = ring.points[None, :, :], (ring.points + ring.delta)[None, :, :]
+    for r0 in range(0, n, rows_per):
+        c = centres[r0:r0 + rows_per, None, :]
+        lam = circle_segment_roots(c, radius, p0, p1)               # (rows, k, 2)
+        ok = (lam >= 0.0) & (lam < 1.0)                               # half-open: a vertex once
+        i, j, _ = np.nonzero(ok)
+        rows.append(i + r0)
+        ts.append(ring.cum[j] + lam[ok] * ring.seg_len[j])
+    rows, ts = np.concatenate(rows), np.concatenate(ts)
+    order = np.lexsort((ts, rows))
+    rows, ts = rows[order], ts[order]
+    return np.split(ts, np.searchsorted(rows, np.arange(1, n)))
+
+
+@dataclass(frozen=True)
+class Coupling:
+    """One stretch of a coupling: samples ``s (m,)`` on loop a (increasing) and ``t (m,)`` on
+    loop b (monotone, either way), unwrapped, with ``|B(t_i) - A(s_i)| = D`` at every sample.
+    ``closed``: both loops are laid whole (the stretch ends where it began)."""
+
+    s: np.ndarray
+    t: np.ndarray
+    closed: bool = False
+
+    @property
+    def direction(self) -> int:
+        """+1 when nozzle b runs along loop b's own orientation, -1 against it."""
+        return 1 if self.t[-1] >= self.t[0] else -1
+
+    @property
+    def length_a(self) -> float:
+        return float(self.s[-1] - self.s[0])
+
+    @property
+    def length_b(self) -> float:
+        return float(abs(self.t[-1] - self.t[0]))
+
+
+def _samples(ring: Ring, step: float) -> np.ndarray:
+    """Arc positions ``(n,)`` in ``[0, L)``: every vertex, and between them at most ``step`` apart."""
+    pieces = np.maximum(1, np.ceil(ring.seg_len / step).astype(int))
+    j = np.repeat(np.arange(len(pieces)), pieces)
+    k = np.arange(len(j)) - np.repeat(np.cumsum(pieces) - pieces, pieces)
+    return ring.cum[j] + k / pieces[j] * ring.seg_len[j]
+
+
+def _follow(s: np.ndarray, hits: list[np.ndarray], ring_b: Ring, ratio: tuple[float, float]):
+    """Branches through the hits: ``[(first sample index, t list unwrapped)]``.
+
+    ``s (n + 1,)`` ends with the wrap sample (``L_A``; its hits are sample 0's). From each sample
+    a branch goes on to the hit nearest its prediction whose step keeps ``|dt/ds|`` within
+    ``ratio`` and its sign; hits no branch takes start new branches."""
+    lo, hi = ratio
+    done, active = [], []                # branch: [i0, t list, slope]
+    n = len(s) - 1
+    for i in range(n + 1):
+        h = hits[i % n]
+        free = np.ones(len(h), bool)
+        keep = []
+        for br in active:
+            t_last, slope = br[1][-1], br[2]
+            ds = s[i] - s[i - 1]
+            step = ring_b.wrap_diff(h - t_last)
+            r = step / ds
+            ok = free & (np.abs(r) >= lo) & (np.abs(r) <= hi) & (r * slope >= 0)
+            if not ok.any():
+                done.append(br)
+                continue
+            j = int(np.argmin(np.where(ok, np.abs(step - slope * ds), np.inf)))
+            free[j] = False
+            br[1].append(t_last + float(step[j]))
+            br[2] = float(r[j])
+            keep.append(br)
+        if i < n:
+            keep += [[i, [float(t)], 0.0] for t in h[free]]
+        active = keep
+    return [(br[0], br[1]) for br in done + active]
+
+
+def _join_at_wrap(branches, n: int, length_a: float, length_b: float):
+    """Join the branch that reaches the wrap sample ``n`` with the one leaving sample 0 at the
+    same hit: ``[(s-index array, t array, closed)]`` with indices unwrapped past ``n``."""
+    out = []
+    starts = {round(t[0] % length_b, 9): k for k, (i0, t) in enumerate(branches) if i0 == 0}
+    used = set()
+    for k, (i0, t) in enumerate(branches):
+        if k in used:
+            continue
+        idx = np.arange(i0, i0 + len(t))
+        t = np.asarray(t)
+        if idx[-1] == n:
+            other = starts.get(round(t[-1] % length_b, 9))
+            if other == k:
+                out.append((idx, t, True))
+                used.add(k)
+                continue
+            if other is not None and other not in used:
+                t2 = np.asarray(branches[other][1])
+                t = np.concatenate([t, t2[1:] - t2[0] + t[-1]])
+                idx = np.concatenate([idx, np.arange(1, len(t2)) + n])
+                used.add(other)
+        used.add(k)
+        out.append((idx, t, False))
+    return out
+
+
+def _lays_once(s: np.ndarray, t: np.ndarray, ring_a: Ring, ring_b: Ring, same: bool) -> int:
+    """Samples of the longest prefix in which no piece of a loop is laid twice (nozzle b within
+    one lap of loop b; on one loop, the arcs laid by a and by b apart)."""
+    span_b = np.abs(t - t[0])
+    bad = span_b > ring_b.length + 1e-6
+    if same:
+        L = ring_a.length
+        a0, len_a = s[0], s - s[0]
+        b0, len_b = np.minimum(t, t[0]), span_b
+        bad |= (np.mod(b0 - a0, L) < len_a) | (np.mod(a0 - b0, L) < len_b)
+    first = np.flatnonzero(bad)
+    return int(first[0]) if len(first) else len(s)
+
+
+def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
+                   ratio: tuple[float, float] = (0.5, 2.0), step: float = 0.5,
+                   min_length: float = 1.0) -> list[Coupling]:
+    """Stretches where nozzle a can lay closed polyline ``loop_a (m, 2)`` while nozzle b lays
+    ``loop_b (k, 2)`` (part frame; the same array for two stretches of one loop), for the
+    machine-frame offset ``d (2,) = o_b - o_a``.
+
+    Loop a is sampled at its vertices and at most ``step`` mm apart; nozzle b's speed stays
+    within ``ratio`` times nozzle a's. Stretches shorter than ``min_length`` (on loop a) are
+    dropped. Sorted longest first."""
+    ring_a, ring_b = Ring(loop_a), Ring(loop_b)
+    D = float(np.hypot(*np.asarray(d, float)))
+    same = loop_a is loop_b or (np.shape(loop_a) == np.shape(loop_b)
+                                and np.array_equal(loop_a, loop_b))
+    s = _samples(ring_a, step)
+    hits = _hits(ring_b, ring_a.at(s), D)
+    if same:
+        hits = [h[np.abs(ring_a.wrap_diff(h - si)) >= SAME_LOOP_ARC * D] for si, h in zip(s, hits)]
+    n = len(s)
+    s_wrap = np.append(s, ring_a.length)
+    out = []
+    for idx, t, closed in _join_at_wrap(_follow(s_wrap, hits, ring_b, ratio), n, ring_a.length,
+                                        ring_b.length):
+        sv = np.where(idx <= n, s_wrap[np.minimum(idx, n)],
+                      s[np.clip(idx - n, 0, n - 1)] + ring_a.length)
+        m = _lays_once(sv, t, ring_a, ring_b, same)
+        closed = closed and m == len(sv)
+        sv, t = sv[:m], t[:m]
+        if len(sv) >= 2 and sv[-1] - sv[0] >= min_length:
+            out.append(Coupling(sv, t, closed))
+    return sorted(out, key=lambda c: (-c.length_a, c.s[0]))
+
+
+@dataclass(frozen=True)
+class CoupledMoves:
+    """Machine states of a coupled pass, ``m`` samples, ``m - 1`` moves between them.
+
+    ``s``, ``t`` ``(m,)``: the samples on loops a and b; ``u`` ``(m,)`` platform angle (degrees,
+    unwrapped, continuous) and ``xy`` ``(m, 2)`` nozzle 1's machine position, rounded to the
+    written precision. Per move: ``lengths`` ``(m - 1, 2)`` each nozzle's part-frame path length
+    (nozzle a, nozzle b: its E), ``feed`` ``(m - 1,)`` the F word (mm/min of nozzle 1, or deg/min
+    where only U moves), ``duration`` ``(m - 1,)`` the planned seconds. ``deviation`` ``(2,)``:
+    the largest distance of each nozzle's interpolated path from its loop found by the dense
+    check; ``nozzles``: the 0-based indices of nozzles a and b."""
+
+    s: np.ndarray
+    t: np.ndarray
+    u: np.ndarray
+    xy: np.ndarray
+    lengths: np.ndarray
+    feed: np.ndarray
+    duration: np.ndarray
+    deviation: np.ndarray
+    nozzles: tuple[int, int]
+
+    @property
+    def u_rate(self) -> np.ndarray:
+        """Platform speed per move ``(m - 1,)``, deg/s."""
+        return np.abs(np.diff(self.u)) / self.duration
+
+    def u_accel(self, jerk_u: float) -> np.ndarray:
+        """Platform acceleration between consecutive moves ``(m - 2,)``, deg/s^2: the change of
+        its speed beyond the firmware's instant allowance ``jerk_u`` (deg/s) over the moves' time."""
+        return _u_accel(np.diff(self.u), self.duration, jerk_u)
+
+
+def _states(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray, o: np.ndarray,
+            digits: int) -> tuple[np.ndarray, np.ndarray]:
+    """Platform angle ``(m,)`` (degrees, continuous) and nozzle 1's position ``(m, 2)`` that put
+    nozzle a (offset ``o[0]``) over ``A(s)`` and nozzle b (``o[1]``) over ``B(t)``, rounded to
+    ``digits`` decimals as written."""
+    qa, qb = ring_a.at(s), ring_b.at(t)
+    d, chord = o[1] - o[0], qb - qa
+    u = np.unwrap(math.atan2(d[1], d[0]) - np.arctan2(chord[:, 1], chord[:, 0]))
+    u = np.degrees(u - 2.0 * math.pi * round(u[0] / (2.0 * math.pi)))
+    u = np.round(u, digits)
+    xy = np.round(part_to_machine(qa, u) - o[0], digits)
+    return u, xy
+
+
+def _held(xy: np.ndarray, within: float) -> np.ndarray:
+    """``xy (m, 2)`` with the head kept where it is while the next positions stay ``within``
+    of it: near the platform axis the head all but stands while U turns, and moves of a few
+    microns (rounding) with U would make the firmware plan by a jittering X/Y speed."""
+    out = xy.copy()
+    here = xy[0]
+    for i in range(1, len(xy)):
+        if np.hypot(*(xy[i] - here)) > within:
+            here = xy[i]
+        out[i] = here
+    return out
+
+
+def _distance_to_segments(q: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Distance of points ``q (k, j, 2)`` from segment ``p0 (k, 2) -> p1 (k, 2)``: ``(k, j)``."""
+    e = (p1 - p0)[:, None, :]
+    f = q - p0[:, None, :]
+    ee = np.maximum(np.einsum("kji,kji->kj", e, e), 1e-300)
+    lam = np.clip(np.einsum("kji,kji->kj", f, e) / ee, 0.0, 1.0)
+    return np.hypot(*np.moveaxis(f - lam[..., None] * e, -1, 0))
+
+
+def _interpolated(u: np.ndarray, xy: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """Part-frame points ``(m - 1, CHECK_SAMPLES + 1, 2, 2)`` of both nozzles along each move,
+    with X, Y and U linear in the move as the firmware moves them."""
+    tau = np.linspace(0.0, 1.0, CHECK_SAMPLES + 1)
+    uu = u[:-1, None] + np.diff(u)[:, None] * tau
+    pp = xy[:-1, None, :] + np.diff(xy, axis=0)[:, None, :] * tau[:, None]
+    q = nozzle_part_positions(pp.reshape(-1, 2), uu.ravel(), o)
+    return q.reshape(len(u) - 1, len(tau), 2, 2)
+
+
+def _check(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndarray, np.ndarray]:
+    """Per move: each nozzle's largest distance from its segment of loop ``(m - 1, 2)`` and
+    its path length ``(m - 1, 2)`` (dense sampling of the interpolated motion)."""
+    q = _interpolated(u, xy, o)
+    dev = np.stack([_distance_to_segments(q[:, :, k], ring.at(v[:-1]), ring.at(v[1:]))
+                    for k, (ring, v) in enumerate(((ring_a, s), (ring_b, t)))], axis=1).max(axis=2)
+    step = np.diff(q, axis=1)
+    lengths = np.hypot(step[..., 0], step[..., 1]).sum(axis=1)
+    return dev, lengths
+
+
+def _segment_partner(centre: np.ndarray, radius: float, p0: np.ndarray, p1: np.ndarray,
+                     guess: np.ndarray) -> np.ndarray:
+    """Per row, the root ``lambda (k,)`` on segment ``p0 -> p1`` at ``radius`` from ``centre``
+    nearest to ``guess`` (``nan`` where none lies on the segment)."""
+    lam = circle_segment_roots(centre, radius, p0, p1)
+    lam = np.where((lam >= -1e-9) & (lam <= 1.0 + 1e-9), lam, np.nan)
+    far = np.abs(lam - guess[:, None])
+    pick = np.nanargmin(np.where(np.isnan(far), np.inf, far), axis=1)
+    return np.clip(lam[np.arange(len(lam)), pick], 0.0, 1.0)
+
+
+def _at_vertices(ring: Ring, s: np.ndarray) -> np.ndarray:
+    """``(m,) bool``: sample ``s`` is a vertex of ``ring`` (or the stretch's first or last)."""
+    f = np.mod(s, ring.length)
+    j = np.clip(np.searchsorted(ring.cum, f), 1, len(ring.cum) - 1)
+    near = np.minimum(np.abs(f - ring.cum[j - 1]), np.abs(f - ring.cum[j])) < 1e-9 * max(1.0, ring.length)
+    near[[0, -1]] = True
+    return near
+
+
+def _with_b_vertices(ring_a: Ring, ring_b: Ring, c: Coupling, s: np.ndarray, t: np.ndarray,
+                     D: float) -> tuple[np.ndarray, np.ndarray]:
+    """Samples ``(s, t)`` with one added where ``t`` passes each vertex of loop b, so that every
+    move lays a straight piece of both loops (``s`` already holds loop a's vertices)."""
+    v = ring_b.vertices_within(min(t[0], t[-1]), max(t[0], t[-1]))
+    if not len(v):
+        return s, t
+    sign = c.direction
+    i = np.clip(np.searchsorted(sign * t, sign * v) - 1, 0, len(t) - 2)
+    guess_s = np.interp(sign * v, sign * c.t, c.s)
+    lam = _segment_partner(ring_b.at(v), D, ring_a.at(s[i]), ring_a.at(s[i + 1]),
+                           (guess_s - s[i]) / (s[i + 1] - s[i]))
+    ok = np.isfinite(lam)
+    s_new = s[i] + lam * (s[i + 1] - s[i])
+    order = np.argsort(np.concatenate([s, s_new[ok]]), kind="stable")
+    return np.concatenate([s, s_new[ok]])[order], np.concatenate([t, v[ok]])[order]
+
+
+def _split(ring_a: Ring, ring_b: Ring, s, t, bad: np.ndarray, D: float):
+    """Samples with the moves ``bad (m - 1,) bool`` halved along loop a (the partner solved on
+    loop b's straight piece of that move)."""
+    i = np.flatnonzero(bad)
+    s_mid = 0.5 * (s[i] + s[i + 1])
+    lam = _segment_partner(ring_a.at(s_mid), D, ring_b.at(t[i]), ring_b.at(t[i + 1]),
+                           np.full(len(i), 0.5))
+    ok = np.isfinite(lam)
+    i, s_mid, lam = i[ok], s_mid[ok], lam[ok]
+    t_mid = t[i] + lam * (t[i + 1] - t[i])
+    return np.insert(s, i + 1, s_mid), np.insert(t, i + 1, t_mid)
+
+
+def _u_accel(du: np.ndarray, T: np.ndarray, jerk_u: float) -> np.ndarray:
+    """``(k - 1,)`` deg/s^2 between moves turning U by ``du (k,)`` in ``T (k,)`` seconds: the
+    speed change beyond ``jerk_u`` (which the firmware takes at once) over the mean move time."""
+    jump = np.abs(np.diff(du / T))
+    return np.maximum(jump - jerk_u, 0.0) / (0.5 * (T[:-1] + T[1:]))
+
+
+def _durations(lengths: np.ndarray, du: np.ndarray, dxy: np.ndarray, speed: float,
+               machine: MachineConfig) -> np.ndarray:
+    """Seconds per move ``(k,)``: the faster nozzle at ``speed``, slowed where U (speed or
+    acceleration between moves) or the head's X/Y speed would exceed the machine's limits."""
+    T = np.maximum.reduce([lengths.max(axis=1) / speed, np.abs(du) / machine.max_speed_u,
+                           np.hypot(dxy[:, 0], dxy[:, 1]) / machine.max_speed_xy,
+                           np.full(len(du), 1e-9)])
+    for _ in range(200):
+        alpha = _u_accel(du, T, machine.jerk_u)
+        over = np.flatnonzero(alpha > machine.accel_u * (1.0 + 1e-6))
+        if not len(over):
+            break
+        grow = np.ones(len(T))
+        f = np.sqrt(alpha[over] / machine.accel_u) * (1.0 + 1e-6)
+        np.maximum.at(grow, over, f)
+        np.maximum.at(grow, over + 1, f)
+        T = T * grow
+    return T
+
+
+def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
+                  offsets: np.ndarray, nozzles: tuple[int, int], *, line_width: float,
+                  speed: float, machine: MachineConfig, digits: int = 3,
+                  max_rounds: int = 30) -> CoupledMoves:
+    """Machine states for ``coupling`` of ``loop_a`` (nozzle ``nozzles[0]``) and ``loop_b``
+    (``nozzles[1]``), head ``offsets (n, 2)``, laid at ``speed`` mm/s (the faster nozzle).
+
+    Moves end at every vertex of both loops; moves where a nozzle's interpolated path leaves its
+    loop by more than ``line_width / 20`` are halved until none does (at most ``max_rounds``
+    times). States are rounded to ``digits`` decimals (as written) before they are checked."""
+    ring_a, ring_b = Ring(loop_a), Ring(loop_b)
+    o = np.asarray(offsets, float)[list(nozzles)]
+    D = float(np.hypot(*(o[1] - o[0])))
+    keep = _at_vertices(ring_a, coupling.s)
+    s, t = _with_b_vertices(ring_a, ring_b, coupling, coupling.s[keep], coupling.t[keep], D)
+    tol = line_width / 20.0
+    for _ in range(max_rounds + 1):
+        u, xy = _states(ring_a, ring_b, s, t, o, digits)
+        xy = _held(xy, 0.5 * tol)
+        dev, lengths = _check(ring_a, ring_b, s, t, u, xy, o)
+        bad = (dev.max(axis=1) > tol) & (np.diff(s) > 1e-4)
+        if not bad.any():
+            break
+        s, t = _split(ring_a, ring_b, s, t, bad, D)
+    dxy = np.diff(xy, axis=0)
+    du = np.diff(u)
+    T = _durations(lengths, du, dxy, speed, machine)
+    head_moves = np.hypot(dxy[:, 0], dxy[:, 1]) > 0
+    feed = 60.0 * np.where(head_moves, np.hypot(dxy[:, 0], dxy[:, 1]), np.abs(du)) / T
+    return CoupledMoves(s, t, u, xy, lengths, feed, T, dev.max(axis=0), tuple(nozzles))
+
+
+@dataclass(frozen=True)
+class StretchTimes:
+    """Estimated seconds (trapezoidal, the project's estimator) to lay a coupled stretch with
+    both nozzles at once (``coupled``) and with nozzle 1 alone, loop a's stretch, a travel,
+    then loop b's (``single``), the platform standing."""
+
+    coupled: float
+    single: float
+
+
+def _program(points: np.ndarray, u: np.ndarray, e: np.ndarray, feed: np.ndarray,
+             rapid: np.ndarray, z: float) -> SimpleNamespace:
+    """A program of ``k`` moves through machine states ``points (k + 1, 2)``, ``u (k + 1,)``:
+    per move ``e (k, n)``, ``feed (k,)`` (F), ``rapid (k,)`` — what the estimator reads."""
+    k = len(feed)
+    xyzu = np.column_stack([points, np.full(len(points), z), u])
+    zeros = np.zeros(k, dtype=np.int64)
+    from mnslice.gcode.model import Moves
+
+    moves = Moves(start=xyzu[:-1], end=xyzu[1:], e=e, feed=feed, dwell=np.zeros(k),
+                  layer=zeros, feature=zeros, line=np.arange(1, k + 1), rapid=rapid)
+    return SimpleNamespace(moves=moves, machine_limits={})
+
+
+def coupled_vs_single(loop_a: np.ndarray, loop_b: np.ndarray, moves: CoupledMoves,
+                      offsets: np.ndarray, cfg: Config, speed: float,
+                      height: float | None = None) -> StretchTimes:
+    """Time the coupled pass ``moves`` and the same two stretches by nozzle 1 alone at the
+    pass's first platform angle (``speed`` mm/s, a ``travel_speed`` hop between), both with
+    :func:`mnslice.gcode.timing.estimate` for ``cfg.machine``. Primes and retractions, the same
+    for both, are left out."""
+    from mnslice.gcode.timing import estimate
+
+    h = cfg.print.layer_height if height is None else height
+    e_mm = cfg.e_per_mm(h)
+    n = len(offsets)
+    e = np.zeros((len(moves.feed), n))
+    e[:, list(moves.nozzles)] = moves.lengths * e_mm
+    coupled = _program(moves.xy, moves.u, e, moves.feed, np.zeros(len(moves.feed), bool), h)
+    u0 = float(moves.u[0])
+    pa = Ring(loop_a).piece(moves.s[0], moves.s[-1])
+    pb = Ring(loop_b).piece(moves.t[0], moves.t[-1])
+    path = part_to_machine(np.vstack([pa, pb]), u0) - np.asarray(offsets, float)[0]
+    step = np.hypot(*np.diff(path, axis=0).T)
+    hop = np.zeros(len(step), bool)
+    hop[len(pa) - 1] = True
+    e1 = np.zeros((len(step), n))
+    e1[:, 0] = np.where(hop, 0.0, step * e_mm)
+    feed = 60.0 * np.where(hop, cfg.machine.travel_speed, speed)
+    single = _program(path, np.full(len(path), u0), e1, feed, hop, h)
+    return StretchTimes(estimate(coupled, cfg.machine).total, estimate(single, cfg.machine).total)
