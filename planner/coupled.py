@@ -28,6 +28,8 @@ import numpy as np
 
 from mnslice.config import Config, MachineConfig
 from mnslice.frames import nozzle_part_positions, part_to_machine
+from mnslice.gcode.model import Moves
+from mnslice.gcode.timing import estimate
 
 #: samples of every move in the dense check of the interpolated motion
 CHECK_SAMPLES = 16
@@ -146,63 +148,85 @@ def _samples(ring: Ring, step: float) -> np.ndarray:
     return ring.cum[j] + k / pieces[j] * ring.seg_len[j]
 
 
-def _follow(s: np.ndarray, hits: list[np.ndarray], ring_b: Ring, ratio: tuple[float, float]):
+def _slopes(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """``dt/ds (k,)`` along ``|B(t) - A(s)| = D`` at sample pairs ``(s, t)`` (the implicit
+    function's derivative, ``(B - A).A' / (B - A).B'``, tangents of the segments that start there)."""
+    ja, jb = ring_a.segment(s), ring_b.segment(t)
+    ta = ring_a.delta[ja] / ring_a.seg_len[ja, None]
+    tb = ring_b.delta[jb] / ring_b.seg_len[jb, None]
+    chord = ring_b.at(t) - ring_a.at(s)
+    num = np.einsum("ij,ij->i", chord, ta)
+    den = np.einsum("ij,ij->i", chord, tb)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.abs(den) > 1e-12, num / den, np.inf)
+
+
+def _follow(s: np.ndarray, hits: list[np.ndarray], slopes: list[np.ndarray], ring_b: Ring,
+            ratio: tuple[float, float]):
     """Branches through the hits: ``[(first sample index, t list unwrapped)]``.
 
-    ``s (n + 1,)`` ends with the wrap sample (``L_A``; its hits are sample 0's). From each sample
-    a branch goes on to the hit nearest its prediction whose step keeps ``|dt/ds|`` within
-    ``ratio`` and its sign; hits no branch takes start new branches."""
+    ``s (n + 1,)`` ends with the wrap sample (``L_A``; its hits are sample 0's); ``slopes``
+    holds ``dt/ds`` at every hit. Each branch goes on to the next sample's hit nearest its
+    prediction (``t + dt/ds ds``; the best predicted pairs first) whose step keeps ``|dt/ds|``
+    within ``ratio`` and its sign; hits that no branch takes start new branches."""
     lo, hi = ratio
-    done, active = [], []                # branch: [i0, t list, slope]
+    done, active = [], []                # branch: [i0, t list, slope at last hit, step sign]
     n = len(s) - 1
     for i in range(n + 1):
-        h = hits[i % n]
-        free = np.ones(len(h), bool)
+        h, g = hits[i % n], slopes[i % n]
+        ds = s[i] - s[i - 1]
+        taken = np.zeros(len(h), bool)
+        cost = np.full((len(active), len(h)), np.inf)
+        steps = np.zeros((len(active), len(h)))
+        for k, (_, ts, slope, sign) in enumerate(active):
+            step = ring_b.wrap_diff(h - ts[-1])
+            r = np.abs(step) / ds
+            ok = (r >= lo) & (r <= hi) & (step * sign >= 0)
+            cost[k] = np.where(ok, np.abs(step - slope * ds), np.inf)
+            steps[k] = step
         keep = []
-        for br in active:
-            t_last, slope = br[1][-1], br[2]
-            ds = s[i] - s[i - 1]
-            step = ring_b.wrap_diff(h - t_last)
-            r = step / ds
-            ok = free & (np.abs(r) >= lo) & (np.abs(r) <= hi) & (r * slope >= 0)
-            if not ok.any():
-                done.append(br)
-                continue
-            j = int(np.argmin(np.where(ok, np.abs(step - slope * ds), np.inf)))
-            free[j] = False
-            br[1].append(t_last + float(step[j]))
-            br[2] = float(r[j])
+        while len(h) and np.isfinite(cost).any():
+            k, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+            br = active[k]
+            br[1].append(br[1][-1] + float(steps[k, j]))
+            br[2], br[3] = float(g[j]), math.copysign(1.0, steps[k, j])
             keep.append(br)
+            taken[j] = True
+            cost[k, :] = np.inf
+            cost[:, j] = np.inf
+        done += [br for br in active if not any(br is b for b in keep)]
         if i < n:
-            keep += [[i, [float(t)], 0.0] for t in h[free]]
+            keep += [[i, [float(t)], float(gg), 0.0] for t, gg in zip(h[~taken], g[~taken])]
         active = keep
     return [(br[0], br[1]) for br in done + active]
 
 
-def _join_at_wrap(branches, n: int, length_a: float, length_b: float):
-    """Join the branch that reaches the wrap sample ``n`` with the one leaving sample 0 at the
-    same hit: ``[(s-index array, t array, closed)]`` with indices unwrapped past ``n``."""
-    out = []
-    starts = {round(t[0] % length_b, 9): k for k, (i0, t) in enumerate(branches) if i0 == 0}
-    used = set()
-    for k, (i0, t) in enumerate(branches):
-        if k in used:
+def _join_at_wrap(branches, n: int, ring_b: Ring):
+    """Join each branch that reaches the wrap sample ``n`` to the one leaving sample 0 from the
+    same hit: ``[(sample indices (unwrapped past n), t, closed)]``; ``closed`` where a branch
+    comes back to its own start."""
+    branches = [(np.arange(i0, i0 + len(t)), np.asarray(t)) for i0, t in branches]
+    starts = [k for k, (idx, _) in enumerate(branches) if idx[0] == 0]
+    joined: dict[int, int] = {}                       # end branch -> start branch
+    for k, (idx, t) in enumerate(branches):
+        if idx[-1] != n:
             continue
-        idx = np.arange(i0, i0 + len(t))
-        t = np.asarray(t)
-        if idx[-1] == n:
-            other = starts.get(round(t[-1] % length_b, 9))
-            if other == k:
-                out.append((idx, t, True))
-                used.add(k)
-                continue
-            if other is not None and other not in used:
-                t2 = np.asarray(branches[other][1])
-                t = np.concatenate([t, t2[1:] - t2[0] + t[-1]])
-                idx = np.concatenate([idx, np.arange(1, len(t2)) + n])
-                used.add(other)
-        used.add(k)
-        out.append((idx, t, False))
+        for j in starts:
+            if abs(float(ring_b.wrap_diff(t[-1] - branches[j][1][0]))) < 1e-6 \
+                    and j not in joined.values():
+                joined[k] = j
+                break
+    out = []
+    for k, (idx, t) in enumerate(branches):
+        j = joined.get(k)
+        if j == k:
+            out.append((idx, t, True))
+        elif j is not None:
+            t2 = branches[j][1]
+            out.append((np.concatenate([idx, branches[j][0][1:] + n]),
+                        np.concatenate([t, t2[1:] - t2[0] + t[-1]]), False))
+        elif k not in joined.values():
+            out.append((idx, t, False))
     return out
 
 
@@ -241,8 +265,10 @@ def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
     n = len(s)
     s_wrap = np.append(s, ring_a.length)
     out = []
-    for idx, t, closed in _join_at_wrap(_follow(s_wrap, hits, ring_b, ratio), n, ring_a.length,
-                                        ring_b.length):
+    slopes = np.split(_slopes(ring_a, ring_b, np.repeat(s, [len(h) for h in hits]),
+                              np.concatenate(hits)), np.cumsum([len(h) for h in hits])[:-1])
+    branches = _follow(s_wrap, hits, slopes, ring_b, ratio)
+    for idx, t, closed in _join_at_wrap(branches, n, ring_b):
         sv = np.where(idx <= n, s_wrap[np.minimum(idx, n)],
                       s[np.clip(idx - n, 0, n - 1)] + ring_a.length)
         m = _lays_once(sv, t, ring_a, ring_b, same)
@@ -286,31 +312,28 @@ class CoupledMoves:
         return _u_accel(np.diff(self.u), self.duration, jerk_u)
 
 
-def _states(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray, o: np.ndarray,
-            digits: int) -> tuple[np.ndarray, np.ndarray]:
-    """Platform angle ``(m,)`` (degrees, continuous) and nozzle 1's position ``(m, 2)`` that put
-    nozzle a (offset ``o[0]``) over ``A(s)`` and nozzle b (``o[1]``) over ``B(t)``, rounded to
-    ``digits`` decimals as written."""
+def _states(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray,
+            o: np.ndarray) -> np.ndarray:
+    """``(m, 3)`` rows ``(U, X, Y)``: the platform angle (degrees, continuous) and nozzle 1's
+    position that put nozzle a (offset ``o[0]``) over ``A(s)`` and nozzle b (``o[1]``) over ``B(t)``."""
     qa, qb = ring_a.at(s), ring_b.at(t)
     d, chord = o[1] - o[0], qb - qa
     u = np.unwrap(math.atan2(d[1], d[0]) - np.arctan2(chord[:, 1], chord[:, 0]))
     u = np.degrees(u - 2.0 * math.pi * round(u[0] / (2.0 * math.pi)))
-    u = np.round(u, digits)
-    xy = np.round(part_to_machine(qa, u) - o[0], digits)
-    return u, xy
+    return np.column_stack([u, part_to_machine(qa, u) - o[0]])
 
 
-def _held(xy: np.ndarray, within: float) -> np.ndarray:
-    """``xy (m, 2)`` with the head kept where it is while the next positions stay ``within``
-    of it: near the platform axis the head all but stands while U turns, and moves of a few
-    microns (rounding) with U would make the firmware plan by a jittering X/Y speed."""
-    out = xy.copy()
-    here = xy[0]
-    for i in range(1, len(xy)):
-        if np.hypot(*(xy[i] - here)) > within:
-            here = xy[i]
-        out[i] = here
-    return out
+def _local_quadratic(x: np.ndarray, y: np.ndarray, half: int = 3) -> np.ndarray:
+    """``y (m, c)`` replaced by its local quadratic fit in ``x (m,)`` (the ``2 half + 1``
+    nearest samples, tricube weights): smooth curves keep their shape, jitter goes."""
+    m = len(x)
+    idx = np.clip(np.arange(m)[:, None] + np.arange(-half, half + 1), 0, m - 1)
+    dx = x[idx] - x[:, None]
+    w = (1.0 - (np.abs(dx) / (np.abs(dx).max(axis=1, keepdims=True) * 1.001 + 1e-12)) ** 3) ** 3
+    v = np.stack([np.ones_like(dx), dx, dx * dx], axis=-1)                  # (m, k, 3)
+    lhs = np.einsum("mk,mki,mkj->mij", w, v, v) + 1e-12 * np.eye(3)
+    rhs = np.einsum("mk,mki,mkc->mic", w, v, y[idx])
+    return np.linalg.solve(lhs, rhs)[:, 0, :]
 
 
 def _distance_to_segments(q: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
@@ -333,11 +356,17 @@ def _interpolated(u: np.ndarray, xy: np.ndarray, o: np.ndarray) -> np.ndarray:
 
 
 def _check(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndarray, np.ndarray]:
-    """Per move: each nozzle's largest distance from its segment of loop ``(m - 1, 2)`` and
-    its path length ``(m - 1, 2)`` (dense sampling of the interpolated motion)."""
+    """Per move: each nozzle's largest distance from its loop ``(m - 1, 2)`` (the nearest of
+    the move's own straight piece and its neighbours') and its path length ``(m - 1, 2)``,
+    by dense sampling of the interpolated motion."""
     q = _interpolated(u, xy, o)
-    dev = np.stack([_distance_to_segments(q[:, :, k], ring.at(v[:-1]), ring.at(v[1:]))
-                    for k, (ring, v) in enumerate(((ring_a, s), (ring_b, t)))], axis=1).max(axis=2)
+    k = len(s) - 1
+    dev = np.empty((k, 2))
+    for j, (ring, v) in enumerate(((ring_a, s), (ring_b, t))):
+        ends = ring.at(v)
+        near = [_distance_to_segments(q[:, :, j], ends[i], ends[i + 1])
+                for i in (np.clip(np.arange(k) + step, 0, k - 1) for step in (-1, 0, 1))]
+        dev[:, j] = np.minimum.reduce(near).max(axis=1)
     step = np.diff(q, axis=1)
     lengths = np.hypot(step[..., 0], step[..., 1]).sum(axis=1)
     return dev, lengths
@@ -421,6 +450,45 @@ def _durations(lengths: np.ndarray, du: np.ndarray, dxy: np.ndarray, speed: floa
     return T
 
 
+def _exact(ring_a: Ring, ring_b: Ring, s, t, o, tol: float, D: float, digits: int,
+           max_rounds: int):
+    """Samples refined until the exact states (rounded as written) keep both nozzles within
+    ``tol``: ``s, t, states (m, 3), dev (m - 1, 2), lengths (m - 1, 2)``."""
+    for _ in range(max_rounds + 1):
+        st = np.round(_states(ring_a, ring_b, s, t, o), digits)
+        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        bad = (dev.max(axis=1) > tol) & (np.diff(s) > 1e-4)
+        if not bad.any():
+            break
+        s, t = _split(ring_a, ring_b, s, t, bad, D)
+    return s, t, st, dev, lengths
+
+
+def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, tol: float, digits: int):
+    """States smoothed where that keeps both nozzles within ``tol`` (the exact ones elsewhere),
+    the head held still through motions below ``tol / 4``: the X/Y and U rates of consecutive
+    moves then agree, which the firmware's planner needs (on polygonal loops the exact head
+    position jitters by a fraction of ``tol`` from vertex to vertex). ``None`` if that fails."""
+    if len(s) < 4:
+        return None
+    smooth = _local_quadratic(s, _states(ring_a, ring_b, s, t, o))
+    use = np.ones(len(s), bool)
+    use[[0, -1]] = False                       # the stretch starts and ends exactly
+    while True:
+        st = np.round(np.where(use[:, None], smooth, exact), digits)
+        held = st[:, 1:] - st[0, 1:]
+        if np.hypot(held[:, 0], held[:, 1]).max() <= 0.25 * tol:
+            st[:, 1:] = st[0, 1:]
+        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        bad = np.flatnonzero(dev.max(axis=1) > tol)
+        if not len(bad):
+            return st, dev, lengths
+        ends = np.union1d(bad, bad + 1)
+        if not use[ends].any():
+            return None
+        use[ends] = False
+
+
 def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
                   offsets: np.ndarray, nozzles: tuple[int, int], *, line_width: float,
                   speed: float, machine: MachineConfig, digits: int = 3,
@@ -430,21 +498,17 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
 
     Moves end at every vertex of both loops; moves where a nozzle's interpolated path leaves its
     loop by more than ``line_width / 20`` are halved until none does (at most ``max_rounds``
-    times). States are rounded to ``digits`` decimals (as written) before they are checked."""
+    times); then the states are smoothed where that stays within the same bound. States are
+    rounded to ``digits`` decimals (as written) before they are checked."""
     ring_a, ring_b = Ring(loop_a), Ring(loop_b)
     o = np.asarray(offsets, float)[list(nozzles)]
     D = float(np.hypot(*(o[1] - o[0])))
     keep = _at_vertices(ring_a, coupling.s)
     s, t = _with_b_vertices(ring_a, ring_b, coupling, coupling.s[keep], coupling.t[keep], D)
     tol = line_width / 20.0
-    for _ in range(max_rounds + 1):
-        u, xy = _states(ring_a, ring_b, s, t, o, digits)
-        xy = _held(xy, 0.5 * tol)
-        dev, lengths = _check(ring_a, ring_b, s, t, u, xy, o)
-        bad = (dev.max(axis=1) > tol) & (np.diff(s) > 1e-4)
-        if not bad.any():
-            break
-        s, t = _split(ring_a, ring_b, s, t, bad, D)
+    s, t, st, dev, lengths = _exact(ring_a, ring_b, s, t, o, tol, D, digits, max_rounds)
+    st, dev, lengths = _smoothed(ring_a, ring_b, s, t, o, st, tol, digits) or (st, dev, lengths)
+    u, xy = st[:, 0], st[:, 1:]
     dxy = np.diff(xy, axis=0)
     du = np.diff(u)
     T = _durations(lengths, du, dxy, speed, machine)
@@ -470,8 +534,6 @@ def _program(points: np.ndarray, u: np.ndarray, e: np.ndarray, feed: np.ndarray,
     k = len(feed)
     xyzu = np.column_stack([points, np.full(len(points), z), u])
     zeros = np.zeros(k, dtype=np.int64)
-    from mnslice.gcode.model import Moves
-
     moves = Moves(start=xyzu[:-1], end=xyzu[1:], e=e, feed=feed, dwell=np.zeros(k),
                   layer=zeros, feature=zeros, line=np.arange(1, k + 1), rapid=rapid)
     return SimpleNamespace(moves=moves, machine_limits={})
@@ -484,8 +546,6 @@ def coupled_vs_single(loop_a: np.ndarray, loop_b: np.ndarray, moves: CoupledMove
     pass's first platform angle (``speed`` mm/s, a ``travel_speed`` hop between), both with
     :func:`mnslice.gcode.timing.estimate` for ``cfg.machine``. Primes and retractions, the same
     for both, are left out."""
-    from mnslice.gcode.timing import estimate
-
     h = cfg.print.layer_height if height is None else height
     e_mm = cfg.e_per_mm(h)
     n = len(offsets)
