@@ -98,19 +98,30 @@ def circle_segment_roots(centre: np.ndarray, radius: float, p0: np.ndarray,
 
 
 def _hits(ring: Ring, centres: np.ndarray, radius: float) -> list[np.ndarray]:
-    """Per centre ``(n, 2)``: the sorted arc positions on ``ring`` at distance ``radius``."""
+    """Per centre ``(n, 2)``: the sorted arc positions on ``ring`` at distance ``radius``.
+
+    Candidates first (a segment meets the circle only if its midpoint lies within half its
+    length of it: one matrix product per block), then the roots of those pairs alone."""
     n, k = len(centres), len(ring.seg_len)
+    mid = ring.points + 0.5 * ring.delta
+    half = 0.5 * ring.seg_len
+    lo2 = np.maximum(radius - half, 0.0) ** 2
+    hi2 = (radius + half) ** 2
     rows_per = max(1, _CHUNK // max(k, 1))
-    rows, ts = [], []
-    p0, p1 = ring.points[None, :, :], (ring.points + ring.delta)[None, :, :]
+    rows, segs = [], []
     for r0 in range(0, n, rows_per):
-        c = centres[r0:r0 + rows_per, None, :]
-        lam = circle_segment_roots(c, radius, p0, p1)               # (rows, k, 2)
-        ok = (lam >= 0.0) & (lam < 1.0)                               # half-open: a vertex once
-        i, j, _ = np.nonzero(ok)
+        c = centres[r0:r0 + rows_per]
+        d2 = (c * c).sum(axis=1)[:, None] + (mid * mid).sum(axis=1)[None, :] - 2.0 * c @ mid.T
+        i, j = np.nonzero((d2 >= lo2 - 1e-9) & (d2 <= hi2 + 1e-9))
         rows.append(i + r0)
-        ts.append(ring.cum[j] + lam[ok] * ring.seg_len[j])
-    rows, ts = np.concatenate(rows), np.concatenate(ts)
+        segs.append(j)
+    rows, segs = np.concatenate(rows), np.concatenate(segs)
+    lam = circle_segment_roots(centres[rows], radius, ring.points[segs],
+                               ring.points[segs] + ring.delta[segs])       # (p, 2)
+    ok = (lam >= 0.0) & (lam < 1.0)                                         # half-open: a vertex once
+    pair, _ = np.nonzero(ok)
+    rows = rows[pair]
+    ts = ring.cum[segs[pair]] + lam[ok] * ring.seg_len[segs[pair]]
     order = np.lexsort((ts, rows))
     rows, ts = rows[order], ts[order]
     return np.split(ts, np.searchsorted(rows, np.arange(1, n)))
@@ -404,8 +415,8 @@ def _with_b_vertices(ring_a: Ring, ring_b: Ring, c: Coupling, s: np.ndarray, t: 
     guess_s = np.interp(sign * v, sign * c.t, c.s)
     lam = _segment_partner(ring_b.at(v), D, ring_a.at(s[i]), ring_a.at(s[i + 1]),
                            (guess_s - s[i]) / (s[i + 1] - s[i]))
-    ok = np.isfinite(lam)
     s_new = s[i] + lam * (s[i + 1] - s[i])
+    ok = np.isfinite(lam) & (np.minimum(s_new - s[i], s[i + 1] - s_new) > 1e-9)
     order = np.argsort(np.concatenate([s, s_new[ok]]), kind="stable")
     return np.concatenate([s, s_new[ok]])[order], np.concatenate([t, v[ok]])[order]
 
@@ -466,9 +477,10 @@ def _exact(ring_a: Ring, ring_b: Ring, s, t, o, tol: float, D: float, digits: in
 
 def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, tol: float, digits: int):
     """States smoothed where that keeps both nozzles within ``tol`` (the exact ones elsewhere),
-    the head held still through motions below ``tol / 4``: the X/Y and U rates of consecutive
-    moves then agree, which the firmware's planner needs (on polygonal loops the exact head
-    position jitters by a fraction of ``tol`` from vertex to vertex). ``None`` if that fails."""
+    and the head held still for the whole pass if it would move less than ``tol / 4``: the X/Y
+    and U rates of consecutive moves then agree, which the firmware's planner needs (on polygonal
+    loops the exact head position jitters by a fraction of ``tol`` from vertex to vertex; near
+    the platform axis the head all but stands). ``None`` if that fails."""
     if len(s) < 4:
         return None
     smooth = _local_quadratic(s, _states(ring_a, ring_b, s, t, o))
@@ -498,8 +510,10 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
 
     Moves end at every vertex of both loops; moves where a nozzle's interpolated path leaves its
     loop by more than ``line_width / 20`` are halved until none does (at most ``max_rounds``
-    times); then the states are smoothed where that stays within the same bound. States are
-    rounded to ``digits`` decimals (as written) before they are checked."""
+    times; ``deviation`` says if that was not enough); then the states are smoothed where that
+    stays within the same bound. States are rounded to ``digits`` decimals (as written) before
+    they are checked. Feeds: the faster nozzle at ``speed``, slower where the platform's
+    ``max_speed_u`` / ``accel_u`` (beyond ``jerk_u`` between moves) or ``max_speed_xy`` need it."""
     ring_a, ring_b = Ring(loop_a), Ring(loop_b)
     o = np.asarray(offsets, float)[list(nozzles)]
     D = float(np.hypot(*(o[1] - o[0])))
