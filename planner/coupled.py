@@ -476,29 +476,43 @@ def _exact(ring_a: Ring, ring_b: Ring, s, t, o, tol: float, D: float, digits: in
 
 
 def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, tol: float, digits: int):
-    """States smoothed where that keeps both nozzles within ``tol`` (the exact ones elsewhere),
-    and the head held still for the whole pass if it would move less than ``tol / 4``: the X/Y
-    and U rates of consecutive moves then agree, which the firmware's planner needs (on polygonal
-    loops the exact head position jitters by a fraction of ``tol`` from vertex to vertex; near
-    the platform axis the head all but stands). ``None`` if that fails."""
+    """States ``(m, 3)`` smoothed where that keeps both nozzles within ``tol`` (the exact ones
+    elsewhere): on polygonal loops the exact head position jitters by a fraction of ``tol``
+    from vertex to vertex, and the firmware plans by the X/Y speed of each move."""
     if len(s) < 4:
-        return None
+        return exact
     smooth = _local_quadratic(s, _states(ring_a, ring_b, s, t, o))
     use = np.ones(len(s), bool)
     use[[0, -1]] = False                       # the stretch starts and ends exactly
     while True:
         st = np.round(np.where(use[:, None], smooth, exact), digits)
-        held = st[:, 1:] - st[0, 1:]
-        if np.hypot(held[:, 0], held[:, 1]).max() <= 0.25 * tol:
-            st[:, 1:] = st[0, 1:]
-        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        dev, _ = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
         bad = np.flatnonzero(dev.max(axis=1) > tol)
         if not len(bad):
-            return st, dev, lengths
-        ends = np.union1d(bad, bad + 1)
-        if not use[ends].any():
-            return None
-        use[ends] = False
+            return st
+        use[np.union1d(bad, bad + 1)] = False
+
+
+def _held(states: np.ndarray, within: float) -> np.ndarray:
+    """``states (m, 3)`` with the head kept where it is while it would move less than
+    ``within`` from there: near the platform axis it all but stands while U turns, and moves
+    of a few microns with U (rounding) make the firmware plan by a jittering X/Y speed."""
+    out = states.copy()
+    here = out[0, 1:]
+    for i in range(1, len(out)):
+        if np.hypot(*(states[i, 1:] - here)) > within:
+            here = states[i, 1:]
+        out[i, 1:] = here
+    return out
+
+
+def _timed(st: np.ndarray, lengths: np.ndarray, speed: float, machine: MachineConfig):
+    """Durations ``(k,)`` and F words ``(k,)`` for the moves between states ``st (k + 1, 3)``
+    (mm/min of nozzle 1, or deg/min where only U moves)."""
+    dxy, du = np.diff(st[:, 1:], axis=0), np.diff(st[:, 0])
+    T = _durations(lengths, du, dxy, speed, machine)
+    head = np.hypot(dxy[:, 0], dxy[:, 1])
+    return T, 60.0 * np.where(head > 0, head, np.abs(du)) / T
 
 
 def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
@@ -510,9 +524,11 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
 
     Moves end at every vertex of both loops; moves where a nozzle's interpolated path leaves its
     loop by more than ``line_width / 20`` are halved until none does (at most ``max_rounds``
-    times; ``deviation`` says if that was not enough); then the states are smoothed where that
-    stays within the same bound. States are rounded to ``digits`` decimals (as written) before
-    they are checked. Feeds: the faster nozzle at ``speed``, slower where the platform's
+    times; ``deviation`` says if that was not enough). Of these exact states, the states
+    smoothed where that stays within the bound, and those with the head held still through
+    motions below ``tol / 4`` or ``tol / 2`` (where within the bound), the one the project's
+    estimator times fastest is kept. States are rounded to ``digits`` decimals (as written)
+    before they are checked. Feeds: the faster nozzle at ``speed``, slower where the platform's
     ``max_speed_u`` / ``accel_u`` (beyond ``jerk_u`` between moves) or ``max_speed_xy`` need it."""
     ring_a, ring_b = Ring(loop_a), Ring(loop_b)
     o = np.asarray(offsets, float)[list(nozzles)]
@@ -520,15 +536,21 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
     keep = _at_vertices(ring_a, coupling.s)
     s, t = _with_b_vertices(ring_a, ring_b, coupling, coupling.s[keep], coupling.t[keep], D)
     tol = line_width / 20.0
-    s, t, st, dev, lengths = _exact(ring_a, ring_b, s, t, o, tol, D, digits, max_rounds)
-    st, dev, lengths = _smoothed(ring_a, ring_b, s, t, o, st, tol, digits) or (st, dev, lengths)
-    u, xy = st[:, 0], st[:, 1:]
-    dxy = np.diff(xy, axis=0)
-    du = np.diff(u)
-    T = _durations(lengths, du, dxy, speed, machine)
-    head_moves = np.hypot(dxy[:, 0], dxy[:, 1]) > 0
-    feed = 60.0 * np.where(head_moves, np.hypot(dxy[:, 0], dxy[:, 1]), np.abs(du)) / T
-    return CoupledMoves(s, t, u, xy, lengths, feed, T, dev.max(axis=0), tuple(nozzles))
+    s, t, exact, dev, lengths = _exact(ring_a, ring_b, s, t, o, tol, D, digits, max_rounds)
+    smooth = _smoothed(ring_a, ring_b, s, t, o, exact, tol, digits)
+    best = None
+    for st in (exact, smooth, _held(smooth, 0.25 * tol), _held(smooth, 0.5 * tol)):
+        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        if st is not exact and dev.max() > tol:
+            continue
+        T, feed = _timed(st, lengths, speed, machine)
+        moves = CoupledMoves(s, t, st[:, 0], st[:, 1:], lengths, feed, T, dev.max(axis=0),
+                             tuple(nozzles))
+        cost = estimate(_program(moves.xy, moves.u, np.zeros((len(T), 1)), feed,
+                                 np.zeros(len(T), bool), 0.0), machine).total
+        if best is None or cost < best[0] - 1e-9:
+            best = (cost, moves)
+    return best[1]
 
 
 @dataclass(frozen=True)
