@@ -214,3 +214,59 @@ def test_torus_layer_outer_wall_with_the_hole(torus_layer):
     offsets, c, mv = _plan(cfg, outer, hole)
     assert c.closed and c.direction == -1
     _assert_written_within_tolerance(cfg, offsets, mv, outer, hole)
+
+
+@pytest.mark.parametrize("centre", [(0.0, 0.0), (25.0, -10.0)], ids=["U only", "X, Y and U"])
+def test_feeds_give_the_planned_times(centre):
+    """F is nozzle 1's X/Y speed on moves of the head, deg/min on moves of U alone (the
+    contract's rule): with accelerations out of the way the estimator times each move as planned."""
+    cfg = _cfg("linear2")
+    outer, inner = (lp.points for lp in _loops(cfg, _disc(*centre, 20.0)))
+    offsets, _, mv = _plan(cfg, outer, inner)
+    head_still = not np.diff(mv.xy, axis=0).any()
+    assert head_still == (centre == (0.0, 0.0))
+    free = cfg.machine.model_copy(update={"accel_xy": 1e9, "accel_u": 1e9, "accel_e": 1e9,
+                                          "jerk_xy": 1e6, "jerk_u": 1e6, "jerk_e": 1e6})
+    t = coupled_vs_single(outer, inner, mv, offsets, cfg.model_copy(update={"machine": free}),
+                          SPEED)
+    assert t.coupled == pytest.approx(mv.duration.sum(), rel=1e-4)
+    # the one-nozzle baseline: both loops at the print speed and a hop at travel speed
+    hop = np.hypot(*(Ring(outer).at(mv.s[-1]) - Ring(inner).at(mv.t[0]))[0])
+    expected = (Ring(outer).length + Ring(inner).length) / SPEED + hop / cfg.machine.travel_speed
+    assert t.single == pytest.approx(expected, rel=1e-4)
+
+
+@pytest.mark.parametrize("line_width", [0.45, 0.2, 0.1])
+def test_tighter_tolerance_gives_more_moves(line_width):
+    cfg = _cfg("linear2")
+    outer, inner = (lp.points for lp in _loops(cfg, _disc(25.0, -10.0, 20.0)))
+    offsets, pair = _pair(cfg)
+    c = find_couplings(outer, inner, offsets[1])[0]
+    mv = coupled_moves(outer, inner, c, offsets, pair, line_width=line_width, speed=SPEED,
+                       machine=cfg.machine)
+    assert np.all(_deviation(mv, offsets, outer, inner) <= line_width / 20.0)
+    # 256 moves end at the loops' vertices; w / 20 below the polygon's own bow needs more
+    assert (len(mv.s) - 1 == 256) == (line_width == 0.45)
+
+
+def test_polygonal_outline():
+    """A pentagon's walls with each other and with the inner perimeter: nozzle b's speed
+    within the ratio everywhere, and the written motion within w / 20 round the corners."""
+    cfg = _cfg("square4")
+    loops = [lp.points for lp in
+             _loops(cfg, shapely.Polygon([(0, 0), (40, 0), (40, 8), (15, 30), (0, 30)]))]
+    offsets, pair = _pair(cfg)
+    d = offsets[pair[1]] - offsets[pair[0]]
+    found = [(a, b, c) for a in loops for b in loops for c in find_couplings(a, b, d)]
+    assert len(found) > 10
+    for a, b, c in found:
+        r = np.abs(np.diff(c.t) / np.diff(c.s))
+        assert r.min() >= 0.5 - 1e-9 and r.max() <= 2.0 + 1e-9
+        assert np.all(np.diff(c.s) > 0) and np.all(np.diff(c.t) * c.direction > 0)
+    turning = 0
+    for a, b, c in found[::3]:
+        mv = coupled_moves(a, b, c, offsets, pair, line_width=cfg.print.line_width, speed=SPEED,
+                           machine=cfg.machine)
+        _assert_written_within_tolerance(cfg, offsets, mv, a, b)
+        turning += np.ptp(mv.u) > 5.0
+    assert turning > 0
