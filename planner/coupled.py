@@ -219,12 +219,17 @@ def _join_at_wrap(branches, n: int, ring_b: Ring):
     branches = [(np.arange(i0, i0 + len(t)), np.asarray(t)) for i0, t in branches]
     starts = [k for k, (idx, _) in enumerate(branches) if idx[0] == 0]
     joined: dict[int, int] = {}                       # end branch -> start branch
+
+    def way(t):
+        return np.sign(t[-1] - t[0]) if len(t) > 1 else 0.0
+
     for k, (idx, t) in enumerate(branches):
         if idx[-1] != n:
             continue
         for j in starts:
-            if abs(float(ring_b.wrap_diff(t[-1] - branches[j][1][0]))) < 1e-6 \
-                    and j not in joined.values():
+            t2 = branches[j][1]
+            if abs(float(ring_b.wrap_diff(t[-1] - t2[0]))) < 1e-6 and j not in joined.values() \
+                    and way(t) * way(t2) >= 0:
                 joined[k] = j
                 break
     out = []
@@ -255,6 +260,15 @@ def _lays_once(s: np.ndarray, t: np.ndarray, ring_a: Ring, ring_b: Ring, same: b
     return int(first[0]) if len(first) else len(s)
 
 
+def _within_reach(a: np.ndarray, b: np.ndarray, D: float) -> bool:
+    """Whether some point of ``a (m, 2)`` and some point of ``b (k, 2)`` can be ``D`` apart,
+    judged by their bounding boxes (a cheap test before the circle-segment test)."""
+    lo_a, hi_a, lo_b, hi_b = a.min(axis=0), a.max(axis=0), b.min(axis=0), b.max(axis=0)
+    gap = np.maximum(0.0, np.maximum(lo_a - hi_b, lo_b - hi_a))
+    span = np.maximum(hi_a, hi_b) - np.minimum(lo_a, lo_b)
+    return float(np.hypot(*gap)) <= D <= float(np.hypot(*span))
+
+
 def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
                    ratio: tuple[float, float] = (0.5, 2.0), step: float = 0.5,
                    min_length: float = 1.0) -> list[Coupling]:
@@ -265,8 +279,10 @@ def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
     Loop a is sampled at its vertices and at most ``step`` mm apart; nozzle b's speed stays
     within ``ratio`` times nozzle a's. Stretches shorter than ``min_length`` (on loop a) are
     dropped. Sorted longest first."""
-    ring_a, ring_b = Ring(loop_a), Ring(loop_b)
     D = float(np.hypot(*np.asarray(d, float)))
+    if not _within_reach(np.asarray(loop_a, float), np.asarray(loop_b, float), D):
+        return []
+    ring_a, ring_b = Ring(loop_a), Ring(loop_b)
     same = loop_a is loop_b or (np.shape(loop_a) == np.shape(loop_b)
                                 and np.array_equal(loop_a, loop_b))
     s = _samples(ring_a, step)
@@ -384,14 +400,15 @@ def _check(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndarray, np.n
 
 
 def _segment_partner(centre: np.ndarray, radius: float, p0: np.ndarray, p1: np.ndarray,
-                     guess: np.ndarray) -> np.ndarray:
-    """Per row, the root ``lambda (k,)`` on segment ``p0 -> p1`` at ``radius`` from ``centre``
-    nearest to ``guess`` (``nan`` where none lies on the segment)."""
-    lam = circle_segment_roots(centre, radius, p0, p1)
+                     start: np.ndarray) -> np.ndarray:
+    """Per row, ``lambda (k,)`` on segment ``p0 -> p1`` at ``radius`` from ``centre (k, 2)``, on
+    the branch that passes ``p0`` from ``start (k, 2)`` (``|p0 - start| = radius``): of the two
+    roots (ordered along the segment, they never swap on a branch) the same one as ``start``'s.
+    ``nan`` where that root is off the segment."""
+    first = np.argmin(np.abs(circle_segment_roots(start, radius, p0, p1)), axis=1)
+    lam = circle_segment_roots(centre, radius, p0, p1)[np.arange(len(first)), first]
     lam = np.where((lam >= -1e-9) & (lam <= 1.0 + 1e-9), lam, np.nan)
-    far = np.abs(lam - guess[:, None])
-    pick = np.nanargmin(np.where(np.isnan(far), np.inf, far), axis=1)
-    return np.clip(lam[np.arange(len(lam)), pick], 0.0, 1.0)
+    return np.clip(lam, 0.0, 1.0)
 
 
 def _at_vertices(ring: Ring, s: np.ndarray) -> np.ndarray:
@@ -412,9 +429,8 @@ def _with_b_vertices(ring_a: Ring, ring_b: Ring, c: Coupling, s: np.ndarray, t: 
         return s, t
     sign = c.direction
     i = np.clip(np.searchsorted(sign * t, sign * v) - 1, 0, len(t) - 2)
-    guess_s = np.interp(sign * v, sign * c.t, c.s)
     lam = _segment_partner(ring_b.at(v), D, ring_a.at(s[i]), ring_a.at(s[i + 1]),
-                           (guess_s - s[i]) / (s[i + 1] - s[i]))
+                           ring_b.at(t[i]))
     s_new = s[i] + lam * (s[i + 1] - s[i])
     ok = np.isfinite(lam) & (np.minimum(s_new - s[i], s[i + 1] - s_new) > 1e-9)
     order = np.argsort(np.concatenate([s, s_new[ok]]), kind="stable")
@@ -427,7 +443,7 @@ def _split(ring_a: Ring, ring_b: Ring, s, t, bad: np.ndarray, D: float):
     i = np.flatnonzero(bad)
     s_mid = 0.5 * (s[i] + s[i + 1])
     lam = _segment_partner(ring_a.at(s_mid), D, ring_b.at(t[i]), ring_b.at(t[i + 1]),
-                           np.full(len(i), 0.5))
+                           ring_a.at(s[i]))
     ok = np.isfinite(lam)
     i, s_mid, lam = i[ok], s_mid[ok], lam[ok]
     t_mid = t[i] + lam * (t[i + 1] - t[i])
@@ -487,10 +503,10 @@ def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, tol: float
     while True:
         st = np.round(np.where(use[:, None], smooth, exact), digits)
         dev, _ = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
-        bad = np.flatnonzero(dev.max(axis=1) > tol)
-        if not len(bad):
+        ends = np.union1d(*[np.flatnonzero(dev.max(axis=1) > tol) + k for k in (0, 1)])
+        if not use[ends].any():                # within tol, or as exact as it gets
             return st
-        use[np.union1d(bad, bad + 1)] = False
+        use[ends] = False
 
 
 def _held(states: np.ndarray, within: float) -> np.ndarray:

@@ -270,3 +270,26 @@ def test_polygonal_outline():
         _assert_written_within_tolerance(cfg, offsets, mv, a, b)
         turning += np.ptp(mv.u) > 5.0
     assert turning > 0
+
+
+def test_machined_part_layer_every_coupling_monotone_and_within_tolerance():
+    """featuretype.STL (inches), a layer of a plate with holes: every coupling of every pair of
+    loops is monotone with nozzle b's speed within the ratio, also those that run through loop
+    a's start (joined there, branches going the same way only), and laid within w / 20."""
+    cfg = _cfg("linear2")
+    part = load_part(shared_model("featuretype.STL"), units="inch")
+    layers = slice_part(part, cfg.print)
+    loops = [lp.points for lp in perimeter_loops(layers[174].region, cfg.print)]
+    offsets, pair = _pair(cfg)
+    through_start = 0
+    for a in loops:
+        for b in loops:
+            for c in find_couplings(a, b, offsets[1]):
+                r = np.diff(c.t) / np.diff(c.s) * c.direction
+                assert r.min() >= 0.5 - 1e-9 and r.max() <= 2.0 + 1e-9
+                if c.s[-1] > Ring(a).length and not c.closed:
+                    through_start += 1
+                    mv = coupled_moves(a, b, c, offsets, pair, line_width=cfg.print.line_width,
+                                       speed=SPEED, machine=cfg.machine)
+                    assert mv.deviation.max() <= cfg.print.line_width / 20.0
+    assert through_start >= 3
