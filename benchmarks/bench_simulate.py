@@ -99,7 +99,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=0, help="processes for reading (0: one per core)")
     args = ap.parse_args(argv)
     from mnslice.gcode.reader import read_program
-    from mnslice.gcode.stats import time_and_simulate
+    from mnslice.analysis.stats import time_and_simulate
     from mnslice.pipeline import available_cores
 
     jobs = args.jobs or available_cores()

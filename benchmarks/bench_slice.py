@@ -73,7 +73,7 @@ def bench_warm(path: Path, scale: float, repeat: int) -> float:
 def startup_time(mnslice: str, repeat: int) -> float | None:
     """Best wall time of ``mnslice --version`` plus importing the slicing path: the floor."""
     code = ("import mnslice.cli, mnslice.pipeline, mnslice.slicer.layers, mnslice.slicer.regions, "
-            "mnslice.planner.plan, mnslice.gcode.writer, mnslice.gcode.stats")
+            "mnslice.planner.plan, mnslice.gcode.writer, mnslice.analysis.stats")
     t, _ = run_timed([str(Path(mnslice).with_name("python")), "-c", code], repeat)
     return t
 

@@ -65,7 +65,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--html", action="store_true", help="also time write_html on 10 such layers")
     args = ap.parse_args(argv)
-    from mnslice.gcode.view_png import render_layer
+    from mnslice.view.png import render_layer
 
     header, moves, deposits = synthetic()
     print(f"segments: {len(deposits.a)} deposits, {len(moves)} moves")
@@ -78,7 +78,7 @@ def main(argv=None) -> int:
         print(f"render_layer: first {times[0]:.3f} s, best {min(times):.3f} s "
               f"(target <= 2 s) -> {'OK' if max(times) <= 2.0 else 'SLOW'}")
         if args.html:
-            from mnslice.gcode.view_html import write_html
+            from mnslice.view.html import write_html
             h, m, d = synthetic(layers=10)
             t0 = time.perf_counter()
             out = write_html(h, m, d, Path(tmp) / "v.html")

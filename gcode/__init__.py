@@ -1,1 +1,1 @@
-"""Programs: write contract G-code, read it back, simulate every nozzle, estimate time, draw."""
+"""Programs: write contract G-code (writer) and read it back (reader) into plain arrays (model)."""

@@ -25,9 +25,9 @@ import trimesh
 from _paths import CONFIGS
 from mnslice.cli import main
 from mnslice.config import load_config
-from mnslice.gcode.check import deposition_check, load_part_mesh
+from mnslice.analysis.check import deposition_check, load_part_mesh
 from mnslice.gcode.reader import read_program
-from mnslice.gcode.simulate import simulate
+from mnslice.analysis.simulate import simulate
 from mnslice.pipeline import slice_file
 from mnslice.slicer import layers as layers_mod
 from mnslice.slicer.layers import section_polygons, slice_part

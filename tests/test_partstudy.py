@@ -11,8 +11,8 @@ import pytest
 
 from mnslice.cli import main
 from mnslice.gcode.reader import read_program
-from mnslice.gcode.simulate import simulate
-from mnslice.gcode.stats import perimeter_concurrency
+from mnslice.analysis.simulate import simulate
+from mnslice.analysis.stats import perimeter_concurrency
 from mnslice.partstudy import COLUMNS, MANIFEST, load_manifest, single_config
 from mnslice.config import load_config
 

@@ -10,9 +10,9 @@ import pytest
 
 from mnslice.cli import main
 from mnslice.config import load_config
-from mnslice.gcode.check import deposition_check, load_part_mesh
+from mnslice.analysis.check import deposition_check, load_part_mesh
 from mnslice.gcode.reader import read_program
-from mnslice.gcode.simulate import simulate
+from mnslice.analysis.simulate import simulate
 from mnslice.pipeline import slice_file
 from mnslice.planner.firmware import config_g_lines, u_steps_per_degree
 from mnslice.planner.model import FEATURES

@@ -11,10 +11,10 @@ import shapely
 
 from mnslice.config import load_config
 from mnslice.frames import nozzle_part_positions, polygon_offsets, track_offsets
-from mnslice.gcode.check import deposition_check, load_part_mesh
+from mnslice.analysis.check import deposition_check, load_part_mesh
 from mnslice.gcode.reader import read_program
-from mnslice.gcode.simulate import simulate
-from mnslice.gcode.timing import estimate
+from mnslice.analysis.simulate import simulate
+from mnslice.analysis.timing import estimate
 from mnslice.pipeline import slice_to_text
 from mnslice.planner.head import Head, thesis_polygon_angles
 from mnslice.planner.model import FEATURES

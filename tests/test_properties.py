@@ -39,7 +39,7 @@ from hypothesis import strategies as st  # noqa: E402
 from mnslice.config import load_config  # noqa: E402
 from mnslice.errors import PlanError  # noqa: E402
 from mnslice.gcode.reader import read_program  # noqa: E402
-from mnslice.gcode.simulate import simulate  # noqa: E402
+from mnslice.analysis.simulate import simulate  # noqa: E402
 from mnslice.gcode.writer import ProgramInfo, program_head, program_tail  # noqa: E402
 from mnslice.pipeline import plan_and_write  # noqa: E402
 from mnslice.slicer.model import Layer  # noqa: E402

@@ -7,7 +7,7 @@ import subprocess
 import pytest
 
 from mnslice.gcode.reader import read_program
-from mnslice.gcode.timing import estimate
+from mnslice.analysis.timing import estimate
 
 from _paths import SHARED_MODELS as MODELS
 

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from mnslice.gcode.reader import read_program
-from mnslice.gcode.simulate import simulate
+from mnslice.analysis.simulate import simulate
 
 from _progs import DATA, header
 
@@ -108,7 +108,7 @@ def _solid_square_program(extra_flow=1.0):
 def test_deposition_check_regions():
     import shapely
 
-    from mnslice.gcode.check import deposition_check
+    from mnslice.analysis.check import deposition_check
 
     p = _solid_square_program(extra_flow=1.1)
     s = simulate(p)
@@ -124,7 +124,7 @@ def test_deposition_check_regions():
 def test_deposition_check_mesh(tmp_path):
     import trimesh
 
-    from mnslice.gcode.check import deposition_check
+    from mnslice.analysis.check import deposition_check
 
     box = trimesh.creation.box(extents=(10, 10, 1))
     box.apply_translation((5, 5, 0.5))

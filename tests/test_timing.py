@@ -5,7 +5,7 @@ import pytest
 
 from mnslice.config import MachineConfig
 from mnslice.gcode.reader import read_program
-from mnslice.gcode.timing import (estimate, estimate_naive, time_by_feature, time_by_layer,
+from mnslice.analysis.timing import (estimate, estimate_naive, time_by_feature, time_by_layer,
                                   time_by_nozzle)
 
 from _progs import DATA, header

@@ -15,8 +15,8 @@ import pytest
 from mnslice.gcode.model import FEATURES
 
 from _paths import MODELS
-from mnslice.gcode import view_png as vp
-from mnslice.gcode.view_html import build_view_data, write_html
+from mnslice.view import png as vp
+from mnslice.view.html import build_view_data, write_html
 
 SOLID = FEATURES.index("Solid infill")
 EXT = FEATURES.index("External perimeter")
@@ -59,7 +59,7 @@ def dataset_program() -> str:
 def dataset():
     """``(header, moves, deposits)`` of :func:`dataset_program` read back and simulated."""
     from mnslice.gcode.reader import read_program
-    from mnslice.gcode.simulate import simulate
+    from mnslice.analysis.simulate import simulate
 
     prog = read_program("dataset.gcode", text=dataset_program())
     sim = simulate(prog, times=np.ones(len(prog.moves)))
@@ -151,7 +151,7 @@ def sliced():
     """``(header, moves, deposits)`` of the 25 mm square sliced with linear2 (no skirt), read back."""
     from mnslice.config import load_config
     from mnslice.gcode.reader import read_program
-    from mnslice.gcode.simulate import simulate
+    from mnslice.analysis.simulate import simulate
     from mnslice.pipeline import slice_to_text
 
     cfg = load_config("linear2", {"print": {"layer_height": 0.4, "first_layer_height": 0.4,
@@ -354,7 +354,7 @@ G1 E-0.5:-0.5
 @pytest.fixture()
 def program_file(tmp_path):
     pytest.importorskip("mnslice.gcode.reader", reason="gcode/reader.py not written yet")
-    pytest.importorskip("mnslice.gcode.simulate", reason="gcode/simulate.py not written yet")
+    pytest.importorskip("mnslice.analysis.simulate", reason="analysis/simulate.py not written yet")
     p = tmp_path / "hand.gcode"
     p.write_text(PROGRAM)
     return p

@@ -211,7 +211,7 @@ def empty_row(job: Job) -> dict:
 
 def run_job(job: Job) -> dict:
     """Slice one part with one config (or re-read an up-to-date output); never raises."""
-    from mnslice.gcode.stats import summarize
+    from mnslice.analysis.stats import summarize
 
     t0 = time.perf_counter()
     row = empty_row(job)
@@ -263,7 +263,7 @@ def _mp_context():
         return mp.get_context("fork")
     ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
     if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(["mnslice.pipeline", "mnslice.batch", "mnslice.gcode.stats"])
+        ctx.set_forkserver_preload(["mnslice.pipeline", "mnslice.batch", "mnslice.analysis.stats"])
     return ctx
 
 

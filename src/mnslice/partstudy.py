@@ -6,12 +6,12 @@ tables with ``name``, ``path`` (relative to the manifest's folder), ``units``, `
 whose file is missing is skipped with a note. Each part is sliced with every preset and with
 that preset's one-nozzle twin (:func:`single_config`: the same config, the head replaced by
 one nozzle, so the print settings are identical; presets with equal settings share one
-single-nozzle program). Every program is read back (:func:`mnslice.gcode.stats.summarize`, the
+single-nozzle program). Every program is read back (:func:`mnslice.analysis.stats.summarize`, the
 preset's programs with the part's mesh for the deposition check, as ``mnslice simulate --mesh``).
 
 Rows (:data:`COLUMNS`, manifest order then preset order): ``time_s`` (trapezoidal),
 ``single_time_s``, ``ratio`` = ``time_s / single_time_s``, ``concurrency`` (nozzles depositing,
-time-weighted), ``perimeter_concurrency`` (:func:`~mnslice.gcode.stats.perimeter_concurrency`),
+time-weighted), ``perimeter_concurrency`` (:func:`~mnslice.analysis.stats.perimeter_concurrency`),
 ``time_<feature>_s`` per :data:`~mnslice.planner.model.FEATURES` name (``time_other_s``: moves
 of no feature, e.g. the start G-code), the deposition figures ``outside_share``,
 ``coverage_min``, ``overlap_max``, ``flow_error_max`` and ``slice_s`` (seconds to slice, plan
@@ -158,7 +158,7 @@ def run_program(job: ProgramJob) -> dict:
     from .batch import one_line
     from .config import config_from_dict
     from .gcode.reader import read_program
-    from .gcode.stats import summarize
+    from .analysis.stats import summarize
     from .pipeline import slice_to_text
 
     res: dict = {"key": job.key}

@@ -208,7 +208,7 @@ def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, unit
                progress: Callable[[str, int, int], None] | None = None, jobs: int = 1,
                preview: str | Path | None = None, preview_layer: int | None = None) -> SliceResult:
     """Slice ``mesh_path`` into ``out_path``; with ``preview`` also draw one layer to that PNG
-    (``preview_layer``, default :func:`~mnslice.gcode.view_png.preview_layer`).
+    (``preview_layer``, default :func:`~mnslice.view.png.preview_layer`).
 
     All or nothing: the program is read back and the preview drawn before either file is
     renamed into place, so a failure anywhere leaves every existing file as it was."""
@@ -222,12 +222,12 @@ def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, unit
         out = write_atomically(out_path, text)
         if with_stats or preview is not None:  # read back exactly the text just written
             from mnslice.gcode.reader import read_program
-            from mnslice.gcode.stats import summarize
+            from mnslice.analysis.stats import summarize
 
             program = read_program(out, text=text, jobs=jobs)
             stats = summarize(out, machine=cfg.machine, program=program) if with_stats else {}
         if preview is not None:
-            from mnslice.gcode.view_png import render_preview
+            from mnslice.view.png import render_preview
 
             preview = render_preview(program, preview, layer=preview_layer)
     return SliceResult(out, n_layers, cfg.head.nozzles, warnings, stats, preview)

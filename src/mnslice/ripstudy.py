@@ -68,9 +68,9 @@ def run_rip_job(job: RipJob) -> list[dict]:
 
     from mnslice.config import load_config
     from mnslice.gcode.reader import read_program
-    from mnslice.gcode.simulate import infill_perimeter_length
-    from mnslice.gcode.stats import time_and_simulate
-    from mnslice.gcode.timing import estimate_naive, time_by_layer
+    from mnslice.analysis.simulate import infill_perimeter_length
+    from mnslice.analysis.stats import time_and_simulate
+    from mnslice.analysis.timing import estimate_naive, time_by_layer
     from mnslice.pipeline import slice_to_text
 
     over: dict = {}

@@ -29,7 +29,7 @@ def simulate_command(
     """Simulate a program: time, filament, deposits per nozzle, Rip, concurrency, checks."""
     from mnslice.config import load_config
     from mnslice.errors import GcodeError
-    from mnslice.gcode.stats import summarize
+    from mnslice.analysis.stats import summarize
     from mnslice.pipeline import available_cores
 
     if jobs < 0:

@@ -1,7 +1,7 @@
 """`mnslice view PROGRAM.gcode [--layer N | --layers all|LIST] [--png F] [--html F] [--out-dir D]`.
 
 Reads the program (:func:`mnslice.gcode.reader.read_program`), simulates it
-(:func:`mnslice.gcode.simulate.simulate`) and draws it:
+(:func:`mnslice.analysis.simulate.simulate`) and draws it:
 
 - ``--png F``: one layer (``--layer N``, default the middle layer with infill), or with
   ``--layers`` a contact sheet of those layers;
@@ -87,7 +87,7 @@ def view_command(
     max_layers: int = typer.Option(36, "--max-layers", help="contact sheet: thin to at most this many"),
 ) -> None:
     """Draw a program: one layer or a contact sheet as PNG, or the interactive HTML viewer."""
-    from mnslice.gcode import view_png as vp
+    from mnslice.view import png as vp
 
     if layer is not None and layers is not None:
         raise MnsliceError("give --layer or --layers, not both")
@@ -100,7 +100,7 @@ def view_command(
     if not program.is_file():
         raise MnsliceError(f"cannot read program {program}: no such file")
     from mnslice.gcode.reader import read_program
-    from mnslice.gcode.simulate import simulate
+    from mnslice.analysis.simulate import simulate
     from mnslice.pipeline import available_cores
 
     prog = read_program(program, jobs=available_cores())
@@ -152,7 +152,7 @@ def view_command(
                                             title_extra=note,
                                             **({"head_at": head_row} if head_row is not None else {}))
         if html is not None:
-            from mnslice.gcode.view_html import write_html
+            from mnslice.view.html import write_html
 
             written.append(write_html(header, moves, deposits, html, layer_times=layer_times,
                                       feature_times=feature_times, move_times=times, feature_names=names))

@@ -21,7 +21,7 @@ import numpy as np
 from mnslice.frames import machine_to_part, nozzle_part_positions
 from mnslice.planner.model import FEATURES
 
-from .model import Deposits
+from mnslice.gcode.model import Deposits
 
 #: filament tolerance (mm) for the retract / prime balance (written E values are rounded)
 E_TOL = 1e-4
@@ -201,7 +201,7 @@ def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) ->
     """Simulate ``program`` (a :class:`~mnslice.gcode.reader.Program`).
 
     ``times`` ``(m,)`` per-move seconds for the concurrency figure (default: the trapezoidal
-    estimate of :func:`mnslice.gcode.timing.estimate`), or a Future of a ``Timing``.
+    estimate of :func:`mnslice.analysis.timing.estimate`), or a Future of a ``Timing``.
     """
     mv = program.moves
     n = mv.e.shape[1]

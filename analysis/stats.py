@@ -10,7 +10,7 @@ import numpy as np
 
 from mnslice.config import MachineConfig
 
-from .reader import read_program
+from mnslice.gcode.reader import read_program
 from .simulate import _PERIM, simulate
 from .timing import estimate, estimate_naive, time_by_feature, time_by_layer, time_by_nozzle
 

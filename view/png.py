@@ -557,7 +557,7 @@ def preview_layer(index: LayerIndex) -> int:
 def program_times(program) -> tuple[np.ndarray, str]:
     """Per-move seconds of a read program: the time estimator when importable, else naive."""
     try:
-        from mnslice.gcode.timing import estimate
+        from mnslice.analysis.timing import estimate
     except ImportError:
         return naive_move_times(program.moves), "naive"
     t = estimate(program)
@@ -576,7 +576,7 @@ def render_preview(program, png_path, layer: int | None = None) -> Path:
 
     Default layer: :func:`preview_layer` (middle layer with infill). Returns the PNG path.
     """
-    from mnslice.gcode.simulate import simulate
+    from mnslice.analysis.simulate import simulate
 
     times, _model = program_times(program)
     sim = simulate(program, times=times)

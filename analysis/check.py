@@ -80,7 +80,7 @@ def _bead_lines(dep, sel: np.ndarray):
 
 
 def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.05) -> dict:
-    """Check ``sim`` (:class:`~mnslice.gcode.simulate.Simulation`) against the part."""
+    """Check ``sim`` (:class:`~mnslice.analysis.simulate.Simulation`) against the part."""
     prog = sim.program
     hdr = prog.header
     dep = sim.deposits

@@ -1,0 +1,1 @@
+"""Reading a program back: simulation, print time, the deposition check and the summary."""

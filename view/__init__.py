@@ -1,0 +1,1 @@
+"""Drawing a program: one view-data module, PNG (matplotlib) and an HTML page (assets/)."""
