@@ -22,25 +22,37 @@ and ``Wipe tower`` are outside the part by design and are left out of every figu
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import shapely
 
-from mnslice.slicer.mesh import read_closed_mesh
-from mnslice.slicer.model import Part
 from mnslice.slicer.layers import section_polygons
+from mnslice.slicer.mesh import read_closed_mesh
+
+from .polylines import join_pieces, polyline_ids
 
 _EXCLUDED = ("Skirt/Brim", "Support material", "Support material interface", "Wipe tower")
 
 
-def load_part_mesh(path: str | Path, transform: np.ndarray) -> Part:
+@dataclass(frozen=True)
+class PartMesh:
+    """A closed mesh in the part frame: ``vertices (n, 3)``, ``faces (k, 3)`` and the
+    ``manifold3d.Manifold`` its loading built (``None`` when built on demand)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    solid: object = None
+
+
+def load_part_mesh(path: str | Path, transform: np.ndarray) -> PartMesh:
     """Load a mesh file as the slicer does (same checks, repairs and refusals) and apply the
     header's ``(3, 4)`` transform (mesh -> part frame)."""
     A = np.asarray(transform, float).reshape(3, 4)
     p = Path(path)
     vertices, faces, _, solid, _ = read_closed_mesh(p, p.name, lambda v, unit: A)
-    return Part(vertices, faces, A, str(path), (), solid)
+    return PartMesh(vertices, faces, solid)
 
 
 def layer_regions(program, mesh_or_regions) -> list:
@@ -67,16 +79,8 @@ def _bead_lines(dep, sel: np.ndarray):
     if len(idx) == 0:
         return np.array([], dtype=object)
     order = idx[np.lexsort((dep.move[idx], dep.nozzle[idx]))]
-    a, b, nz = dep.a[order], dep.b[order], dep.nozzle[order]
-    brk = np.ones(len(order), dtype=bool)
-    brk[1:] = (nz[1:] != nz[:-1]) | (np.abs(a[1:] - b[:-1]).max(axis=1) > 1e-6)
-    chain = np.cumsum(brk) - 1
-    # points: each chain start's a, then every piece's b
-    pts = np.concatenate([a[brk], b])
-    pid = np.concatenate([chain[brk], chain])
-    pos = np.concatenate([np.flatnonzero(brk) - 0.5, np.arange(len(order))])
-    o = np.lexsort((pos, pid))
-    return shapely.linestrings(pts[o], indices=pid[o])
+    vertices, _, first = join_pieces(dep.a[order], dep.b[order], dep.nozzle[order])
+    return shapely.linestrings(vertices, indices=polyline_ids(first, len(vertices)))
 
 
 def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.05) -> dict:

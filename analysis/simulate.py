@@ -22,9 +22,10 @@ from mnslice.frames import machine_to_part, nozzle_part_positions
 from mnslice.planner.model import FEATURES
 
 from mnslice.gcode.model import Deposits
+from mnslice.tolerances import E_TOL
 
-#: filament tolerance (mm) for the retract / prime balance (written E values are rounded)
-E_TOL = 1e-4
+from .moves import moving_mask, turning_mask
+
 _INFILL = ("Internal infill", "Solid infill", "Top solid infill")
 _PERIM = ("External perimeter", "Perimeter")
 
@@ -75,7 +76,7 @@ def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
         i0 = np.zeros(0, dtype=np.int64)
         return Deposits(a=z, b=z.copy(), z=e0, nozzle=i0, move=i0, layer=i0, feature=i0, e=e0)
     du = mv.end[:, 3] - mv.start[:, 3]
-    curved = np.abs(du) > 1e-9
+    curved = turning_mask(mv)
     # straight rows: one piece per (row, nozzle)
     s_mask = ~curved[rows]
     A, B, Z, NZ, MV, E = [], [], [], [], [], []
@@ -206,7 +207,7 @@ def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) ->
     mv = program.moves
     n = mv.e.shape[1]
     delta = mv.end - mv.start
-    moves_xyu = np.any(delta[:, [0, 1, 3]] != 0, axis=1)
+    moves_xyu = moving_mask(mv)
     dep = (mv.e > 0) & moves_xyu[:, None]
     deposits = _deposits(program, dep, step_deg)
     viol, retracted, primed, final = _state_machine(program, dep, moves_xyu)

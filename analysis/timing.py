@@ -22,8 +22,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from mnslice.config import MachineConfig
+from mnslice.tolerances import MOVE_TOL
+
+from .moves import moving_mask
 
 _AXES = ("X", "Y", "Z", "U")
+#: the label of the time of moves outside any ``;TYPE:`` run (before the first one)
+NO_FEATURE = "none"
 
 
 @dataclass(frozen=True)
@@ -74,21 +79,26 @@ def _geometry(moves):
     xyz = np.sqrt(np.einsum("ij,ij->i", d[:, :3], d[:, :3]))
     du = np.abs(d[:, 3])
     esum = np.abs(moves.e).sum(axis=1)
-    is_xyz = xyz > 0
-    is_u = ~is_xyz & (du > 0)
+    is_xyz = xyz > MOVE_TOL
+    is_u = ~is_xyz & (du > MOVE_TOL)
     is_e = ~is_xyz & ~is_u & (esum > 0)
     length = np.where(is_xyz, xyz, np.where(is_u, du, np.where(is_e, esum, 0.0)))
     return d, length, is_xyz, is_u, is_e
 
 
-def estimate_naive(program) -> Timing:
-    """Distance / feed (the thesis' simulator): no acceleration; dwells added."""
-    mv = program.moves
-    _, length, *_ = _geometry(mv)
-    v = mv.feed / 60.0
+def naive_move_times(moves) -> np.ndarray:
+    """Per-move seconds ``(m,)`` without acceleration (the contract's F rule), plus dwells:
+    the move's length (XYZ distance, else degrees of U, else the sum of all drives' |E|) / F."""
+    _, length, *_ = _geometry(moves)
+    v = np.asarray(moves.feed, float) / 60.0
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where((length > 0) & (v > 0), length / v, 0.0)
-    return Timing(time=t + mv.dwell, model="naive")
+    return t + moves.dwell
+
+
+def estimate_naive(program) -> Timing:
+    """Distance / feed (the thesis' simulator): no acceleration; dwells added."""
+    return Timing(time=naive_move_times(program.moves), model="naive")
 
 _CHUNK = 1 << 18
 
@@ -233,7 +243,8 @@ def estimate(program, machine: MachineConfig | None = None, model: str = "trapez
 
 
 def sum_by(values: np.ndarray, keys: np.ndarray, names=None) -> dict:
-    """Sum per-move ``values`` by integer ``keys`` (``-1`` -> 'none'); names map keys to labels."""
+    """Sum per-move ``values`` by integer ``keys`` (``-1`` -> :data:`NO_FEATURE`); names map
+    keys to labels."""
     out: dict = {}
     keys = np.asarray(keys)
     if len(keys) == 0:
@@ -241,27 +252,39 @@ def sum_by(values: np.ndarray, keys: np.ndarray, names=None) -> dict:
     u, inv = np.unique(keys, return_inverse=True)
     sums = np.bincount(inv, weights=values, minlength=len(u))
     for kk, s in zip(u.tolist(), sums.tolist()):
-        label = "none" if kk < 0 else (names[kk] if names is not None and kk < len(names) else kk)
+        label = NO_FEATURE if kk < 0 else (names[kk] if names is not None and kk < len(names) else kk)
         out[label] = out.get(label, 0.0) + s
     return out
 
 
+def feature_seconds(moves, times: np.ndarray, names) -> dict:
+    """Seconds per ``;TYPE:`` name of ``names`` (moves outside any ``;TYPE:`` run under
+    :data:`NO_FEATURE`); sums to the total."""
+    return sum_by(np.asarray(times, float), moves.feature, names)
+
+
+def layer_seconds(moves, times: np.ndarray, count: int | None = None) -> np.ndarray:
+    """Seconds per layer index ``(count,)`` (default: up to the last layer of ``moves``);
+    moves outside layers are not included."""
+    lay = np.asarray(moves.layer, dtype=np.int64)
+    ok = lay >= 0
+    if count is None:
+        count = int(lay[ok].max()) + 1 if ok.any() else 0
+    return np.bincount(lay[ok], weights=np.asarray(times, float)[ok], minlength=count)[:count]
+
+
 def time_by_feature(program, timing: Timing) -> dict:
-    """Seconds per ``;TYPE:`` name (moves before any ``;TYPE:`` under 'none'); sums to the total."""
-    return sum_by(timing.time, program.moves.feature, program.feature_names)
+    """Seconds per ``;TYPE:`` name of a read program (see :func:`feature_seconds`)."""
+    return feature_seconds(program.moves, timing.time, program.feature_names)
 
 
 def time_by_layer(program, timing: Timing) -> np.ndarray:
     """Seconds per layer (``len(program.layers)``,); moves outside layers are not included."""
-    lay = program.moves.layer
-    nl = len(program.layers)
-    ok = lay >= 0
-    return np.bincount(lay[ok], weights=timing.time[ok], minlength=nl)[:max(nl, 0)]
+    return layer_seconds(program.moves, timing.time, len(program.layers))
 
 
 def time_by_nozzle(program, timing: Timing) -> np.ndarray:
     """Seconds each nozzle deposits ``(n,)``: moves with its E > 0 that change X, Y or U."""
     mv = program.moves
-    dxyu = np.any((mv.end - mv.start)[:, [0, 1, 3]] != 0, axis=1)
-    dep = (mv.e > 0) & dxyu[:, None]
+    dep = (mv.e > 0) & moving_mask(mv)[:, None]
     return (dep * timing.time[:, None]).sum(axis=0)

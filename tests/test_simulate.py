@@ -135,3 +135,24 @@ def test_deposition_check_mesh(tmp_path):
     assert res["outside_share"] == pytest.approx(5 / 225, rel=1e-6)
     assert res["coverage_min"] == pytest.approx(0.99, abs=1e-6)
     assert res["flow_error_max"] < 1e-4
+
+
+@pytest.mark.parametrize("gap, groups, expect_polylines", [
+    (0.0, [0, 0, 0], 1),       # touching, one group: one polyline
+    (5e-7, [0, 0, 0], 1),      # within JOIN_TOL
+    (2e-6, [0, 0, 0], 3),      # beyond JOIN_TOL: every piece alone
+    (0.0, [0, 1, 1], 2),       # a new group starts a polyline
+])
+def test_join_pieces(gap, groups, expect_polylines):
+    from mnslice.analysis.polylines import join_pieces, polyline_ids
+
+    a = np.array([[0.0, 0.0], [1.0 + gap, 0.0], [1.0 + 2 * gap, 1.0]])
+    b = np.array([[1.0, 0.0], [1.0 + gap, 1.0], [2.0, 1.0]])
+    v, brk, first = join_pieces(a, b, np.array(groups))
+    assert len(first) == expect_polylines == int(brk.sum())
+    assert len(v) == 3 + expect_polylines
+    ids = polyline_ids(first, len(v))
+    for p in range(expect_polylines):   # each polyline: its first a, then its pieces' b
+        pts = v[ids == p]
+        rows = np.flatnonzero(np.cumsum(brk) - 1 == p)
+        np.testing.assert_array_equal(pts, np.vstack([a[rows[:1]], b[rows]]))

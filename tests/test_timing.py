@@ -84,3 +84,35 @@ def test_dwell_and_sums():
     dep_rows = [1, 5]
     np.testing.assert_allclose(per_noz, [tm.time[dep_rows].sum()] * 2)
     assert (tm.time >= 0).all() and tm.total > estimate_naive(p).total * 0.5
+
+
+@pytest.mark.parametrize("model", ["naive", "trapezoid"])
+def test_moves_without_type_counted_once_by_summary_and_view(model):
+    """Time before the first ;TYPE: is one 'none' entry, in the summary and on the page."""
+    from mnslice.analysis.simulate import simulate
+    from mnslice.analysis.timing import NO_FEATURE
+    from mnslice.view.data import build_view_data
+
+    p = _prog(";LAYER_CHANGE\n;Z:0.2\nG1 X30 Y0 F1800\n;TYPE:Perimeter\nG1 X30 Y40 E2 F1200\n")
+    tm = estimate(p, M0, model=model)
+    by_feature = time_by_feature(p, tm)
+    assert set(by_feature) == {NO_FEATURE, "Perimeter"}
+    assert sum(by_feature.values()) == pytest.approx(tm.total, rel=1e-12)
+    if model == "naive":
+        assert by_feature[NO_FEATURE] == pytest.approx(30 / 30.0)
+        assert by_feature["Perimeter"] == pytest.approx(40 / 20.0)
+    data = build_view_data(p.header, p.moves, simulate(p, times=tm.time).deposits,
+                           move_times=tm.time, feature_names=p.feature_names)
+    page = dict(zip(data["features"], data["feature_times"]))
+    assert page[NO_FEATURE] == pytest.approx(by_feature[NO_FEATURE], abs=1e-3)
+    assert page["Perimeter"] == pytest.approx(by_feature["Perimeter"], abs=1e-3)
+
+
+def test_naive_time_is_one_implementation():
+    """The view's naive time is the estimator's (X/Y/Z, else U, else the sum of all drives' E)."""
+    from mnslice.view.data import view_times
+
+    p = _prog("G1 X10 Y0 F600\nG0 U90 F5400\nG1 E1:3 F60\nG4 P500\n", n=2, offsets="0,0 20,0")
+    t = view_times(p.moves, p.feature_names).move
+    np.testing.assert_allclose(t, estimate_naive(p).time, rtol=0, atol=0)
+    np.testing.assert_allclose(t, [1.0, 1.0, 4.0, 0.5], rtol=1e-12)

@@ -15,8 +15,13 @@ import pytest
 from mnslice.gcode.model import FEATURES
 
 from _paths import MODELS
+from mnslice.analysis.moves import LayerIndex, travel_mask
+from mnslice.analysis.timing import naive_move_times
+from mnslice.errors import MnsliceError
+from mnslice.view import data as vd
 from mnslice.view import png as vp
-from mnslice.view.html import build_view_data, write_html
+from mnslice.view.data import build_view_data
+from mnslice.view.html import write_html
 
 SOLID = FEATURES.index("Solid infill")
 EXT = FEATURES.index("External perimeter")
@@ -75,20 +80,20 @@ def _color_mask(img: np.ndarray, hex_color: str, tol: float = 0.08) -> np.ndarra
 # ----------------------------------------------------------------------------- helpers
 def test_layer_index_and_check(dataset):
     header, moves, deps = dataset
-    idx = vp.LayerIndex(moves, deps)
+    idx = LayerIndex(moves, deps)
     assert idx.layers.tolist() == [0, 1]
     assert idx.z(0) == pytest.approx(0.2) and idx.z(1) == pytest.approx(0.4)
     assert np.all(moves.layer[idx.move_rows(1)] == 1)
-    with pytest.raises(vp.MnsliceError, match=r"^layer 99 out of range \(program has 2 layers\)$"):
+    with pytest.raises(MnsliceError, match=r"^layer 99 out of range \(program has 2 layers\)$"):
         idx.check(99)
-    assert vp.default_head_move(idx, 0) == 1  # first depositing move
+    assert vd.default_head_move(idx, 0) == 1  # first depositing move
 
 
 def test_travel_of_rotating_move_is_an_arc(dataset):
     header, moves, _ = dataset
     u_only = int(np.flatnonzero((moves.end[:, 3] - moves.start[:, 3]) == 90)[0])
-    assert vp.travel_mask(moves)[u_only]
-    (path,) = vp.nozzle1_paths(moves, [u_only])
+    assert travel_mask(moves)[u_only]
+    (path,) = vd.nozzle1_paths(moves, [u_only])
     assert len(path) >= 46  # sampled every 2 degrees
     np.testing.assert_allclose(np.linalg.norm(path, axis=1), 30.0, atol=1e-9)
     np.testing.assert_allclose(path[0], [-30, 0], atol=1e-9)
@@ -98,17 +103,17 @@ def test_travel_of_rotating_move_is_an_arc(dataset):
 def test_head_points_use_frames(dataset):
     header, moves, _ = dataset
     row = int(np.flatnonzero(moves.layer == 1)[0])  # the layer-change move: start (-30, 0) at U = 90
-    h = vp.head_points(header, moves, row)
+    h = vd.head_points(header, moves, row)
     np.testing.assert_allclose(h, [[0, 30], [0, -10]], atol=1e-9)  # R(-90)((-30,0)+o_k)
 
 
 def test_naive_times(dataset):
     _, moves, _ = dataset
-    t = vp.naive_move_times(moves)
+    t = naive_move_times(moves)
     assert t[1] == pytest.approx(20 / 30.0)  # 20 mm at 1800 mm/min
     u_only = int(np.flatnonzero((moves.end[:, 3] - moves.start[:, 3]) == 90)[0])
     assert t[u_only] == pytest.approx(90 / 30.0)  # degrees / (deg/s)
-    lt = vp.layer_times_from(moves, t)
+    lt = vd.layer_times_from(moves, t)
     assert set(lt) == {0, 1} and lt[1] == pytest.approx(t[moves.layer == 1].sum())
 
 
@@ -130,7 +135,7 @@ def test_render_layer_pixels_where_deposits_are(dataset, tmp_path):
     H = img.shape[0]
     centroids = []
     for k, expect in enumerate([(-30.0, 0.0), (10.0, 0.0)]):
-        mask = _color_mask(img, vp.nozzle_color(k))
+        mask = _color_mask(img, vd.nozzle_color(k))
         assert mask.sum() > 2000, f"nozzle {k + 1}: only {mask.sum()} pixels of its colour"
         r, c = np.nonzero(mask)
         cx, cy = c.mean(), r.mean()
@@ -142,7 +147,7 @@ def test_render_layer_pixels_where_deposits_are(dataset, tmp_path):
         centroids.append(cx)
     px_per_mm = (ax.transData.transform((1, 0)) - ax.transData.transform((0, 0)))[0]
     assert centroids[1] - centroids[0] == pytest.approx(40 * px_per_mm, rel=0.05)  # nozzle 2 to the right
-    grey = _color_mask(img, vp.TRAVEL_COLOR, tol=0.12)  # travel drawn (faint)
+    grey = _color_mask(img, vd.TRAVEL_COLOR, tol=0.12)  # travel drawn (faint)
     assert grey.sum() > 0
 
 
@@ -177,9 +182,9 @@ def test_render_sliced_layer_pixels_on_the_part(sliced, tmp_path):
     part_xy = ax.transData.inverted().transform(np.column_stack([xs.ravel(), H - ys.ravel()])).reshape(H, W, 2)
     (x0, y0), (x1, y1) = ax.bbox.get_points()
     in_axes = (xs >= x0) & (xs <= x1) & (H - ys >= y0) & (H - ys <= y1)   # not the legend
-    heads = vp.head_points(header, moves, vp.default_head_move(vp.LayerIndex(moves, deps), 0))
+    heads = vd.head_points(header, moves, vd.default_head_move(LayerIndex(moves, deps), 0))
     near_head = np.min(np.linalg.norm(part_xy[:, :, None, :] - heads, axis=-1), axis=-1) < 1.5
-    masks = [_color_mask(img, vp.nozzle_color(k)) & in_axes & ~near_head for k in range(2)]
+    masks = [_color_mask(img, vd.nozzle_color(k)) & in_axes & ~near_head for k in range(2)]
     for k, mask in enumerate(masks):
         xy = part_xy[mask]
         assert len(xy) > 500, f"nozzle {k + 1}: only {len(xy)} pixels of its colour"
@@ -203,9 +208,9 @@ def test_html_of_a_sliced_program(sliced):
 
 def test_render_layer_rejects_bad_input(dataset, tmp_path):
     header, moves, deps = dataset
-    with pytest.raises(vp.MnsliceError, match="out of range"):
+    with pytest.raises(MnsliceError, match="out of range"):
         vp.render_layer(header, moves, deps, 5, tmp_path / "x.png")
-    with pytest.raises(vp.MnsliceError, match="move 10000 out of range"):
+    with pytest.raises(MnsliceError, match="move 10000 out of range"):
         vp.render_layer(header, moves, deps, 0, tmp_path / "x.png", head_at=10000)
     assert not list(tmp_path.iterdir())  # nothing half-written
 
@@ -218,17 +223,17 @@ def test_contact_sheet_and_all_layers(dataset, tmp_path):
     img = imread(sheet)
     assert img.shape[0] > 100 and img.shape[1] > 300
     for k in range(2):
-        assert _color_mask(img, vp.nozzle_color(k)).sum() > 50
+        assert _color_mask(img, vd.nozzle_color(k)).sum() > 50
     paths = vp.render_all_layers(header, moves, deps, tmp_path / "layers", dpi=50, figsize=(6, 5))
     assert [p.name for p in paths] == ["layer_0000.png", "layer_0001.png"]
     assert all(imread(p).shape[:2] == (250, 300) for p in paths)
     assert sorted(x.name for x in (tmp_path / "layers").iterdir()) == ["layer_0000.png", "layer_0001.png"]
-    assert vp.pick_layers(np.arange(100), 5) == [0, 25, 50, 74, 99]
+    assert vd.pick_layers(np.arange(100), 5) == [0, 25, 50, 74, 99]
 
 
 def test_preview_layer_prefers_infill(dataset):
     _, moves, deps = dataset
-    assert vp.preview_layer(vp.LayerIndex(moves, deps)) == 0  # layer 1 has only a perimeter
+    assert vd.preview_layer(LayerIndex(moves, deps)) == 0  # layer 1 has only a perimeter
 
 
 # ----------------------------------------------------------------------------- HTML
@@ -300,11 +305,11 @@ def test_html_in_headless_browser(dataset, tmp_path):
     assert img.shape[:2] == (900, 1200)
     canvas = img[:, 320:]  # right of the sidebar
     for k in range(2):
-        n = _color_mask(canvas, vp.nozzle_color(k), tol=0.1).sum()
+        n = _color_mask(canvas, vd.nozzle_color(k), tol=0.1).sum()
         assert n > 500, f"nozzle {k + 1}: {n} pixels in the browser screenshot"
     # nozzle 2's pixels lie to the right of nozzle 1's (40 mm offset, part frame)
-    c1 = np.nonzero(_color_mask(canvas, vp.nozzle_color(0), tol=0.1))[1].mean()
-    c2 = np.nonzero(_color_mask(canvas, vp.nozzle_color(1), tol=0.1))[1].mean()
+    c1 = np.nonzero(_color_mask(canvas, vd.nozzle_color(0), tol=0.1))[1].mean()
+    c2 = np.nonzero(_color_mask(canvas, vd.nozzle_color(1), tol=0.1))[1].mean()
     assert c2 > c1 + 100
 
 
@@ -381,7 +386,7 @@ def test_cli_outputs(program_file, tmp_path, capsys):
     png, html, sheet, d = tmp_path / "l.png", tmp_path / "v.html", tmp_path / "sheet.png", tmp_path / "d"
     assert main(["view", str(program_file), "--layer", "0", "--png", str(png), "--html", str(html)]) == 0
     img = imread(png)
-    assert _color_mask(img, vp.nozzle_color(0)).sum() > 100 and _color_mask(img, vp.nozzle_color(1)).sum() > 100
+    assert _color_mask(img, vd.nozzle_color(0)).sum() > 100 and _color_mask(img, vd.nozzle_color(1)).sum() > 100
     assert 'id="mnslice-data"' in html.read_text()
     assert main(["view", str(program_file), "--layers", "all", "--png", str(sheet)]) == 0
     assert sheet.exists()

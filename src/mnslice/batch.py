@@ -20,10 +20,8 @@ part replaced by another mesh is re-sliced whatever the files' modification time
 
 from __future__ import annotations
 
-import csv
 import glob
 import hashlib
-import io
 import json
 import math
 import os
@@ -36,6 +34,7 @@ from . import __version__
 from .config import Config, load_config
 from .errors import ConfigError, MnsliceError
 from .files import all_or_nothing, check_outputs, make_folder, write_text_atomically
+from .studyio import csv_text
 
 MESH_SUFFIXES = (".stl", ".obj", ".3mf")
 COLUMNS = ("part", "config", "status", "nozzles", "layers", "rip", "filament_mm", "time_s",
@@ -364,12 +363,7 @@ def _csv_value(v) -> str:
 
 
 def rows_to_csv(rows: Sequence[dict]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for r in rows:
-        w.writerow([_csv_value(r.get(c)) for c in COLUMNS])
-    return buf.getvalue()
+    return csv_text(rows, COLUMNS, _csv_value)
 
 
 def write_summary(out_dir: str | Path, rows: Sequence[dict], meta: dict | None = None) -> tuple[Path, Path]:

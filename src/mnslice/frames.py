@@ -69,3 +69,8 @@ def head_offsets(layout: str, n: int, pitch: float = 20.0, side: float = 20.0,
     if layout == "polygon":
         return polygon_offsets(n, side)
     return np.asarray(offsets, dtype=float).reshape(n, 2)
+
+
+def platform_angle(u_deg):
+    """Where the platform stands for a U axis value: ``u_deg`` modulo 360, in ``[0, 360)``."""
+    return np.mod(u_deg, 360.0)

@@ -1,4 +1,5 @@
-"""Outputs shared by the studies (``bench rip``, ``bench parts``): CSV rows, figures, unchanged files.
+"""Outputs shared by the studies (``bench rip``, ``bench parts``), ``batch`` and the views: CSV rows,
+figures, unchanged files.
 
 Every file goes through :func:`mnslice.files.atomic_output`; :func:`write_if_changed` leaves a
 file whose bytes would not change untouched (a resumed study that has nothing to do rewrites
@@ -34,18 +35,19 @@ def csv_text(rows: Sequence[dict], columns: Sequence[str],
     return buf.getvalue()
 
 
-def write_if_changed(path: str | Path, data: str | bytes) -> Path:
-    """Write ``data`` atomically unless ``path`` already holds exactly these bytes."""
+def write_if_changed(path: str | Path, data: str | bytes, make_parents: bool = False) -> Path:
+    """Write ``data`` atomically unless ``path`` is a regular file that already holds exactly
+    these bytes (a device or FIFO is always written, never read)."""
     from mnslice.files import atomic_output
 
     path = Path(path)
     raw = data.encode("utf-8") if isinstance(data, str) else data
     try:
-        if path.read_bytes() == raw:
+        if path.is_file() and path.read_bytes() == raw:
             return path
     except OSError:
         pass
-    with atomic_output(path) as tmp:
+    with atomic_output(path, make_parents=make_parents) as tmp:
         Path(tmp).write_bytes(raw)
     return path
 
@@ -64,8 +66,12 @@ def new_figure(width: float, height: float, dpi: int = 100):
     return fig
 
 
-def write_png(path: str | Path, fig) -> Path:
-    """Save ``fig`` as PNG (matplotlib writes no time stamp into PNGs: same figure, same bytes)."""
+def write_png(path: str | Path, fig, make_parents: bool = False, **savefig_kwargs) -> Path:
+    """Save ``fig`` as PNG (matplotlib writes no time stamp into PNGs: same figure, same bytes).
+
+    Encoded in memory first (the encoder seeks, so a pipe or FIFO could not take it directly),
+    then written as :func:`write_if_changed` does; ``savefig_kwargs`` go to ``Figure.savefig``.
+    """
     buf = io.BytesIO()
-    fig.savefig(buf, format="png")
-    return write_if_changed(path, buf.getvalue())
+    fig.savefig(buf, format="png", **savefig_kwargs)
+    return write_if_changed(path, buf.getvalue(), make_parents=make_parents)

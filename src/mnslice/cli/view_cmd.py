@@ -87,6 +87,8 @@ def view_command(
     max_layers: int = typer.Option(36, "--max-layers", help="contact sheet: thin to at most this many"),
 ) -> None:
     """Draw a program: one layer or a contact sheet as PNG, or the interactive HTML viewer."""
+    from mnslice.analysis.moves import LayerIndex, no_layers_message
+    from mnslice.view import data as vd
     from mnslice.view import png as vp
 
     if layer is not None and layers is not None:
@@ -104,16 +106,16 @@ def view_command(
     from mnslice.pipeline import available_cores
 
     prog = read_program(program, jobs=available_cores())
-    times, model = vp.program_times(prog)
+    times, model = vd.program_times(prog)
     sim = simulate(prog, times=times)
     header, moves, deposits = prog.header, prog.moves, sim.deposits
     names = getattr(prog, "feature_names", None)
-    index = vp.LayerIndex(moves, deposits)
+    index = LayerIndex(moves, deposits)
     if len(index) == 0:
-        raise MnsliceError(f"{program}: {vp.no_layers_message(deposits)}")
+        raise MnsliceError(f"{program}: {no_layers_message(deposits)}")
     available = [int(x) for x in index.layers]
-    layer_times = vp.layer_times_from(moves, times)
-    feature_times = vp.feature_times_from(moves, times, names)
+    layer_times = vd.layer_times_from(moves, times)
+    feature_times = vd.feature_times_from(moves, times, names)
     note = "" if model != "naive" else "(naive time)"
 
     head_row = None
@@ -140,12 +142,12 @@ def view_command(
             if chosen is not None:
                 written.append(vp.render_contact_sheet(header, moves, deposits, png, layers=chosen,
                                                        max_layers=max_layers, layer_times=layer_times,
-                                                       _index=index))
+                                                       index=index))
             else:
-                L = layer if layer is not None else vp.preview_layer(index)
+                L = layer if layer is not None else vd.preview_layer(index)
                 written.append(vp.render_layer(header, moves, deposits, L, png, head_at=head_row,
                                                layer_time_s=layer_times.get(L), title_extra=note,
-                                               feature_names=names, _index=index))
+                                               feature_names=names, index=index))
         if out_dir is not None:
             written += vp.render_all_layers(header, moves, deposits, out_dir, layers=sel,
                                             layer_times=layer_times, feature_names=names,

@@ -1,0 +1,11 @@
+"""Numeric tolerances shared across the code: one place for each (as trimesh's ``constants.py``).
+
+Units are the program's: mm for X/Y/Z and filament, degrees for U.
+"""
+
+#: an axis that changes by no more than this has not moved ("is this a move": X, Y, Z or U)
+MOVE_TOL = 1e-9
+#: two piece ends closer than this (mm, Euclidean) meet: the pieces join into one polyline
+JOIN_TOL = 1e-6
+#: filament (mm) the retract / prime balance may be off by (written E values are rounded)
+E_TOL = 1e-4

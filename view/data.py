@@ -1,0 +1,392 @@
+"""What the views draw, prepared once for the PNG and the HTML page alike.
+
+Inputs are the plain data types of :mod:`mnslice.gcode.model` (``ProgramHeader``, ``Moves``,
+``Deposits``), so the drawing does not depend on how a program was read or simulated.
+Everything is in the part frame: deposits per nozzle, travel of nozzle 1 (``R(-U) P``,
+rotating moves sampled), the head's nozzles at one move (``nozzle_part_positions``).
+Times come from :mod:`mnslice.analysis.timing` (naive when no estimate is given); rows per
+layer from :class:`mnslice.analysis.moves.LayerIndex`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from mnslice.analysis.moves import LayerIndex, moving_mask, travel_mask, turning_mask
+from mnslice.analysis.polylines import join_pieces
+from mnslice.analysis.timing import NO_FEATURE, feature_seconds, layer_seconds, naive_move_times
+from mnslice.errors import MnsliceError
+from mnslice.frames import machine_to_part, nozzle_part_positions, platform_angle
+from mnslice.gcode.model import FEATURES, Deposits, Moves, ProgramHeader
+
+# Nozzle colours: tab10 without its grey (grey is travel), then tab20's light shades.
+NOZZLE_COLORS = (
+    "#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
+    "#bcbd22", "#17becf", "#aec7e8", "#ffbb78", "#98df8a", "#ff9896", "#c5b0d5",
+    "#c49c94", "#f7b6d2", "#dbdb8d", "#9edae5",
+)
+# PrusaSlicer's G-code viewer colours per feature (same order as FEATURES).
+FEATURE_COLORS = ("#ff7d38", "#ffe64d", "#b03029", "#9654cc", "#f04040", "#00876e")
+_EXTRA_FEATURE_COLORS = {
+    "Overhang perimeter": "#0000ff", "Bridge infill": "#4d80ba", "Gap fill": "#aaaaaa",
+    "Support material": "#00c000", "Support material interface": "#008000",
+    "Wipe tower": "#b3e3ab", "Ironing": "#ff8c69", "Custom": "#5ed194",
+}
+OTHER_COLOR = "#808080"
+TRAVEL_COLOR = "#9a9a9a"
+HEAD_COLOR = "#000000"
+PLATFORM_COLOR = "#4d4d4d"
+
+INFILL_FEATURES = ("Internal infill", "Solid infill", "Top solid infill")
+_ROT_SAMPLE_DEG = 2.0  # sample rotating moves every 2 degrees of U
+SCALE = 100  # HTML payload: integer coordinate units per mm (0.01 mm)
+
+
+def nozzle_color(k: int) -> str:
+    """Colour of 0-based nozzle ``k``."""
+    return NOZZLE_COLORS[k % len(NOZZLE_COLORS)]
+
+
+def default_feature_names() -> tuple[str, ...]:
+    """Names for ``Moves.feature`` indexes: the reader's list (``FEATURES`` first)."""
+    from mnslice.gcode.reader import FEATURE_NAMES
+
+    return tuple(FEATURE_NAMES)
+
+
+def feature_color(name: str) -> str:
+    if name in FEATURES:
+        return FEATURE_COLORS[FEATURES.index(name)]
+    return _EXTRA_FEATURE_COLORS.get(name, OTHER_COLOR)
+
+
+def feature_name(f: int, names=None) -> str:
+    """The name of feature index ``f``; :data:`~mnslice.analysis.timing.NO_FEATURE` outside."""
+    names = FEATURES if names is None else names
+    return names[f] if 0 <= f < len(names) else NO_FEATURE
+
+
+def nozzle1_paths(moves: Moves, rows: np.ndarray, step_deg: float = _ROT_SAMPLE_DEG) -> list[np.ndarray]:
+    """Part-frame path ``R(-U) P`` of nozzle 1 for each move row: list of ``(k, 2)`` polylines.
+
+    Moves that turn U are sampled every ``step_deg`` degrees (they are curves in the part frame).
+    """
+    rows = np.asarray(rows, dtype=int)
+    if len(rows) == 0:
+        return []
+    s = np.asarray(moves.start, float)[rows]
+    e = np.asarray(moves.end, float)[rows]
+    du = np.abs(e[:, 3] - s[:, 3])
+    a = machine_to_part(s[:, :2], s[:, 3])
+    b = machine_to_part(e[:, :2], e[:, 3])
+    out: list[np.ndarray] = list(np.stack([a, b], axis=1))
+    for i in np.flatnonzero(turning_mask(moves)[rows]):
+        k = int(min(721, max(2, math.ceil(du[i] / step_deg) + 1)))
+        t = np.linspace(0.0, 1.0, k)[:, None]
+        p = s[i] + t * (e[i] - s[i])
+        out[i] = machine_to_part(p[:, :2], p[:, 3])
+    return out
+
+
+def head_points(header: ProgramHeader, moves: Moves, row: int, at_end: bool = False) -> np.ndarray:
+    """Every nozzle's part-frame point ``(n, 2)`` at the start (or end) of move ``row``."""
+    p = (moves.end if at_end else moves.start)[row]
+    return nozzle_part_positions(np.asarray(p[:2], float)[None], [float(p[3])],
+                                 np.asarray(header.offsets, float))[0]
+
+
+def default_head_move(index: LayerIndex, layer: int) -> int | None:
+    """First depositing move of the layer, else its first move that changes X/Y/U, else None."""
+    d = index.deposit_rows(layer)
+    if len(d):
+        return int(np.min(index.deposits.move[d]))
+    m = index.move_rows(layer)
+    if len(m):
+        mv = m[moving_mask(index.moves)[m]]
+        return int(mv[0]) if len(mv) else int(m[0])
+    return None
+
+
+def layer_times_from(moves: Moves, move_times: np.ndarray) -> dict[int, float]:
+    """``{layer: seconds}`` for the layers of ``moves`` (see :func:`~mnslice.analysis.timing.layer_seconds`)."""
+    return {i: float(t) for i, t in enumerate(layer_seconds(moves, move_times).tolist())}
+
+
+def feature_times_from(moves: Moves, move_times: np.ndarray, names=None) -> dict[str, float]:
+    """``{feature name: seconds}`` (see :func:`~mnslice.analysis.timing.feature_seconds`)."""
+    return feature_seconds(moves, move_times, FEATURES if names is None else names)
+
+
+def format_angle(u: float) -> str:
+    """``-4318.7°`` -> ``1.3° (-4318.7°)``: the platform's position, then the axis value."""
+    s = f"{u:.1f}\N{DEGREE SIGN}"
+    if abs(u) >= 360:
+        s = f"{platform_angle(u):.1f}\N{DEGREE SIGN} ({s})"
+    return s
+
+
+def format_seconds(t: float | None) -> str:
+    if t is None or not np.isfinite(t):
+        return ""
+    t = float(t)
+    if t < 60:
+        return f"{t:.1f} s"
+    if t < 3600:
+        return f"{int(t // 60)} min {int(round(t % 60)):02d} s"
+    return f"{int(t // 3600)} h {int((t % 3600) // 60):02d} min"
+
+
+def bbox(arrays: list[np.ndarray]) -> tuple[float, float, float, float] | None:
+    """``(x0, y0, x1, y1)`` of the finite points of ``arrays`` (each ``(..., 2)``), or None."""
+    pts = [np.asarray(a, float).reshape(-1, 2) for a in arrays if a is not None and np.size(a)]
+    if not pts:
+        return None
+    p = np.concatenate(pts)
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if not len(p):
+        return None
+    return float(p[:, 0].min()), float(p[:, 1].min()), float(p[:, 0].max()), float(p[:, 1].max())
+
+
+def padded(bb, radius: float) -> tuple[float, float, float, float]:
+    """``bb`` with a margin, or the platform (radius, else 100 mm) when ``bb`` is None."""
+    if bb is None:
+        r = radius if radius and radius > 0 else 100.0
+        return -1.05 * r, -1.05 * r, 1.05 * r, 1.05 * r
+    x0, y0, x1, y1 = bb
+    pad = 0.04 * max(x1 - x0, y1 - y0) + 2.0
+    return x0 - pad, y0 - pad, x1 + pad, y1 + pad
+
+
+@dataclass
+class LayerData:
+    """One layer as the PNG draws it (part frame)."""
+
+    segs: list[np.ndarray]      # per nozzle (k, 2, 2)
+    feats: list[np.ndarray]     # per nozzle (k,) feature index
+    travel: list[np.ndarray]    # polylines
+    head: np.ndarray | None     # (n, 2)
+    head_u: float | None
+
+
+def layer_data(header, index: LayerIndex, layer: int, head_at: int | None,
+               with_travel: bool = True) -> LayerData:
+    """Deposits per nozzle, travel of nozzle 1 and the head at move ``head_at`` (default:
+    :func:`default_head_move`) of one layer."""
+    moves, dep = index.moves, index.deposits
+    d = index.deposit_rows(layer)
+    a = np.asarray(dep.a, float)[d]
+    b = np.asarray(dep.b, float)[d]
+    nz = np.asarray(dep.nozzle, dtype=np.int64)[d]
+    fe = np.asarray(dep.feature, dtype=np.int64)[d]
+    per = [nz == k for k in range(int(header.nozzles))]
+    segs = [np.stack([a[m], b[m]], axis=1) for m in per]
+    feats = [fe[m] for m in per]
+    travel: list[np.ndarray] = []
+    if with_travel:
+        rows = index.move_rows(layer)
+        travel = nozzle1_paths(moves, rows[travel_mask(moves)[rows]])
+    head, head_u = None, None
+    if head_at is None:
+        head_at = default_head_move(index, layer)
+    if head_at is not None and len(moves):
+        if not 0 <= head_at < len(moves):
+            raise MnsliceError(f"move {head_at} out of range (program has {len(moves)} moves)")
+        head = head_points(header, moves, head_at)
+        head_u = float(moves.start[head_at, 3])
+    return LayerData(segs, feats, travel, head, head_u)
+
+
+def pick_layers(layers: np.ndarray, max_layers: int) -> list[int]:
+    """At most ``max_layers`` evenly spread layers, always the first and the last."""
+    layers = [int(x) for x in layers]
+    if len(layers) <= max_layers:
+        return layers
+    idx = np.unique(np.round(np.linspace(0, len(layers) - 1, max(1, max_layers))).astype(int))
+    return [layers[i] for i in idx]
+
+
+def preview_layer(index: LayerIndex) -> int:
+    """Layer for a preview: the middle one of the layers with infill, else the middle layer
+    with deposits, else the middle layer."""
+    from mnslice.analysis.moves import no_layers_message
+
+    if len(index) == 0:
+        raise MnsliceError(no_layers_message(index.deposits))
+    dep = index.deposits
+    infill = [FEATURES.index(f) for f in INFILL_FEATURES if f in FEATURES]
+    for mask in (np.isin(np.asarray(dep.feature), infill), np.ones(len(dep.layer), bool)):
+        ls = np.unique(np.asarray(dep.layer)[mask])
+        ls = ls[ls >= 0]
+        if len(ls):
+            return int(ls[(len(ls) - 1) // 2])
+    return int(index.layers[(len(index) - 1) // 2])
+
+
+def program_times(program) -> tuple[np.ndarray, str]:
+    """Per-move seconds of a read program (the trapezoidal estimate) and the model's name."""
+    from mnslice.analysis.timing import estimate
+
+    t = estimate(program)
+    return np.asarray(t.time, float), str(t.model)
+
+
+# ----------------------------------------------------------------------------- HTML payload
+def _ints(a: np.ndarray, scale: float = SCALE) -> list[int]:
+    a = np.asarray(a, float)
+    return np.round(np.nan_to_num(a) * scale).astype(np.int64).ravel().tolist()
+
+
+@dataclass(frozen=True)
+class ViewTimes:
+    """Seconds per move ``(m,)``, per layer and per feature name, and a note on the page."""
+
+    move: np.ndarray
+    layer: dict
+    feature: dict
+    note: str
+
+
+def view_times(moves: Moves, names, layer_times: dict | None = None,
+               feature_times: dict | None = None, move_times: np.ndarray | None = None) -> ViewTimes:
+    """The times a page shows: the given ones, naive estimates for what is not given."""
+    naive = move_times is None
+    mt = naive_move_times(moves) if naive else np.asarray(move_times, float)
+    note = "" if (layer_times is not None and not naive) else "times: naive estimate (no acceleration)"
+    if layer_times is None:
+        layer_times = layer_times_from(moves, mt)
+    else:
+        layer_times = {int(k): float(v) for k, v in layer_times.items()}
+        note = "" if layer_times else note
+    if feature_times is None:
+        feature_times = feature_seconds(moves, mt, names)
+    return ViewTimes(mt, layer_times, feature_times, note)
+
+
+def embedded_layers(index: LayerIndex, max_vertices: int) -> tuple[list[int], str]:
+    """The layers a page embeds (every k-th when they hold more than ``max_vertices``) and a
+    note saying so."""
+    layers = [int(x) for x in index.layers]
+    total = sum(2 * len(index.deposit_rows(L)) + len(index.move_rows(L)) for L in layers)
+    if total <= max_vertices or len(layers) < 2:
+        return layers, ""
+    stride = int(math.ceil(total / max_vertices))
+    keep = layers[::stride]
+    if keep[-1] != layers[-1]:
+        keep.append(layers[-1])
+    return keep, (f"large program: showing every {stride}th layer ({len(keep)} of {len(layers)}) "
+                  f"to keep this file small")
+
+
+def _nozzle_polylines(deposits: Deposits, d: np.ndarray, rows: np.ndarray, feat_of: np.ndarray) -> dict:
+    """One nozzle's deposit rows ``d`` as polylines (one per move): ``{"c", "s", "f", "k"}``."""
+    if not len(d):
+        return {"c": [], "s": [], "f": [], "k": []}
+    mv = np.asarray(deposits.move, dtype=np.int64)[d]
+    v, brk, first = join_pieces(np.asarray(deposits.a, float)[d], np.asarray(deposits.b, float)[d], mv)
+    kk = np.clip(np.searchsorted(rows, mv[brk]), 0, max(len(rows) - 1, 0)) if len(rows) \
+        else np.zeros(int(brk.sum()), np.int64)
+    return {"c": _ints(v), "s": first.tolist(), "f": feat_of[d][brk].tolist(), "k": kk.tolist()}
+
+
+def _travel_polylines(moves: Moves, rows: np.ndarray) -> dict:
+    """Nozzle 1's travel on move ``rows`` in the part frame: ``{"c", "s"}``."""
+    paths = nozzle1_paths(moves, rows)
+    if not paths:
+        return {"c": [], "s": []}
+    lens = np.array([len(p) for p in paths])
+    return {"c": _ints(np.concatenate(paths)),
+            "s": np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(int).tolist()}
+
+
+def _head_keys(moves: Moves, rows: np.ndarray, dt: np.ndarray, lt: float | None) -> dict:
+    """The head (X, Y, U) at the start of the first move and at the end of each, and the time
+    (ms, rescaled to the layer time ``lt`` when given)."""
+    kt = np.concatenate([[0.0], np.cumsum(dt)])
+    if lt is not None and kt[-1] > 0 and np.isfinite(lt):
+        kt = kt * (float(lt) / kt[-1])  # animate at the given layer time
+    if len(rows):
+        k = np.concatenate([moves.start[rows[:1]], moves.end[rows]])
+        kx, ky, ku = k[:, 0], k[:, 1], k[:, 3]
+    else:
+        kx = ky = ku = np.zeros(0)
+    return {"t": np.round(kt * 1000).astype(np.int64).tolist(), "x": _ints(kx), "y": _ints(ky),
+            "u": _ints(ku)}
+
+
+def _layer_payload(header, index: LayerIndex, L: int, times: ViewTimes, feat_of, travel) -> dict:
+    rows = np.sort(index.move_rows(L))
+    d = index.deposit_rows(L)
+    nozzle_of = np.asarray(index.deposits.nozzle, dtype=np.int64)[d]
+    lt = times.layer.get(L)
+    z = index.z(L)
+    return {
+        "i": L, "z": round(z, 4) if np.isfinite(z) else None,
+        "t": round(float(lt), 3) if lt is not None and np.isfinite(lt) else None,
+        "n": [_nozzle_polylines(index.deposits, d[nozzle_of == k], rows, feat_of)
+              for k in range(int(header.nozzles))],
+        "tr": _travel_polylines(index.moves, rows[travel[rows]]),
+        "key": _head_keys(index.moves, rows, times.move[rows], lt),
+    }
+
+
+def _extent(deposits: Deposits, radius: float) -> tuple[list[float], float]:
+    """Bounding box ``[x0, y0, x1, y1]`` and largest radius of the deposits (the platform's
+    when there are none)."""
+    pts = np.concatenate([np.asarray(deposits.a, float), np.asarray(deposits.b, float)])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if not len(pts):
+        r = radius if radius > 0 else 100.0
+        return [-r, -r, r, r], r
+    return ([float(pts[:, 0].min()), float(pts[:, 1].min()), float(pts[:, 0].max()),
+             float(pts[:, 1].max())], float(np.linalg.norm(pts, axis=1).max()))
+
+
+def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
+                    layer_times: dict | None = None, feature_times: dict | None = None,
+                    move_times: np.ndarray | None = None, max_vertices: int = 2_000_000,
+                    feature_names=None) -> dict:
+    """The JSON-able payload that :func:`mnslice.view.html.write_html` embeds (see there)."""
+    index = LayerIndex(moves, deposits)
+    names = tuple(default_feature_names() if feature_names is None else feature_names)
+    other = len(names)  # feature index for deposits outside any ;TYPE: run
+    n = int(header.nozzles)
+    times = view_times(moves, names, layer_times, feature_times, move_times)
+    feat_of = np.asarray(deposits.feature, dtype=np.int64)
+    feat_of = np.where((feat_of >= 0) & (feat_of < other), feat_of, other)
+    layers, note = embedded_layers(index, max_vertices)
+    travel = travel_mask(moves)
+    out_layers = [_layer_payload(header, index, L, times, feat_of, travel) for L in layers]
+    R = float(header.platform_radius or 0.0)
+    box, rmax = _extent(deposits, R)
+    lengths = np.bincount(np.asarray(deposits.nozzle, dtype=np.int64), weights=deposits.length,
+                          minlength=n)[:n]
+    ft = times.feature
+    present = sorted(set(np.unique(feat_of).tolist()) | {names.index(f) for f in ft if f in names})
+    labels = list(names) + [NO_FEATURE]
+    total_time = float(sum(times.layer.values())) if times.layer else float(np.sum(times.move))
+    return {
+        "version": 1,
+        "source": str(header.source or ""),
+        "nozzles": n,
+        "offsets": np.round(np.asarray(header.offsets, float), 4).tolist(),
+        "line_width": float(header.line_width or 0.45),
+        "platform_radius": R,
+        "scale": SCALE,
+        "colors": [nozzle_color(k) for k in range(n)],
+        "features": labels,
+        "feature_colors": [feature_color(f) for f in names] + [OTHER_COLOR],
+        "features_present": [int(f) for f in present],
+        "feature_times": [round(float(ft[f]), 3) if f in ft else None for f in labels],
+        "nozzle_length_mm": np.round(lengths, 1).tolist(),
+        "total_time": round(total_time, 3),
+        "program_layers": len(index),
+        "bbox": [round(x, 3) for x in box],
+        "rmax": round(rmax, 3),
+        "note": note,
+        "times_note": times.note,
+        "layers": out_layers,
+    }
