@@ -19,6 +19,7 @@ import re
 from array import array
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -56,8 +57,9 @@ _FEATURE_INDEX = {name: i for i, name in enumerate(FEATURE_NAMES)}
 for _k, _v in _CURA_TYPES.items():
     _FEATURE_INDEX[_k] = _FEATURE_INDEX[_v]
 
-_KNOWN = {"G0", "G1", "G4", "G90", "G91", "G92", "G28", "G21", "M82", "M83",
-          "M201", "M203", "M204", "M205", "M566"}
+_OTHER_FEATURE = _FEATURE_INDEX["Other"]
+#: how a header line starts: ``; mnslice:KEY = VALUE``
+HEADER_PREFIX = "; mnslice:"
 
 
 @dataclass(frozen=True)
@@ -412,7 +414,7 @@ def _header(name: str, head: str) -> tuple[dict, int]:
     if "\x00" in head[:4096] or "\ufffd" in head[:4096] or head.lstrip().startswith("solid "):
         raise GcodeError(f"not a G-code program: {name or 'text'} (binary or mesh data)")
     lines = head.split("\n")
-    if "; mnslice:" not in head and \
+    if HEADER_PREFIX not in head and \
             not any(ln.lstrip()[:1] in ("G", "g", "M", "m", "T", "t") for ln in lines):
         raise GcodeError(f"not a G-code program: {name or 'text'} (no G, M or T commands)")
 
@@ -434,14 +436,28 @@ def _header(name: str, head: str) -> tuple[dict, int]:
     return keys, _nozzle_count(keys) if "contract" in keys else 1
 
 
+class _State(NamedTuple):
+    """The reader's modal state between lines."""
+
+    x: float
+    y: float
+    z: float
+    u: float
+    f: float
+    abs_pos: bool       # G90 (True) / G91
+    abs_e: bool         # M82 (True) / M83
+    epos: tuple | None  # absolute E position per drive (None: all 0)
+    layer_open: bool    # a layer marker came and no move yet
+
+
 #: the reader's state before the first line: position, feed, modes, E position, layer open
-_START = (0.0, 0.0, 0.0, 0.0, 0.0, True, False, None, False)
+_START = _State(0.0, 0.0, 0.0, 0.0, 0.0, True, False, None, False)
 #: "not known yet": a NaN of its own bit pattern, so that a run of layers scanned on its own
 #: (:func:`_read_parallel`) tells the position it does not know from a NaN the program wrote
 _UNSET_BITS = 0x7FF8_0000_0000_0BAD
 _UNSET = float(np.array(_UNSET_BITS, dtype=np.int64).view(np.float64))
 #: ... the state a run of layers scanned on its own starts with: position and feed unknown
-_UNKNOWN = (_UNSET, _UNSET, _UNSET, _UNSET, _UNSET, True, False, None, False)
+_UNKNOWN = _State(_UNSET, _UNSET, _UNSET, _UNSET, _UNSET, True, False, None, False)
 
 
 def _is_unset(a: np.ndarray) -> np.ndarray:
@@ -453,78 +469,190 @@ def _is_unset(a: np.ndarray) -> np.ndarray:
 class _Raw:
     """What one run of :func:`_scan` collected (rows, marks and the state it ended in)."""
 
-    ends: array
-    es: array
-    feeds: array
-    line_no: array
-    dwells: dict
-    resets: dict
-    rapids: list
-    feat_marks: list
-    layer_marks: list
-    layers: list
-    mcodes: list
-    comments: dict
-    unknown: int
-    line_count: int
-    state: tuple
+    ends: array = field(default_factory=lambda: array("d"))
+    es: array = field(default_factory=lambda: array("d"))
+    feeds: array = field(default_factory=lambda: array("d"))
+    line_no: array = field(default_factory=lambda: array("q"))
+    dwells: dict = field(default_factory=dict)
+    resets: dict = field(default_factory=dict)   # row -> position set by G92/G28 before that row
+    rapids: list = field(default_factory=list)
+    feat_marks: list = field(default_factory=list)
+    layer_marks: list = field(default_factory=list)
+    layers: list = field(default_factory=list)
+    mcodes: list = field(default_factory=list)
+    comments: dict = field(default_factory=dict)
+    unknown: int = 0
+    line_count: int = 0
+    state: tuple = _START
+
+    def add_row(self, st: _State, e: tuple, line: int) -> None:
+        """One move row ending at ``st``'s position with E values ``e``, feed ``st.f``."""
+        self.ends.extend((st.x, st.y, st.z, st.u))
+        self.es.extend(e)
+        self.feeds.append(st.f)
+        self.line_no.append(line)
 
 
-def _scan(line_iter, n: int, state: tuple) -> _Raw:
-    """One pass over ``line_iter`` for an ``n``-nozzle program, from ``state`` (``_START``)."""
-    # flat C arrays, not lists of Python floats: a 5-million-line program stays small
-    ends = array("d")
-    es = array("d")
-    feeds = array("d")
-    line_no = array("q")
-    dwells: dict[int, float] = {}
-    resets: dict[int, tuple] = {}   # row -> position set by G92/G28 before that row
-    rapids: list[int] = []
-    feat_marks: list[tuple[int, int]] = []
-    layer_marks: list[tuple[int, int]] = []
-    layers: list[list] = []
-    mcodes: list = []
-    comments: dict = {}
+# ----------------------------------------------------------------------------- comments
+def _comment(raw: str, line: int, out: _Raw, layer_open: bool) -> bool:
+    """Note a comment line's marker (``;TYPE:``, ``;LAYER_CHANGE``, ``;Z:``, ``;HEIGHT:``,
+    ``;LAYER:``, ``; key = value``); returns whether a layer is open after it."""
+    row = len(out.feeds)
+    layers = out.layers
+    if raw.startswith(";TYPE:"):
+        out.feat_marks.append((row, _FEATURE_INDEX.get(raw[6:].strip(), _OTHER_FEATURE)))
+    elif raw.startswith(";LAYER_CHANGE"):
+        layers.append([len(layers), math.nan, math.nan])
+        out.layer_marks.append((row, len(layers) - 1))
+        return True
+    elif raw.startswith(";Z:"):
+        if layers:
+            layers[-1][1] = _number(raw.strip(), raw[3:].strip(), line)
+    elif raw.startswith(";HEIGHT:"):
+        if layers:
+            layers[-1][2] = _number(raw.strip(), raw[8:].strip(), line)
+    elif raw.startswith(";LAYER:"):
+        idx = int(_number(raw.strip(), raw[7:].strip(), line))
+        if layer_open and layers:
+            layers[-1][0] = idx
+        else:                       # Cura-style: ;LAYER:n alone opens a layer
+            layers.append([idx, math.nan, math.nan])
+            out.layer_marks.append((row, len(layers) - 1))
+    elif raw.startswith("; ") and " = " in raw and not raw.startswith(HEADER_PREFIX):
+        k, _, v = raw[2:].partition(" = ")
+        out.comments[k.strip()] = v.strip()
+    return layer_open
+
+
+# ----------------------------------------------------------------------------- rare commands
+def _dwell(st: _State, parts: list[str], line: int, out: _Raw) -> _State:
+    """``G4 P<ms>`` / ``S<s>``: a row that stands still for that long."""
+    t = 0.0
+    for w in parts[1:]:
+        if w[0] in "Pp":
+            t += _number(w, w[1:], line, 0.0) / 1000.0
+        elif w[0] in "Ss":
+            t += _number(w, w[1:], line, 0.0)
+    out.dwells[len(out.feeds)] = t
+    out.add_row(st, (0.0,) * len(st.epos), line)
+    return st
+
+
+def _set_position(st: _State, parts: list[str], line: int, out: _Raw) -> _State:
+    """``G92``: set the position (no words: every axis and drive to 0) without a motion."""
+    n = len(st.epos)
+    w = _mcode_words(parts[1:], line)
+    if not w:
+        st = st._replace(x=0.0, y=0.0, z=0.0, u=0.0, epos=(0.0,) * n)
+    st = st._replace(**{k.lower(): w[k] for k in "XYZU" if k in w})
+    if "E" in w:
+        word = parts[[p[0].upper() for p in parts].index("E")]
+        vv = [_number(word, v, line) for v in word[1:].split(":")]
+        st = st._replace(epos=tuple((vv * n)[:n] if len(vv) == 1 else (vv + [0.0] * n)[:n]))
+    out.resets[len(out.feeds)] = (st.x, st.y, st.z, st.u)
+    return st
+
+
+def _home(st: _State, parts: list[str], line: int, out: _Raw) -> _State:
+    """``G28 [X] [Y] [Z] [U]``: those axes (no words: X, Y and Z) to 0."""
+    axes = [p[0].upper() for p in parts[1:]]
+    st = st._replace(**{k.lower(): 0.0 for k in "XYZ" if not axes or k in axes})
+    if "U" in axes:
+        st = st._replace(u=0.0)
+    out.resets[len(out.feeds)] = (st.x, st.y, st.z, st.u)
+    return st
+
+
+def _mode(**change):
+    """A handler that switches a mode (``G90``/``G91``, ``M82``/``M83``)."""
+    return lambda st, parts, line, out: st._replace(**change)
+
+
+def _machine_limit(code: str):
+    """A handler that keeps a limit M-code's words for :func:`_limits`."""
+    def handle(st: _State, parts: list[str], line: int, out: _Raw) -> _State:
+        out.mcodes.append((code, _mcode_words(parts[1:], line)))
+        return st
+    return handle
+
+
+#: the machine-limit M-codes the reader keeps (normalised by :func:`_limits`)
+LIMIT_CODES = ("M201", "M203", "M204", "M205", "M566")
+#: every command other than G0/G1 the reader understands: upper-case code -> handler
+_COMMANDS = {
+    "G4": _dwell, "G04": _dwell, "G92": _set_position, "G28": _home,
+    "G90": _mode(abs_pos=True), "G91": _mode(abs_pos=False),
+    "M82": _mode(abs_e=True), "M83": _mode(abs_e=False),
+    "G21": lambda st, parts, line, out: st,   # millimetres: what the reader assumes anyway
+    **{code: _machine_limit(code) for code in LIMIT_CODES},
+}
+
+
+# ----------------------------------------------------------------------------- moves
+def _move_words(parts: list[str], n: int, line: int, pos: tuple, abs_pos: bool, abs_e: bool,
+                epos: tuple) -> tuple:
+    """The words of a ``G0``/``G1`` line from position and feed ``pos`` ``(x, y, z, u, f)``:
+    ``(pos after, E position after, E values or None, moved, unknown words)``; E values are
+    relative (an ``M82`` program's absolute E is turned into the change)."""
+    x, y, z, u, f = pos
+    ev = None
+    moved = False
     unknown = 0
+    for w in parts[1:]:
+        k = w[0]
+        if k == "E":
+            vs = w[1:].split(":") if n > 1 else (w[1:],)
+            if len(vs) != n:
+                raise GcodeError(f"E word {_shown(w)} has {len(vs)} value(s) for {n} nozzles", line)
+            ev = tuple([_number(w, v, line) for v in vs])
+        elif k == "F":
+            f = _number(w, w[1:], line, 0.0)
+        elif k in "XYZU":
+            v = _number(w, w[1:], line)
+            if k == "X":
+                x = v if abs_pos else x + v
+            elif k == "Y":
+                y = v if abs_pos else y + v
+            elif k == "Z":
+                z = v if abs_pos else z + v
+            else:
+                u = v if abs_pos else u + v
+            moved = True
+        else:
+            kk = k.upper()
+            if kk != k and kk in "XYZUEF":
+                raise GcodeError(f"lower-case word {_shown(w)} is not supported", line)
+            unknown += 1
+    if ev is not None and abs_e:
+        ev, epos = tuple(v - p for v, p in zip(ev, epos)), ev
+    return (x, y, z, u, f), epos, ev, moved, unknown
+
+
+def _scan(line_iter, n: int, state: _State) -> _Raw:
+    """One pass over ``line_iter`` for an ``n``-nozzle program, from ``state`` (``_START``).
+
+    The usual print move ``G1 X Y E [F]`` is parsed inline into flat C arrays (a 5-million-
+    line program stays small); any other G0/G1 goes through :func:`_move_words`, comments
+    through :func:`_comment` and every other command through its handler in ``_COMMANDS``.
+    """
+    out = _Raw()
     x, y, z, u, f, abs_pos, abs_e, epos, layer_open = state
-    epos = [0.0] * n if epos is None else list(epos)
+    epos = (0.0,) * n if epos is None else tuple(epos)
     zeros = (0.0,) * n
-    other_feature = _FEATURE_INDEX["Other"]
-    ends_extend = ends.extend
-    es_extend = es.extend
-    feeds_append = feeds.append
-    line_append = line_no.append
+    unknown = 0
+    ends_extend = out.ends.extend
+    es_extend = out.es.extend
+    feeds_append = out.feeds.append
+    line_append = out.line_no.append
+    rapids_append = out.rapids.append
     max_chars = MAX_NUMBER_CHARS
 
     i = 0
     for i, raw in enumerate(line_iter, 1):
         if not raw:
             continue
-        c0 = raw[0]
-        if c0 == ";":
-            if raw.startswith(";TYPE:"):
-                nm = raw[6:].strip()
-                feat_marks.append((len(feeds), _FEATURE_INDEX.get(nm, other_feature)))
-            elif raw.startswith(";LAYER_CHANGE"):
-                layers.append([len(layers), math.nan, math.nan])
-                layer_marks.append((len(feeds), len(layers) - 1))
-                layer_open = True
-            elif raw.startswith(";Z:"):
-                if layers:
-                    layers[-1][1] = _number(raw.strip(), raw[3:].strip(), i)
-            elif raw.startswith(";HEIGHT:"):
-                if layers:
-                    layers[-1][2] = _number(raw.strip(), raw[8:].strip(), i)
-            elif raw.startswith(";LAYER:"):
-                idx = int(_number(raw.strip(), raw[7:].strip(), i))
-                if layer_open and layers:
-                    layers[-1][0] = idx
-                else:                       # Cura-style: ;LAYER:n alone opens a layer
-                    layers.append([idx, math.nan, math.nan])
-                    layer_marks.append((len(feeds), len(layers) - 1))
-            elif raw.startswith("; ") and " = " in raw and not raw.startswith("; mnslice:"):
-                k, _, v = raw[2:].partition(" = ")
-                comments[k.strip()] = v.strip()
+        if raw[0] == ";":
+            layer_open = _comment(raw, i, out, layer_open)
             continue
         j = raw.find(";")
         code = raw[:j] if j >= 0 else raw
@@ -562,104 +690,28 @@ def _scan(line_iter, n: int, state: tuple) -> _Raw:
             if parts[-1][0] == "*":
                 parts = parts[:-1]
         if cmd in _MOVES:
-            ev = None
-            moved = False
-            for w in parts[1:]:
-                k = w[0]
-                if k == "E":
-                    vs = w[1:].split(":") if n > 1 else (w[1:],)
-                    if len(vs) != n:
-                        raise GcodeError(
-                            f"E word {_shown(w)} has {len(vs)} value(s) for {n} nozzles", i)
-                    ev = tuple([_number(w, v, i) for v in vs])
-                elif k == "F":
-                    f = _number(w, w[1:], i, 0.0)
-                elif k in "XYZU":
-                    v = _number(w, w[1:], i)
-                    if k == "X":
-                        x = v if abs_pos else x + v
-                    elif k == "Y":
-                        y = v if abs_pos else y + v
-                    elif k == "Z":
-                        z = v if abs_pos else z + v
-                    else:
-                        u = v if abs_pos else u + v
-                    moved = True
-                else:
-                    kk = k.upper()
-                    if kk != k and kk in "XYZUEF":
-                        raise GcodeError(f"lower-case word {_shown(w)} is not supported", i)
-                    unknown += 1
-            if ev is not None and abs_e:
-                rel = tuple(v - p for v, p in zip(ev, epos))
-                epos = list(ev)
-                ev = rel
-            if not moved and ev is None:
-                continue
-            if layer_open:
+            (x, y, z, u, f), epos, ev, moved, words = _move_words(parts, n, i, (x, y, z, u, f),
+                                                                  abs_pos, abs_e, epos)
+            unknown += words
+            if moved or ev is not None:
                 layer_open = False
-            ends_extend((x, y, z, u))
-            es_extend(ev if ev is not None else zeros)
-            feeds_append(f)
-            line_append(i)
-            if cmd[1] == "0":
-                rapids.append(len(feeds) - 1)
+                ends_extend((x, y, z, u))
+                es_extend(ev if ev is not None else zeros)
+                feeds_append(f)
+                line_append(i)
+                if cmd[1] == "0":
+                    rapids_append(len(out.feeds) - 1)
             continue
-        cu = cmd.upper()
-        if cu == "G4" or cu == "G04":
-            t = 0.0
-            for w in parts[1:]:
-                if w[0] in "Pp":
-                    t += _number(w, w[1:], i, 0.0) / 1000.0
-                elif w[0] in "Ss":
-                    t += _number(w, w[1:], i, 0.0)
-            dwells[len(feeds)] = t
-            ends_extend((x, y, z, u))
-            es_extend(zeros)
-            feeds_append(f)
-            line_append(i)
-        elif cu == "G92":
-            w = _mcode_words(parts[1:], i)
-            if not w:
-                x = y = z = u = 0.0
-                epos = [0.0] * n
-            x = w.get("X", x)
-            y = w.get("Y", y)
-            z = w.get("Z", z)
-            u = w.get("U", u)
-            if "E" in w:
-                word = parts[[p[0].upper() for p in parts].index("E")]
-                vv = [_number(word, v, i) for v in word[1:].split(":")]
-                epos = (vv * n)[:n] if len(vv) == 1 else (vv + [0.0] * n)[:n]
-            resets[len(feeds)] = (x, y, z, u)
-        elif cu == "G90":
-            abs_pos = True
-        elif cu == "G91":
-            abs_pos = False
-        elif cu == "M82":
-            abs_e = True
-        elif cu == "M83":
-            abs_e = False
-        elif cu == "G28":
-            axes = [p[0].upper() for p in parts[1:]]
-            if not axes or "X" in axes:
-                x = 0.0
-            if not axes or "Y" in axes:
-                y = 0.0
-            if not axes or "Z" in axes:
-                z = 0.0
-            if "U" in axes:
-                u = 0.0
-            resets[len(feeds)] = (x, y, z, u)
-        elif cu in ("M201", "M203", "M204", "M205", "M566"):
-            mcodes.append((cu, _mcode_words(parts[1:], i)))
-        elif cu == "G21":
-            pass
-        else:
+        handler = _COMMANDS.get(cmd.upper())
+        if handler is None:
             unknown += 1
+            continue
+        st = handler(_State(x, y, z, u, f, abs_pos, abs_e, epos, layer_open), parts, i, out)
+        x, y, z, u, f, abs_pos, abs_e, epos, layer_open = st
 
-    return _Raw(ends, es, feeds, line_no, dwells, resets, rapids, feat_marks, layer_marks, layers,
-                mcodes, comments, unknown, i, (x, y, z, u, f, abs_pos, abs_e, tuple(epos), layer_open))
+    out.unknown, out.line_count = unknown, i
+    out.state = _State(x, y, z, u, f, abs_pos, abs_e, epos, layer_open)
+    return out
 
 
 def _assemble(name: str, keys: dict, pieces: list[_Raw]) -> Program:

@@ -83,3 +83,34 @@ def test_header_offsets_count_checked():
     text = header(n=3, offsets="0,0 20,0") + "G1 X1 Y0\n"
     with pytest.raises(GcodeError, match="offsets"):
         read_program("x", text=text)
+
+
+@pytest.mark.parametrize("body, start, end, e, dwell, unknown", [
+    # G92: the next row starts where it put the axes; E position reset for M82
+    ("G1 X5 Y5 F600\nG92 X0 Y0\nG1 X1 Y0\n", [0, 0, 0, 0], [1, 0, 0, 0], [0.0], 0.0, 0),
+    # G28 X: X to 0, Y kept
+    ("G1 X5 Y5 F600\nG28 X\nG1 X1 Y5\n", [0, 5, 0, 0], [1, 5, 0, 0], [0.0], 0.0, 0),
+    # G91 relative moves, G90 back to absolute
+    ("G1 X5 Y5 F600\nG91\nG1 X1 Y2\n", [5, 5, 0, 0], [6, 7, 0, 0], [0.0], 0.0, 0),
+    # M82 absolute E: the row holds the change
+    ("M82\nG1 X5 Y0 E2 F600\nG1 X6 Y0 E2.5\n", [5, 0, 0, 0], [6, 0, 0, 0], [0.5], 0.0, 0),
+    # G4 S1: a standing row of one second
+    ("G1 X5 Y0 F600\nG4 S1\n", [5, 0, 0, 0], [5, 0, 0, 0], [0.0], 1.0, 0),
+    # an unknown command is counted, not a row
+    ("G1 X5 Y0 F600\nM999\nG1 X6 Y0\n", [5, 0, 0, 0], [6, 0, 0, 0], [0.0], 0.0, 1),
+])
+def test_rare_commands_through_their_handlers(body, start, end, e, dwell, unknown):
+    """The last row after each rare command (dispatched through the reader's table)."""
+    p = read_program("x", text=header(1, "0,0") + body)
+    mv = p.moves
+    np.testing.assert_allclose(mv.start[-1], start)
+    np.testing.assert_allclose(mv.end[-1], end)
+    np.testing.assert_allclose(mv.e[-1], e)
+    assert mv.dwell[-1] == pytest.approx(dwell)
+    assert p.unknown_lines == unknown
+
+
+def test_machine_limits_from_limit_codes():
+    p = read_program("x", text=header(1, "0,0") + "M203 X6000 U600\nM201 U720\nG1 X1 Y0 F600\n")
+    assert p.machine_limits["max_feedrate"]["U"] == pytest.approx(10.0)   # deg/min -> deg/s
+    assert p.machine_limits["max_acceleration"]["U"] == pytest.approx(720.0)
