@@ -47,13 +47,9 @@ def read_stl_triangles(path: Path, name: str) -> np.ndarray | None:
     Binary STL by record size, ASCII STL by its ``vertex`` lines; ``None`` when the ASCII
     text is not plain enough to be read this way (the caller then asks trimesh).
     """
-    _check_stl(path, name)
-    size = path.stat().st_size
-    with path.open("rb") as fh:
-        head = fh.read(84)
-        count = int.from_bytes(head[80:84], "little") if size >= 84 else -1
-        if size == 84 + 50 * count:
-            return np.fromfile(fh, dtype=_STL_RECORD, count=count)["v"].astype(np.float64)
+    count = _check_stl(path, name)
+    if count is not None:
+        return np.fromfile(path, dtype=_STL_RECORD, count=count, offset=84)["v"].astype(np.float64)
     data = path.read_bytes()
     found = _ASCII_VERTEX.findall(data)
     if not found or len(found) % 3 or data.count(b"facet") < 2 * (len(found) // 3):
@@ -319,17 +315,26 @@ def declared_unit(mesh, path: Path) -> str | None:
     return unit
 
 
-def _check_stl(path: Path, name: str) -> None:
-    """Binary STL: the size must match the triangle count; otherwise it must be ASCII STL."""
+def binary_stl_count(head: bytes, size: int) -> int | None:
+    """The triangle count of a binary STL from its first 84 bytes ``head`` and its ``size``,
+    or None when the size does not match (then it is not a binary STL)."""
+    if size < 84 or len(head) < 84:
+        return None
+    count = int.from_bytes(head[80:84], "little")
+    return count if size == 84 + 50 * count else None
+
+
+def _check_stl(path: Path, name: str) -> int | None:
+    """Binary STL: the size must match the triangle count (returned); otherwise it must be
+    ASCII STL (None)."""
     size = path.stat().st_size
     with path.open("rb") as fh:
         head = fh.read(84)
-        if size >= 84:
-            count = int.from_bytes(head[80:84], "little")
-            if size == 84 + 50 * count:
-                if count == 0:
-                    raise MeshError(f"{name}: file is empty (no triangles)")
-                return
+        count = binary_stl_count(head, size)
+        if count is not None:
+            if count == 0:
+                raise MeshError(f"{name}: file is empty (no triangles)")
+            return count
         text = head + fh.read(4096)
     if not text.lstrip().lower().startswith(b"solid"):
         raise MeshError(f"{name}: not a mesh file (neither ASCII STL nor a binary STL of "
