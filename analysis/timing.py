@@ -18,13 +18,16 @@ Both look-ahead passes are min-plus recurrences in ``v^2``
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from mnslice.config import MachineConfig
 from mnslice.tolerances import MOVE_TOL
 
 from .moves import moving_mask
+
+if TYPE_CHECKING:  # the view imports this module: pydantic only when limits are asked for
+    from mnslice.config import MachineConfig
 
 _AXES = ("X", "Y", "Z", "U")
 #: the label of the time of moves outside any ``;TYPE:`` run (before the first one)
@@ -50,6 +53,8 @@ def machine_limits(program=None, machine: MachineConfig | None = None) -> dict:
     'acceleration', 'travel_acceleration', 'retract_acceleration', 'min_feedrate',
     'min_travel_feedrate'}`` in mm/s, mm/s^2 (U: deg/s, deg/s^2); axes X Y Z U E.
     """
+    from mnslice.config import MachineConfig
+
     mc = machine or MachineConfig()
     lim = {
         "max_feedrate": {"X": mc.max_speed_xy, "Y": mc.max_speed_xy, "Z": mc.max_speed_z,

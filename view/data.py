@@ -337,12 +337,15 @@ def _extent(deposits: Deposits, radius: float) -> tuple[list[float], float]:
     """Bounding box ``[x0, y0, x1, y1]`` and largest radius of the deposits (the platform's
     when there are none)."""
     pts = np.concatenate([np.asarray(deposits.a, float), np.asarray(deposits.b, float)])
-    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    finite = np.isfinite(pts).all(axis=1)
+    if not finite.all():
+        pts = pts[finite]
     if not len(pts):
         r = radius if radius > 0 else 100.0
         return [-r, -r, r, r], r
-    return ([float(pts[:, 0].min()), float(pts[:, 1].min()), float(pts[:, 0].max()),
-             float(pts[:, 1].max())], float(np.linalg.norm(pts, axis=1).max()))
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    rmax = math.sqrt(float(np.einsum("ij,ij->i", pts, pts).max()))
+    return [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])], rmax
 
 
 def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
