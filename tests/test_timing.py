@@ -91,7 +91,7 @@ def test_moves_without_type_counted_once_by_summary_and_view(model):
     """Time before the first ;TYPE: is one 'none' entry, in the summary and on the page."""
     from mnslice.analysis.simulate import simulate
     from mnslice.analysis.timing import NO_FEATURE
-    from mnslice.view.data import build_view_data
+    from mnslice.view.data import build_view_data, view_times
 
     p = _prog(";LAYER_CHANGE\n;Z:0.2\nG1 X30 Y0 F1800\n;TYPE:Perimeter\nG1 X30 Y40 E2 F1200\n")
     tm = estimate(p, M0, model=model)
@@ -102,7 +102,8 @@ def test_moves_without_type_counted_once_by_summary_and_view(model):
         assert by_feature[NO_FEATURE] == pytest.approx(30 / 30.0)
         assert by_feature["Perimeter"] == pytest.approx(40 / 20.0)
     data = build_view_data(p.header, p.moves, simulate(p, times=tm.time).deposits,
-                           move_times=tm.time, feature_names=p.feature_names)
+                           times=view_times(p.moves, p.feature_names, move_times=tm.time),
+                           feature_names=p.feature_names)
     page = dict(zip(data["features"], data["feature_times"]))
     assert page[NO_FEATURE] == pytest.approx(by_feature[NO_FEATURE], abs=1e-3)
     assert page["Perimeter"] == pytest.approx(by_feature["Perimeter"], abs=1e-3)

@@ -402,3 +402,15 @@ def test_cli_outputs(program_file, tmp_path, capsys):
 def test_preview_for_program(program_file, tmp_path):
     out = vp.preview_for_program(program_file, tmp_path / "p.png")
     assert out.exists() and out.read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize("asset", ["viewer.js", "viewer.css"])
+def test_page_inlines_its_package_data_assets(dataset, tmp_path, asset):
+    """The page's script and style are package data files, inlined whole into the page."""
+    from importlib.resources import files
+
+    header, moves, deps = dataset
+    text = write_html(header, moves, deps, tmp_path / "v.html").read_text()
+    body = files("mnslice.view").joinpath("assets", asset).read_text(encoding="utf-8")
+    assert len(body) > 500 and body in text
+    assert not re.search(r"__(STYLE|SCRIPT|DATA|TITLE)__", text)

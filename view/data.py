@@ -349,15 +349,18 @@ def _extent(deposits: Deposits, radius: float) -> tuple[list[float], float]:
 
 
 def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
-                    layer_times: dict | None = None, feature_times: dict | None = None,
-                    move_times: np.ndarray | None = None, max_vertices: int = 2_000_000,
-                    feature_names=None) -> dict:
-    """The JSON-able payload that :func:`mnslice.view.html.write_html` embeds (see there)."""
+                    times: ViewTimes | None = None, feature_names=None,
+                    max_vertices: int = 2_000_000) -> dict:
+    """The JSON-able payload that :func:`mnslice.view.html.write_html` embeds (see there).
+
+    ``times``: from :func:`view_times` (default: naive estimates); ``feature_names`` map
+    ``feature`` indexes (default: the reader's ``FEATURE_NAMES``).
+    """
     index = LayerIndex(moves, deposits)
     names = tuple(default_feature_names() if feature_names is None else feature_names)
     other = len(names)  # feature index for deposits outside any ;TYPE: run
     n = int(header.nozzles)
-    times = view_times(moves, names, layer_times, feature_times, move_times)
+    times = times or view_times(moves, names)
     feat_of = np.asarray(deposits.feature, dtype=np.int64)
     feat_of = np.where((feat_of >= 0) & (feat_of < other), feat_of, other)
     layers, note = embedded_layers(index, max_vertices)

@@ -37,7 +37,7 @@ from mnslice.errors import MnsliceError
 from mnslice.files import write_text_atomically
 from mnslice.gcode.model import Deposits, Moves, ProgramHeader
 
-from .data import build_view_data
+from .data import build_view_data, default_feature_names, view_times
 
 
 def render_html(data: dict, title: str | None = None) -> str:
@@ -73,9 +73,10 @@ def write_html(header: ProgramHeader, moves: Moves, deposits: Deposits, path, *,
     """
     if len(moves) == 0:
         raise MnsliceError("program has no moves")
-    data = build_view_data(header, moves, deposits, layer_times=layer_times,
-                           feature_times=feature_times, move_times=move_times,
-                           max_vertices=max_vertices, feature_names=feature_names)
+    names = tuple(default_feature_names() if feature_names is None else feature_names)
+    times = view_times(moves, names, layer_times, feature_times, move_times)
+    data = build_view_data(header, moves, deposits, times=times, feature_names=names,
+                           max_vertices=max_vertices)
     if not data["layers"]:
         raise MnsliceError(no_layers_message(deposits))
     text = render_html(data, title)
