@@ -208,7 +208,7 @@ def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, unit
                progress: Callable[[str, int, int], None] | None = None, jobs: int = 1,
                preview: str | Path | None = None, preview_layer: int | None = None) -> SliceResult:
     """Slice ``mesh_path`` into ``out_path``; with ``preview`` also draw one layer to that PNG
-    (``preview_layer``, default :func:`~mnslice.view.png.preview_layer`).
+    (``preview_layer``, default :func:`~mnslice.view.data.preview_layer`).
 
     All or nothing: the program is read back and the preview drawn before either file is
     renamed into place, so a failure anywhere leaves every existing file as it was."""
