@@ -13,7 +13,7 @@ b's speed ``|dt/ds|`` times nozzle a's within bounds.
   (as the firmware moves) keeps both nozzles within ``w / 20`` of their loops, with per-move
   path lengths (for E) and feeds that keep U within ``max_speed_u`` / ``accel_u``.
 - :func:`coupled_vs_single` times the coupled pass and the same two stretches laid one after the
-  other by one nozzle, with the project's estimator (:func:`mnslice.gcode.timing.estimate`).
+  other by one nozzle, with the project's estimator (:func:`mnslice.analysis.timing.estimate`).
 
 Arc lengths ``s`` (on A) and ``t`` (on B) are unwrapped: a position ``s`` means ``A(s mod L_A)``.
 """
@@ -29,7 +29,7 @@ import numpy as np
 from mnslice.config import Config, MachineConfig
 from mnslice.frames import nozzle_part_positions, part_to_machine
 from mnslice.gcode.model import Moves
-from mnslice.gcode.timing import estimate
+from mnslice.analysis.timing import estimate
 
 #: samples of every move in the dense check of the interpolated motion
 CHECK_SAMPLES = 16
@@ -596,7 +596,7 @@ def coupled_vs_single(loop_a: np.ndarray, loop_b: np.ndarray, moves: CoupledMove
                       height: float | None = None) -> StretchTimes:
     """Time the coupled pass ``moves`` and the same two stretches by nozzle 1 alone at the
     pass's first platform angle (``speed`` mm/s, a ``travel_speed`` hop between), both with
-    :func:`mnslice.gcode.timing.estimate` for ``cfg.machine``. Primes and retractions, the same
+    :func:`mnslice.analysis.timing.estimate` for ``cfg.machine``. Primes and retractions, the same
     for both, are left out."""
     h = cfg.print.layer_height if height is None else height
     e_mm = cfg.e_per_mm(h)

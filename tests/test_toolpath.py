@@ -14,10 +14,10 @@ from mnslice.config import load_config
 from mnslice.errors import PlanError
 from mnslice.features import (FEATURE_COLORS, FEATURE_NAMES, PLANNED_FEATURES, Feature,
                               feature_color)
-from mnslice.gcode.crosscheck import toolpath_mismatches
+from mnslice.analysis.crosscheck import toolpath_mismatches
 from mnslice.gcode.reader import FEATURE_NAMES as READER_NAMES
 from mnslice.gcode.reader import read_program
-from mnslice.gcode.simulate import simulate
+from mnslice.analysis.simulate import simulate
 from mnslice.gcode.writer import layer_text, layers_text, program_text
 from mnslice.pipeline import program_info, slice_to_text, write_toolpaths
 from mnslice.planner.crosslayer import layer_u_ends, unwind, unwind_shifts, unwound_end

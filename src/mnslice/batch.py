@@ -20,10 +20,8 @@ part replaced by another mesh is re-sliced whatever the files' modification time
 
 from __future__ import annotations
 
-import csv
 import glob
 import hashlib
-import io
 import json
 import math
 import os
@@ -36,6 +34,7 @@ from . import __version__
 from .config import Config, load_config
 from .errors import ConfigError, MnsliceError
 from .files import all_or_nothing, check_outputs, make_folder, write_text_atomically
+from .studyio import csv_text
 
 MESH_SUFFIXES = (".stl", ".obj", ".3mf")
 COLUMNS = ("part", "config", "status", "nozzles", "layers", "rip", "filament_mm", "time_s",
@@ -211,7 +210,7 @@ def empty_row(job: Job) -> dict:
 
 def run_job(job: Job) -> dict:
     """Slice one part with one config (or re-read an up-to-date output); never raises."""
-    from mnslice.gcode.stats import summarize
+    from mnslice.analysis.stats import summarize
 
     t0 = time.perf_counter()
     row = empty_row(job)
@@ -263,7 +262,7 @@ def _mp_context():
         return mp.get_context("fork")
     ctx = mp.get_context("forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn")
     if ctx.get_start_method() == "forkserver":
-        ctx.set_forkserver_preload(["mnslice.pipeline", "mnslice.batch", "mnslice.gcode.stats"])
+        ctx.set_forkserver_preload(["mnslice.pipeline", "mnslice.batch", "mnslice.analysis.stats"])
     return ctx
 
 
@@ -364,12 +363,7 @@ def _csv_value(v) -> str:
 
 
 def rows_to_csv(rows: Sequence[dict]) -> str:
-    buf = io.StringIO()
-    w = csv.writer(buf, lineterminator="\n")
-    w.writerow(COLUMNS)
-    for r in rows:
-        w.writerow([_csv_value(r.get(c)) for c in COLUMNS])
-    return buf.getvalue()
+    return csv_text(rows, COLUMNS, _csv_value)
 
 
 def write_summary(out_dir: str | Path, rows: Sequence[dict], meta: dict | None = None) -> tuple[Path, Path]:
