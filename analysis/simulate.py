@@ -19,7 +19,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from mnslice.frames import machine_to_part, nozzle_part_positions
-from mnslice.features import PLANNED_FEATURES as FEATURES
 
 from mnslice.gcode.model import Deposits
 from mnslice.tolerances import E_TOL
@@ -242,4 +241,4 @@ def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) ->
                       layer_deposited_mm=lay_dep, layer_filament_mm=lay_fil, depositing=dep)
 
 
-__all__ = ["Simulation", "simulate", "FEATURES"]
+__all__ = ["Simulation", "simulate"]

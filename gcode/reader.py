@@ -24,25 +24,10 @@ from typing import NamedTuple
 import numpy as np
 
 from mnslice.errors import GcodeError
-from mnslice.features import PLANNED_FEATURES as FEATURES
+from mnslice.features import FEATURE_NAMES
 
 from .model import Moves, ProgramHeader
 
-#: Feature names beyond ``FEATURES`` (PrusaSlicer / Cura names). Their indices start at
-#: ``len(FEATURES)`` so that ``FEATURES``' own indices stay stable.
-EXTRA_FEATURES = (
-    "Overhang perimeter",
-    "Bridge infill",
-    "Gap fill",
-    "Support material",
-    "Support material interface",
-    "Wipe tower",
-    "Ironing",
-    "Custom",
-    "Travel",
-    "Other",
-)
-FEATURE_NAMES = tuple(FEATURES) + EXTRA_FEATURES
 _CURA_TYPES = {
     "WALL-OUTER": "External perimeter",
     "WALL-INNER": "Perimeter",
@@ -71,7 +56,7 @@ class Program:
     ``max_jerk`` (each ``{axis letter: value}``), ``acceleration``, ``travel_acceleration``,
     ``retract_acceleration``, ``min_feedrate``, ``min_travel_feedrate`` (only those present).
     ``layers`` is ``[(index, z, height)]`` in file order; ``Moves.layer`` indexes this list.
-    ``feature_names`` maps ``Moves.feature`` (``FEATURES`` first, then ``EXTRA_FEATURES``).
+    ``feature_names`` maps ``Moves.feature`` (:data:`mnslice.features.FEATURE_NAMES`).
     """
 
     header: ProgramHeader

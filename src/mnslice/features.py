@@ -60,8 +60,7 @@ FEATURE_NAMES = (
     "Support material interface", "Wipe tower", "Ironing", "Custom", "Travel", "Other",
     "Thin wall",
 )
-#: The roles mnslice plans today, in their stable index order (the reader appends its other
-#: names to these).
+#: The roles mnslice's planner lays today (the part study's time-by-feature columns).
 PLANNED_FEATURES = FEATURE_NAMES[:6]
 
 UNKNOWN_COLOR = "#808080"
