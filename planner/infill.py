@@ -8,6 +8,8 @@ A head band at pitch ``m * spacing`` lays lines ``i0 + rank_k * m`` in one pass 
 from __future__ import annotations
 
 
+from dataclasses import dataclass
+
 import numpy as np
 import shapely
 
@@ -103,17 +105,29 @@ def flatten_segments(segments: dict[int, np.ndarray]) -> tuple[np.ndarray, np.nd
     return idx, np.vstack([segments[i] for i in lines])
 
 
-def band_passes(segments: tuple[np.ndarray, np.ndarray], band: Band, spacing: float, y0: float,
-                angle_deg: float, u: float, offsets: np.ndarray, feature: Feature, speed: float,
-                serpentine: bool, phase: int = 0) -> list[Pass]:
-    """Group the line pieces into passes of ``band`` and build them in lateral order.
+@dataclass(frozen=True)
+class Raster:
+    """The line pieces of one area: lines ``spacing`` apart at part-frame angle ``angle_deg``,
+    line ``i`` at lateral ``y0 + i * spacing``; ``line (k,) int`` and ``ends (k, 2)`` are
+    :func:`flatten_segments`' output (positions along the line direction)."""
 
-    ``segments`` is :func:`flatten_segments`' output. ``band.lateral``/``band.ahead`` are the
-    nozzles' offsets (left of / ahead of nozzle 1) for direction ``t`` at platform angle ``u``;
-    the laterals must be multiples of ``spacing``. ``serpentine`` alternates the travel
-    direction. ``phase`` shifts the grouping of lines into blocks of ``n * m`` lines.
+    line: np.ndarray
+    ends: np.ndarray
+    spacing: float
+    y0: float
+    angle_deg: float
+
+
+def band_passes(raster: Raster, band: Band, u: float, feature: Feature, speed: float,
+                serpentine: bool, phase: int = 0) -> list[Pass]:
+    """Group the raster's line pieces into passes of ``band`` and build them in lateral order.
+
+    ``band.lateral``/``band.ahead`` are the nozzles' offsets (left of / ahead of nozzle 1) for
+    the raster's direction at platform angle ``u``; the laterals must be multiples of the
+    raster's spacing. ``serpentine`` alternates the travel direction. ``phase`` shifts the
+    grouping of lines into blocks of ``n * m`` lines.
     """
-    line, ends = segments
+    line, ends, spacing, y0, angle_deg = raster.line, raster.ends, raster.spacing, raster.y0, raster.angle_deg
     if len(line) == 0:
         return []
     members = band.members

@@ -22,7 +22,7 @@ from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
 from .head import Band, Head
-from .infill import band_passes, flatten_segments, line_segments
+from .infill import Raster, band_passes, flatten_segments, line_segments
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
 from .model import LayerPlan, Pass
@@ -94,22 +94,21 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     if strategy == "fast" and head.n > 1:
         cands.append((Head(head.offsets[:1]), InfillGeometry(Head(head.offsets[:1]).band_at(0.0),
                                                              spacing_wanted)))
-    segs_by_spacing: dict[float, tuple[tuple, float]] = {}
+    rasters: dict[float, Raster] = {}
 
     def build(h: Head, geo: InfillGeometry, phase: int) -> list[Pass]:
         key = round(geo.spacing, 9)
-        if key not in segs_by_spacing:
+        if key not in rasters:
             if solid:
                 local = shapely.affinity.rotate(area, -angle, origin=(0, 0))
                 y0 = local.bounds[1] + geo.spacing / 2.0
             else:
                 y0 = 0.0
-            segs_by_spacing[key] = (flatten_segments(line_segments(
-                area, angle, geo.spacing, y0, cfg.print.line_width if solid else 0.0)), y0)
-        segs, y0 = segs_by_spacing[key]
+            line, ends = flatten_segments(line_segments(
+                area, angle, geo.spacing, y0, cfg.print.line_width if solid else 0.0))
+            rasters[key] = Raster(line, ends, geo.spacing, y0, angle)
         band, u = _band_for(h, geo, angle, u_now)
-        passes = band_passes(segs, band, geo.spacing, y0, angle, u, h.offsets, feature, speed,
-                             serpentine, phase)
+        passes = band_passes(rasters[key], band, u, feature, speed, serpentine, phase)
         if h is not head:  # one nozzle alone: keep the platform where it is
             passes = [replace(p, u=u_now) for p in passes]
         return passes
