@@ -273,6 +273,14 @@ def config_from_dict(data: dict, source: str = "") -> Config:
         raise ConfigError("invalid config " + _format_error(err, source)) from None
 
 
+def one_nozzle_config(cfg: Config) -> Config:
+    """``cfg`` with its head replaced by nozzle 1 alone: machine and print settings identical
+    (the ``single`` twin every preset is measured against, and the one-nozzle layer plans)."""
+    data = cfg.model_dump()
+    data["head"].update(layout="linear", nozzles=1, offsets=None)
+    return config_from_dict(data, "single")
+
+
 def config_path(path: str | Path) -> Path:
     """``path`` when something is there (`_read_config_text` then says what it is), else the
     shipped preset of that name (``square4``, ``rip/square4``: see ``mnslice presets``). A path

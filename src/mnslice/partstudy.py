@@ -120,11 +120,9 @@ def load_manifest(path: str | Path) -> list[Part]:
 
 def single_config(cfg):
     """``cfg`` with its head replaced by one nozzle: machine and print settings identical."""
-    from .config import config_from_dict
+    from .config import one_nozzle_config
 
-    data = cfg.model_dump()
-    data["head"].update(layout="linear", nozzles=1, offsets=None)
-    return config_from_dict(data, "single")
+    return one_nozzle_config(cfg)
 
 
 def _config_text(cfg) -> str:

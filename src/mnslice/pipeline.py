@@ -60,10 +60,11 @@ def _chunks(layers, count: int) -> list[tuple[int, int]]:
     return list(zip(bounds[:-1].tolist(), bounds[1:].tolist()))
 
 
-def _plan_chunk(layers, lo: int, hi: int, cfg: Config, planner):
+def _plan_chunk(layers, lo: int, hi: int, cfg: Config, chooser):
+    """The chosen plan of each layer ``lo..hi-1`` (``planner.choose.LayerChoice``)."""
     from mnslice.slicer.regions import make_regions
 
-    return [planner.plan(reg) for reg in make_regions(layers, cfg.print, lo, hi)]
+    return [chooser.choose(reg) for reg in make_regions(layers, cfg.print, lo, hi)]
 
 
 def _write_chunk(toolpaths, cfg: Config, u0: float) -> tuple[str, str | None]:
@@ -78,40 +79,78 @@ def _write_chunk(toolpaths, cfg: Config, u0: float) -> tuple[str, str | None]:
     return ("" if violation else layers_text(toolpaths)), violation
 
 
+def _end_point(toolpaths) -> tuple[float, float, float]:
+    """Nozzle 1's X, Y, Z after the last of these layers (own frame; NaN where unknown)."""
+    import numpy as np
+
+    for tp in reversed(toolpaths):
+        if len(tp) and not np.isnan(tp.xy[-1]).any():
+            return float(tp.xy[-1, 0]), float(tp.xy[-1, 1]), float(tp.print_z)
+    return (float("nan"),) * 3
+
+
+def _written_time(toolpaths, cfg: Config, u0: float, before: tuple[float, float, float]) -> float:
+    """Seconds of these consecutive layers in the program, from the platform at ``u0`` and the
+    head at ``before`` (X, Y, Z), each layer its own look-ahead segment (so the sum over the
+    program's chunks does not depend on where they are cut)."""
+    import numpy as np
+
+    from mnslice.planner.crosslayer import unwind
+    from mnslice.planner.rowtime import moves_time, toolpath_moves, written_limits
+
+    start = np.array([*before, u0], float)
+    mv = toolpath_moves(unwind(toolpaths, u0), np.round(start, 3), 0.0, stops=True)
+    return float(moves_time(mv, written_limits(cfg)).sum())
+
+
 class _Share:
     """The chunks one process plans and writes: it takes the next unplanned chunk from the
     shared ``counter`` until none is left (the text does not depend on who writes a chunk)."""
 
     def __init__(self, layers, chunks: list[tuple[int, int]], counter, cfg: Config,
-                 progress: Callable[[str, int, int], None] | None = None):
+                 progress: Callable[[str, int, int], None] | None = None,
+                 one_nozzle_only: bool = False):
+        from mnslice.planner.choose import LayerChooser
         from mnslice.planner.crosslayer import layer_u_ends
-        from mnslice.planner.emit import emit_layers
-        from mnslice.planner.plan import LayerPlanner
 
-        planner = LayerPlanner(cfg)  # one per process: its head's band solutions are cached
+        chooser = LayerChooser(cfg, one_nozzle_only)  # one per process: its planners cache
         self.cfg = cfg
+        self.timed = chooser.choosing and not one_nozzle_only
         self.toolpaths: dict[int, list] = {}
+        self.single_s: dict[int, float] = {}
         while True:
             with counter.get_lock():
                 c = counter.value
                 counter.value += 1
             if c >= len(chunks):
                 break
-            self.toolpaths[c] = emit_layers(_plan_chunk(layers, *chunks[c], cfg, planner), cfg)
+            choices = _plan_chunk(layers, *chunks[c], cfg, chooser)
+            self.toolpaths[c] = [ch.toolpath for ch in choices]
+            self.single_s[c] = sum(ch.single_s for ch in choices)
             if progress:  # chunks taken so far, by every process: a fair measure of the whole
                 progress("planning", min(counter.value, len(chunks)), len(chunks))
         self.ids = sorted(self.toolpaths)
-        self.ends = {c: layer_u_ends(self.toolpaths[c]) for c in self.ids}
+        self.ends = {c: (layer_u_ends(self.toolpaths[c]), _end_point(self.toolpaths[c]))
+                     for c in self.ids}
 
-    def write(self, starts: dict[int, float]) -> dict[int, tuple[str, str | None]]:
-        """Each chunk's text and first limit violation, from the U it starts at."""
-        return {c: _write_chunk(self.toolpaths[c], self.cfg, starts[c]) for c in self.ids}
+    def write(self, starts: dict[int, tuple]) -> dict[int, tuple[str, str | None, float, float]]:
+        """Each chunk's text, first limit violation, written time and one-nozzle time (0 when
+        not chosen among), from the U and head position it starts at."""
+        out = {}
+        for c in self.ids:
+            u0, before = starts[c]
+            text, violation = _write_chunk(self.toolpaths[c], self.cfg, u0)
+            timed = self.timed and not violation
+            out[c] = (text, violation,
+                      _written_time(self.toolpaths[c], self.cfg, u0, before) if timed else 0.0,
+                      self.single_s[c])
+        return out
 
 
-def _child(conn, layers, chunks, counter, cfg: Config) -> None:
+def _child(conn, layers, chunks, counter, cfg: Config, one_nozzle_only: bool) -> None:
     """Plan a share, report its layers' U ends, wait for the starting Us, send back the texts."""
     try:
-        share = _Share(layers, chunks, counter, cfg)
+        share = _Share(layers, chunks, counter, cfg, one_nozzle_only=one_nozzle_only)
         conn.send(("ends", share.ends))
         starts = conn.recv()
         conn.send(("text", share.write(starts)))
@@ -141,7 +180,26 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
 
     Returns the layers' text as a list of line groups (join with newlines). Raises
     :class:`PlanError` for the first move (in program order) that breaks a machine limit.
+
+    The whole-program guard (``fast`` multi-nozzle heads): each layer's plan was chosen by its
+    own time (:mod:`mnslice.planner.choose`); when the written program, the layer changes
+    included, still takes longer than the layers laid by nozzle 1 alone, every layer is
+    planned again by nozzle 1 alone.
     """
+    texts = _plan_and_write_once(layers, cfg, jobs, progress, one_nozzle_only=False)
+    written = sum(t[2] for t in texts.values())
+    if written > sum(t[3] for t in texts.values()) > 0.0:
+        texts = _plan_and_write_once(layers, cfg, jobs, progress, one_nozzle_only=True)
+    first_violation = next((texts[c][1] for c in range(len(texts)) if texts[c][1]), None)
+    if first_violation:
+        raise PlanError(first_violation)
+    return [texts[c][0] for c in range(len(texts))]
+
+
+def _plan_and_write_once(layers, cfg: Config, jobs: int, progress, one_nozzle_only: bool) -> dict:
+    """``{chunk: (text, violation, written s, one-nozzle s)}`` of every chunk."""
+    import numpy as np
+
     from mnslice.planner.crosslayer import unwound_end
 
     if jobs > 1 and "fork" not in multiprocessing.get_all_start_methods():
@@ -156,20 +214,22 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
     try:
         for _ in range(1, jobs):
             mine, theirs = ctx.Pipe()
-            proc = ctx.Process(target=_child, args=(theirs, layers, chunks, counter, cfg), daemon=True)
+            proc = ctx.Process(target=_child, daemon=True,
+                               args=(theirs, layers, chunks, counter, cfg, one_nozzle_only))
             proc.start()
             theirs.close()
             children.append((proc, mine))
-        share = _Share(layers, chunks, counter, cfg, progress)
+        share = _Share(layers, chunks, counter, cfg, progress, one_nozzle_only)
         ends = dict(share.ends)
         for _, conn in children:
             ends.update(_receive(conn, "ends"))
         if progress:
             progress("writing", len(chunks), len(chunks))
-        starts, u = {}, 0.0
-        for c in range(len(chunks)):  # where each chunk starts: the last one's unwound end
-            starts[c] = u
-            u = unwound_end(ends[c], u)
+        starts, u, at = {}, 0.0, (float("nan"),) * 3
+        for c in range(len(chunks)):  # where each chunk starts: where the last one ends
+            starts[c] = (u, at)
+            u = unwound_end(ends[c][0], u)
+            at = at if np.isnan(ends[c][1][0]) else ends[c][1]
         for _, conn in children:
             conn.send(starts)
         gc.unfreeze()
@@ -182,10 +242,7 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
             proc.join(timeout=5)
             if proc.is_alive():  # pragma: no cover - only after an error
                 proc.terminate()
-    first_violation = next((texts[c][1] for c in range(len(chunks)) if texts[c][1]), None)
-    if first_violation:
-        raise PlanError(first_violation)
-    return [texts[c][0] for c in range(len(chunks))]
+    return texts
 
 
 def write_toolpaths(toolpaths, cfg: Config, info) -> str:
