@@ -1,13 +1,16 @@
 """Per layer, the plan that the trapezoidal estimate says is fastest (``fast`` strategy).
 
-Candidates for a layer: the planner's multi-nozzle plan and the layer laid by nozzle 1 alone,
+Candidates for a layer: the planner's multi-nozzle plan; the layer laid by nozzle 1 alone,
 exactly as the ``single`` twin lays it (the planner with a one-nozzle head of nozzle 1, same
-print settings: its rows are the ``single`` program's rows with the other nozzles' E at 0).
+print settings: its rows are the ``single`` program's rows with the other nozzles' E at 0);
+the one-nozzle walls (skirt and perimeters) with multi-nozzle infill; and the multi-nozzle
+walls with one-nozzle infill.
 Each kept candidate is emitted to a toolpath and timed by the project's trapezoidal estimate of
 its rows (:mod:`.rowtime`), all from the same assumed start and back to it: the head standing
 at the one-nozzle plan's first point with the platform at 0, and after the layer a travel back
 there, the platform turning the short way to a whole turn (what the cross-layer step makes of
-the next layer's start). The smaller time wins; a tie goes to the simpler plan (one nozzle).
+the next layer's start). The smaller time wins; a tie goes to the simpler plan: nozzle 1
+alone, then its walls with multi-nozzle infill, then the other mix, then the multi-nozzle plan.
 The rough cost (``plan._plan_cost``) prunes inside the planner only: it is far from the real
 time (a stop penalty per loop edge) and never decides here. Here the one-nozzle plan is not
 even made when the multi-nozzle toolpath's concurrent deposition saves more than ``MARGIN`` of
@@ -20,20 +23,24 @@ The choice depends on the layer's regions alone, so a program is byte-identical 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from mnslice.config import Config, one_nozzle_config
+from mnslice.features import Feature
 from mnslice.gcode.model import Moves
 from mnslice.slicer.model import LayerRegions
 
 from .emit import emit_layer
 from .limits import limit_violation
+from .model import LayerPlan
 from .plan import LayerPlanner
 from .rowtime import joined_moves, moves_time, toolpath_moves, written_limits
 from .toolpath import WORD_XY, MoveKind, Toolpath
 
+INFILL_FEATURES = [int(f) for f in (Feature.INTERNAL_INFILL, Feature.SOLID_INFILL,
+                                     Feature.TOP_SOLID_INFILL, Feature.BRIDGE_INFILL)]
 MARGIN = 0.15  # a multi-nozzle layer saving more than this share is not compared
 
 
@@ -91,11 +98,26 @@ class LayerChooser:
     def _fits(self, tp: Toolpath) -> bool:
         return limit_violation([tp], self.cfg.machine, self.offsets) is None
 
+    def candidates(self, reg: LayerRegions, plan: LayerPlan) -> list[LayerPlan]:
+        """The plans to time against the multi-nozzle ``plan``, simplest first: nozzle 1
+        alone; its walls with multi-nozzle infill (planned from U = 0, where its walls leave
+        the platform); the multi-nozzle walls with nozzle 1's infill."""
+        alone = self.alone.plan(reg)
+        k_alone, k_multi = _walls_count(alone), _walls_count(plan)
+        out = [alone]
+        if k_alone and k_alone < len(alone.passes):
+            fill = self.planner.plan(replace(reg, loops=(), skirt=()))
+            out.append(LayerPlan(reg.layer, alone.passes[:k_alone] + fill.passes))
+        if k_multi and k_alone < len(alone.passes) and k_multi < len(plan.passes):
+            out.append(LayerPlan(reg.layer, plan.passes[:k_multi] + alone.passes[k_alone:]))
+        return out
+
     def choose(self, reg: LayerRegions) -> LayerChoice:
         if self.one_nozzle_only:
             tp = emit_layer(self.alone.plan(reg), self.cfg)
             return LayerChoice(tp, tp, 0.0, 0.0)
-        tp = emit_layer(self.planner.plan(reg), self.cfg)
+        plan = self.planner.plan(reg)
+        tp = emit_layer(plan, self.cfg)
         if not self.choosing:
             return LayerChoice(tp, None, 0.0, 0.0)
         t_rows = moves_time(toolpath_moves([tp], np.full(4, np.nan)), self.limits)
@@ -103,14 +125,21 @@ class LayerChooser:
         t_alone_est = float(t_rows.sum()) + saved
         if saved > MARGIN * float(t_rows.sum()):  # nozzle 1 alone lays those beads in turn
             return LayerChoice(tp, None, 0.0, t_alone_est)
-        single = emit_layer(self.alone.plan(reg), self.cfg)
+        others = [emit_layer(p, self.cfg) for p in self.candidates(reg, plan)]
+        single = others[0]
         if not self._fits(single):
             return LayerChoice(tp, None, 0.0, t_alone_est)
         start = np.array([*_first_point(single), reg.layer.z - reg.layer.height, 0.0])
-        t_single, t_multi = self.cycle_time(single, start), self.cycle_time(tp, start)
-        if t_single <= t_multi:  # a tie goes to the simpler plan
-            return LayerChoice(single, single, t_single, t_single)
-        return LayerChoice(tp, single, t_multi, t_single)
+        kept = [c for c in others if c is single or self._fits(c)] + [tp]
+        times = [self.cycle_time(c, start) for c in kept]
+        best = min(range(len(kept)), key=lambda i: (times[i], i))  # a tie: the simpler plan
+        return LayerChoice(kept[best], single, times[best], times[0])
+
+
+def _walls_count(plan: LayerPlan) -> int:
+    """How many of the plan's passes come before its first infill pass (skirt and walls)."""
+    infill = np.isin([int(p.feature) for p in plan.passes], INFILL_FEATURES)
+    return int(np.argmax(infill)) if infill.any() else len(plan.passes)
 
 
 __all__ = ["MARGIN", "LayerChoice", "LayerChooser"]

@@ -5,7 +5,7 @@ chosen by the estimate of its rows (``planner.choose``), which equals the read-b
 from __future__ import annotations
 
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -129,3 +129,25 @@ def test_a_layer_goes_to_one_nozzle_where_that_is_faster_and_ties_to_the_simpler
     wide_chooser = LayerChooser(wide)
     picks = [wide_chooser.choose(reg) for reg in make_regions(layers, wide.print)]
     assert sum(not ch.is_single for ch in picks) > len(picks) // 2
+
+
+def test_guard_lays_the_whole_program_by_nozzle_1_when_the_written_one_is_slower(monkeypatch):
+    """Told that nozzle 1 alone would take a millisecond a layer, the pipeline finds its
+    written program slower and plans every layer again by nozzle 1 alone (any jobs)."""
+    cfg = load_config(CONFIGS / "square4.toml", COARSE)
+    real = LayerChooser.choose
+
+    def optimistic(self, reg):
+        choice = real(self, reg)
+        return choice if self.one_nozzle_only else replace(choice, single_s=1e-3)
+
+    texts = [slice_to_text(MODELS / "star.stl", cfg, jobs=jobs)[0] for jobs in (1, 2)]
+    monkeypatch.setattr(LayerChooser, "choose", optimistic)
+    fallback = [slice_to_text(MODELS / "star.stl", cfg, jobs=jobs)[0] for jobs in (1, 2)]
+    assert fallback[0] == fallback[1] != texts[0] == texts[1]
+    prog = read_program("star.gcode", text=fallback[0])
+    assert prog.header.nozzles == 4
+    assert not (prog.moves.e[:, 1:] > 0).any() and (prog.moves.e[:, 0] > 0).any()
+    twin = read_program("twin.gcode", text=slice_to_text(MODELS / "star.stl", one_nozzle_config(cfg))[0])
+    np.testing.assert_allclose(estimate(prog, cfg.machine).time[1:], estimate(twin, cfg.machine).time[1:],
+                               rtol=0, atol=2e-3)

@@ -14,6 +14,7 @@ so the program is byte-identical for any ``jobs``.
 from __future__ import annotations
 
 import gc
+import math
 import multiprocessing
 import os
 from dataclasses import dataclass, field
@@ -89,10 +90,10 @@ def _end_point(toolpaths) -> tuple[float, float, float]:
     return (float("nan"),) * 3
 
 
-def _written_time(toolpaths, cfg: Config, u0: float, before: tuple[float, float, float]) -> float:
-    """Seconds of these consecutive layers in the program, from the platform at ``u0`` and the
-    head at ``before`` (X, Y, Z), each layer its own look-ahead segment (so the sum over the
-    program's chunks does not depend on where they are cut)."""
+def _written_times(toolpaths, cfg: Config, u0: float, before: tuple[float, float, float]) -> list[float]:
+    """Seconds of each of these consecutive layers in the program, from the platform at ``u0``
+    and the head at ``before`` (X, Y, Z), each layer its own look-ahead segment (so a layer's
+    time does not depend on where the program's chunks are cut)."""
     import numpy as np
 
     from mnslice.planner.crosslayer import unwind
@@ -100,7 +101,8 @@ def _written_time(toolpaths, cfg: Config, u0: float, before: tuple[float, float,
 
     start = np.array([*before, u0], float)
     mv = toolpath_moves(unwind(toolpaths, u0), np.round(start, 3), 0.0, stops=True)
-    return float(moves_time(mv, written_limits(cfg)).sum())
+    t = moves_time(mv, written_limits(cfg)) - mv.dwell  # the stops between layers are not written
+    return np.bincount(mv.layer, weights=t, minlength=len(toolpaths)).tolist()
 
 
 class _Share:
@@ -117,7 +119,7 @@ class _Share:
         self.cfg = cfg
         self.timed = chooser.choosing and not one_nozzle_only
         self.toolpaths: dict[int, list] = {}
-        self.single_s: dict[int, float] = {}
+        self.single_s: dict[int, list[float]] = {}
         while True:
             with counter.get_lock():
                 c = counter.value
@@ -126,24 +128,25 @@ class _Share:
                 break
             choices = _plan_chunk(layers, *chunks[c], cfg, chooser)
             self.toolpaths[c] = [ch.toolpath for ch in choices]
-            self.single_s[c] = sum(ch.single_s for ch in choices)
+            self.single_s[c] = [ch.single_s for ch in choices]
             if progress:  # chunks taken so far, by every process: a fair measure of the whole
                 progress("planning", min(counter.value, len(chunks)), len(chunks))
         self.ids = sorted(self.toolpaths)
         self.ends = {c: (layer_u_ends(self.toolpaths[c]), _end_point(self.toolpaths[c]))
                      for c in self.ids}
 
-    def write(self, starts: dict[int, tuple]) -> dict[int, tuple[str, str | None, float, float]]:
-        """Each chunk's text, first limit violation, written time and one-nozzle time (0 when
-        not chosen among), from the U and head position it starts at."""
+    def write(self, starts: dict[int, tuple]) -> dict[int, tuple[str, str | None, list, list]]:
+        """Each chunk's text, first limit violation, and per layer its written time and its
+        one-nozzle time (empty when not chosen among), from the U and head position it
+        starts at."""
         out = {}
         for c in self.ids:
             u0, before = starts[c]
             text, violation = _write_chunk(self.toolpaths[c], self.cfg, u0)
             timed = self.timed and not violation
             out[c] = (text, violation,
-                      _written_time(self.toolpaths[c], self.cfg, u0, before) if timed else 0.0,
-                      self.single_s[c])
+                      _written_times(self.toolpaths[c], self.cfg, u0, before) if timed else [],
+                      self.single_s[c] if timed else [])
         return out
 
 
@@ -187,8 +190,9 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
     planned again by nozzle 1 alone.
     """
     texts = _plan_and_write_once(layers, cfg, jobs, progress, one_nozzle_only=False)
-    written = sum(t[2] for t in texts.values())
-    if written > sum(t[3] for t in texts.values()) > 0.0:
+    order = range(len(texts))  # exactly rounded sums in layer order: the same for any chunks
+    written = math.fsum(t for c in order for t in texts[c][2])
+    if written > math.fsum(t for c in order for t in texts[c][3]) > 0.0:
         texts = _plan_and_write_once(layers, cfg, jobs, progress, one_nozzle_only=True)
     first_violation = next((texts[c][1] for c in range(len(texts)) if texts[c][1]), None)
     if first_violation:
@@ -197,7 +201,7 @@ def plan_and_write(layers, cfg: Config, jobs: int = 1,
 
 
 def _plan_and_write_once(layers, cfg: Config, jobs: int, progress, one_nozzle_only: bool) -> dict:
-    """``{chunk: (text, violation, written s, one-nozzle s)}`` of every chunk."""
+    """``{chunk: (text, violation, [written s], [one-nozzle s])}`` of every chunk."""
     import numpy as np
 
     from mnslice.planner.crosslayer import unwound_end
