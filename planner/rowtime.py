@@ -36,11 +36,11 @@ class _Timed:
 
 @lru_cache(maxsize=8)
 def _limits_of(config_json: str) -> dict:
+    import json
+
     from mnslice.config import config_from_dict
     from mnslice.gcode.reader import read_program
     from mnslice.gcode.writer import ProgramInfo, program_text
-
-    import json
 
     cfg = config_from_dict(json.loads(config_json))
     text = program_text(cfg, ProgramInfo("limits", np.eye(3, 4), {}), [], 0.0)
@@ -53,9 +53,12 @@ def written_limits(cfg: Config) -> dict:
 
 
 def _carried(values: np.ndarray, written: np.ndarray, before: float) -> np.ndarray:
-    """``values (m,)`` where ``written``, else the last written one (``before`` until the first)."""
+    """``values (m,)`` where ``written``, else the last written one (``before`` until the
+    first; ``before`` NaN: the first written one)."""
     rows = np.where(written, np.arange(len(values)), -1)
     last = np.maximum.accumulate(rows) if len(rows) else rows
+    if np.isnan(before) and written.any():
+        before = values[np.argmax(written)]
     return np.where(last >= 0, values[np.maximum(last, 0)], before)
 
 
@@ -68,11 +71,10 @@ def toolpath_moves(toolpaths: list[Toolpath], start: np.ndarray, feed: float = 0
     :data:`LAYER_STOP_S` dwell row (one look-ahead segment per layer)."""
     parts = []
     for i, tp in enumerate(toolpaths):
-        m, n = tp.e.shape
+        n = tp.nozzles
         words = tp.words
         cols = (np.round(tp.xy[:, 0], 3), np.round(tp.xy[:, 1], 3), np.round(tp.z, 3),
                 np.round(tp.written_u(), 3))
-        bits = (WORD_XY, WORD_XY, WORD_Z, WORD_U)
         kind = tp.kind
         e = np.where(((words & WORD_E) != 0)[:, None], np.round(tp.e, 5), 0.0)
         f = np.round(tp.feed, 0)
@@ -84,8 +86,7 @@ def toolpath_moves(toolpaths: list[Toolpath], start: np.ndarray, feed: float = 0
             f = np.r_[np.nan, f]
         parts.append((cols, words, kind, e, f, i))
     if not parts:
-        n = 1
-        return Moves(*(np.zeros((0, 4)),) * 2, np.zeros((0, n)), *(np.zeros(0),) * 2,
+        return Moves(*(np.zeros((0, 4)),) * 2, np.zeros((0, 1)), *(np.zeros(0),) * 2,
                      *(np.zeros(0, int),) * 3, np.zeros(0, bool))
     cols = [np.concatenate([p[0][a] for p in parts]) for a in range(4)]
     words = np.concatenate([p[1] for p in parts])
@@ -95,10 +96,11 @@ def toolpath_moves(toolpaths: list[Toolpath], start: np.ndarray, feed: float = 0
     layer = np.concatenate([np.full(len(p[1]), p[5]) for p in parts])
     m = len(words)
     start = np.asarray(start, float)
+    bits = (WORD_XY, WORD_XY, WORD_Z, WORD_U)
     end = np.column_stack([_carried(c, (words & bit) != 0, start[a])
-                           for a, (c, bit) in enumerate(zip(cols, (WORD_XY, WORD_XY, WORD_Z, WORD_U)))])
+                           for a, (c, bit) in enumerate(zip(cols, bits))])
     first = np.where(np.isnan(start), end[0] if m else start, start)
-    begin = np.vstack([first[None], end[:-1]])
+    begin = np.vstack([first[None], end[:-1]])  # (a column never written stays NaN: no motion)
     dwell = np.zeros(m)
     stop = np.isnan(f)
     dwell[stop] = LAYER_STOP_S
