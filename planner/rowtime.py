@@ -1,6 +1,6 @@
 """Toolpath rows timed by the trapezoidal estimator exactly as the written program reads back.
 
-The estimator (:func:`mnslice.gcode.timing.estimate`) works on a read-back program's moves;
+The estimator (:func:`mnslice.analysis.timing.estimate`) works on a read-back program's moves;
 :func:`toolpath_moves` builds those moves straight from the rows (the words a row writes, the
 values rounded as the writer rounds them, every other axis and F carried over as the reader
 carries them), so a toolpath is timed without writing and parsing its text. The machine limits
@@ -17,7 +17,7 @@ import numpy as np
 
 from mnslice.config import Config
 from mnslice.gcode.model import Moves
-from mnslice.gcode.timing import estimate
+from mnslice.analysis.timing import estimate
 
 from .toolpath import WORD_E, WORD_F, WORD_U, WORD_XY, WORD_Z, MoveKind, Toolpath
 

@@ -13,7 +13,7 @@ import pytest
 from mnslice.config import load_config, one_nozzle_config
 from mnslice.gcode.model import Moves
 from mnslice.gcode.reader import read_program
-from mnslice.gcode.timing import estimate
+from mnslice.analysis.timing import estimate
 from mnslice.gcode.writer import layers_text, program_text
 from mnslice.partstudy import MANIFEST, load_manifest, plan_study, run_program
 from mnslice.pipeline import program_info, slice_to_text
