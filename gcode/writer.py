@@ -79,16 +79,20 @@ def header_lines(cfg: Config, offsets: np.ndarray, info: ProgramInfo) -> list[st
 
 
 def start_lines(cfg: Config, n: int) -> list[str]:
+    from mnslice.planner.firmware import machine_limits
+
     m, h = cfg.machine, cfg.head
-    e = lambda v: ":".join(_num(v, 0) for _ in range(n))  # noqa: E731
+    limits = machine_limits(cfg)
+
+    def limit_line(code: str) -> str:
+        axes = limits[code]
+        words = [f"{a}{_num(axes[a], 0)}" for a in "XYZU"]
+        return f"{code} " + " ".join(words) + " E" + ":".join(_num(axes["E"], 0) for _ in range(n))
+
     out = ["G21 ; millimetres", "G90 ; absolute positions", "M83 ; relative extrusion",
-           f"M201 X{_num(m.accel_xy, 0)} Y{_num(m.accel_xy, 0)} Z{_num(m.accel_z, 0)} "
-           f"U{_num(m.accel_u, 0)} E{e(m.accel_e)}",
-           f"M203 X{_num(m.max_speed_xy * 60, 0)} Y{_num(m.max_speed_xy * 60, 0)} "
-           f"Z{_num(m.max_speed_z * 60, 0)} U{_num(m.max_speed_u * 60, 0)} E{e(m.max_speed_e * 60)}",
+           limit_line("M201"), limit_line("M203"),
            f"M204 P{_num(m.accel_xy, 0)} T{_num(m.accel_xy, 0)}",
-           f"M566 X{_num(m.jerk_xy * 60, 0)} Y{_num(m.jerk_xy * 60, 0)} Z{_num(m.jerk_z * 60, 0)} "
-           f"U{_num(m.jerk_u * 60, 0)} E{e(m.jerk_e * 60)}",
+           limit_line("M566"),
            "T0 ; the tool that drives all nozzles (see `mnslice firmware`)"]
     if h.bed_temperature > 0:
         out.append(f"M190 S{_num(h.bed_temperature, 0)}")
