@@ -3,7 +3,8 @@
 Nozzle ``k`` deposits on a move when its E value is positive and the move changes X, Y or U;
 its path is ``q_k(t) = R(-U(t)) (P(t) + o_k)`` with X, Y, U linear in ``t``
 (:func:`mnslice.frames.nozzle_part_positions`). A move that turns U while extruding is sampled
-into ``max(2, ceil(|dU| / step_deg))`` straight pieces; E is shared by piece length.
+into straight pieces, at most ``step_deg`` of U each and within ``CURVE_TOL`` of the curve
+(:func:`_curve_pieces`); E is shared by piece length.
 
 State machine (contract): a negative E retracts; a positive E on a move that changes neither
 X, Y nor U primes. Violations: a deposit while (partly) retracted, a prime larger than the
@@ -25,6 +26,8 @@ from .model import Deposits
 
 #: filament tolerance (mm) for the retract / prime balance (written E values are rounded)
 E_TOL = 1e-4
+#: mm: a depositing move that turns U is sampled within this of its curve (below w / 20)
+CURVE_TOL = 0.01
 _INFILL = ("Internal infill", "Solid infill", "Top solid infill")
 _PERIM = ("External perimeter", "Perimeter")
 
@@ -64,6 +67,47 @@ class Simulation:
         return out
 
 
+def _curve_pieces(start: np.ndarray, end: np.ndarray, offs: np.ndarray, step_deg: float,
+                  tol: float = CURVE_TOL) -> np.ndarray:
+    """Straight pieces ``(k,)`` per move turning U (``start``/``end`` ``(k, 4)`` X Y Z U):
+    at most ``step_deg`` of U each, and few enough that every nozzle's sampled path stays
+    within ``tol`` of its curve. A nozzle at ``q(tau) = R(-U) (P + o)`` bends by at most
+    ``theta^2 r + 2 theta L`` (``theta`` the turn in radians, ``r`` its largest distance from
+    the axis, ``L`` the head's move), so ``N`` pieces stray by at most that over ``8 N^2``."""
+    theta = np.radians(np.abs(end[:, 3] - start[:, 3]))
+    head = np.hypot(*(end[:, :2] - start[:, :2]).T)
+    r = np.maximum(np.hypot(*np.moveaxis(start[:, None, :2] + offs, -1, 0)).max(axis=1),
+                   np.hypot(*np.moveaxis(end[:, None, :2] + offs, -1, 0)).max(axis=1))
+    by_bend = np.sqrt((theta * theta * r + 2.0 * theta * head) / (8.0 * tol))
+    return np.maximum.reduce([np.full(len(theta), 2), np.ceil(np.degrees(theta) / step_deg),
+                              np.ceil(by_bend)]).astype(np.int64)
+
+
+def curve_pieces(start: np.ndarray, end: np.ndarray, rows: np.ndarray, offs: np.ndarray,
+                 step_deg: float = 1.0):
+    """The moves ``rows (r,)`` (sorted) of ``start``/``end`` ``(m, 4)`` that turn U, cut into
+    straight pieces (:func:`_curve_pieces`), ``tot`` in all: ``rid (tot,)`` each piece's move,
+    ``pc (tot,)`` its move's piece count, ``p1 (tot, 4)`` its end state, ``qa``/``qb``
+    ``(tot, n, 2)`` every nozzle's part-frame ends, ``seg (tot, n)`` their lengths and
+    ``lens (r, n)`` every nozzle's path length per move."""
+    n = len(offs)
+    pieces = _curve_pieces(start[rows], end[rows], offs, step_deg)
+    tot = int(pieces.sum())
+    rid = np.repeat(rows, pieces)                      # (tot,) row of each piece
+    first = np.repeat(np.cumsum(pieces) - pieces, pieces)
+    j = np.arange(tot) - first                         # piece index within its move
+    pc = pieces[np.searchsorted(rows, rid)]
+    s, en = start[rid], end[rid]
+    p0 = s + (en - s) * (j / pc)[:, None]
+    p1 = s + (en - s) * ((j + 1) / pc)[:, None]
+    qa = nozzle_part_positions(p0[:, :2], p0[:, 3], offs)     # (tot, n, 2)
+    qb = nozzle_part_positions(p1[:, :2], p1[:, 3], offs)
+    seg = np.linalg.norm(qb - qa, axis=2)                     # (tot, n)
+    lens = np.stack([np.bincount(np.searchsorted(rows, rid), weights=seg[:, q],
+                                 minlength=len(rows)) for q in range(n)], axis=1)
+    return rid, pc, p1, qa, qb, seg, lens
+
+
 def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
     mv = program.moves
     offs = np.asarray(program.header.offsets, float)
@@ -92,23 +136,7 @@ def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
     c_mask = ~s_mask
     if c_mask.any():
         ur = np.unique(rows[c_mask])
-        pieces = np.maximum(2, np.ceil(np.abs(du[ur]) / step_deg).astype(np.int64))
-        tot = int(pieces.sum())
-        rid = np.repeat(ur, pieces)                        # (tot,) row of each piece
-        first = np.repeat(np.cumsum(pieces) - pieces, pieces)
-        j = np.arange(tot) - first                         # piece index within its move
-        pc = pieces[np.searchsorted(ur, rid)]
-        t0 = j / pc
-        t1 = (j + 1) / pc
-        s, en = mv.start[rid], mv.end[rid]
-        p0 = s + (en - s) * t0[:, None]
-        p1 = s + (en - s) * t1[:, None]
-        qa = nozzle_part_positions(p0[:, :2], p0[:, 3], offs)     # (tot, n, 2)
-        qb = nozzle_part_positions(p1[:, :2], p1[:, 3], offs)
-        seg = np.linalg.norm(qb - qa, axis=2)                     # (tot, n)
-        lens = np.zeros((len(ur), n))
-        lens = np.stack([np.bincount(np.searchsorted(ur, rid), weights=seg[:, q],
-                                     minlength=len(ur)) for q in range(n)], axis=1)
+        rid, pc, p1, qa, qb, seg, lens = curve_pieces(mv.start, mv.end, ur, offs, step_deg)
         dsel = dep[rid]                                           # (tot, n)
         pr, pk = np.nonzero(dsel)
         urow = np.searchsorted(ur, rid[pr])

@@ -11,7 +11,7 @@ import numpy as np
 from mnslice.config import MachineConfig
 
 from .reader import read_program
-from .simulate import _PERIM, simulate
+from .simulate import _PERIM, curve_pieces, simulate
 from .timing import estimate, estimate_naive, time_by_feature, time_by_layer, time_by_nozzle
 
 
@@ -36,15 +36,22 @@ def perimeter_concurrency(sim) -> float:
 
     Perimeter moves are the moves of the ``External perimeter`` and ``Perimeter`` features on
     which at least one nozzle deposits; the head's length is the machine-frame XY distance of
-    those moves, the laid length the part-frame length of their deposits (every nozzle). A
-    one-nozzle program gives 1.0 (its beads are laid at fixed U); ``nan`` without perimeters.
+    those moves, the laid length the part-frame length of their deposits (every nozzle). On a
+    move that turns the platform the head's length is taken relative to the part, as the
+    longest of the nozzles' part-frame paths (at fixed U every nozzle's path is the XY move).
+    A one-nozzle program gives 1.0 (its beads are laid at fixed U); ``nan`` without perimeters.
     """
     prog = sim.program
     names = list(prog.feature_names)
     ids = [names.index(f) for f in _PERIM if f in names]
     mv = prog.moves
     on = np.isin(mv.feature, ids) & sim.depositing.any(axis=1)
-    head = float(np.hypot(*(mv.end[on, :2] - mv.start[on, :2]).T).sum())
+    head_mm = np.hypot(*(mv.end[:, :2] - mv.start[:, :2]).T)
+    turning = np.flatnonzero(on & (mv.end[:, 3] != mv.start[:, 3]))
+    if len(turning):   # relative to the part: the longest nozzle path along the move
+        lens = curve_pieces(mv.start, mv.end, turning, np.asarray(prog.header.offsets, float))[-1]
+        head_mm[turning] = lens.max(axis=1)
+    head = float(head_mm[on].sum())
     dep = sim.deposits
     laid = float(dep.length[np.isin(dep.feature, ids)].sum())
     return laid / head if head > 0 else math.nan

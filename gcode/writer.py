@@ -192,7 +192,12 @@ def layer_text(tp: Toolpath) -> str:
     e_text[nonzero] = _nums(e[nonzero], 5)
     cols[with_e, 4:4 + n] = e_text
     has[:, 4 + n] = (words & WORD_F) != 0
-    cols[has[:, 4 + n], 4 + n] = _nums(tp.feed[has[:, 4 + n]], 0)
+    # coordinated moves (U turning while depositing) may need a few mm/min: 3 decimals there
+    fine = has[:, 4 + n] & ((words & (WORD_U | WORD_E)) == (WORD_U | WORD_E)) \
+        & (tp.kind == MoveKind.DEPOSIT)
+    for sel, digits in ((has[:, 4 + n] & ~fine, 0), (fine, 3)):
+        if sel.any():
+            cols[sel, 4 + n] = _nums(tp.feed[sel], digits)
     templates = _templates(n)
     lines = [templates[c] for c in code.tolist()]
     prefixes = _type_lines(tp)

@@ -18,7 +18,7 @@ from mnslice.config import Config
 from mnslice.features import NO_FEATURE
 from mnslice.frames import part_to_machine
 
-from .model import LayerPlan, Pass
+from .model import CoupledPass, LayerPlan, Pass
 from .toolpath import WORD_E, WORD_F, WORD_U, WORD_XY, WORD_Z, MoveKind, Toolpath
 
 EPS = 5e-4  # mm: events closer than this merge (positions are written to 1e-3)
@@ -330,11 +330,42 @@ class _Emitter:
             keep = [True] * self.n
         return keep
 
+    def write_coupled(self, p: CoupledPass) -> None:
+        """A coordinated pass: retract, travel to its first state, prime its two nozzles, one
+        ``G1 U X Y E`` row per move (each nozzle's E from its own path length), retract."""
+        self.retract([True] * self.n)
+        self.travel(p.xy[0], float(p.u_path[0]))
+        self.feature = int(p.feature)
+        self.prime([k in p.nozzles for k in range(self.n)])
+        k = len(p.feed)
+        base = len(self.kind)
+        self.kind += [_DEPOSIT] * k
+        self.words += [WORD_U | _W_MOVE] * k
+        self.x += p.xy[1:, 0].tolist()
+        self.y += p.xy[1:, 1].tolist()
+        self.u_col += p.u_path[1:].tolist()
+        self.feed += p.feed.tolist()
+        self.feat += [self.feature] * k
+        for j, kc in enumerate(p.nozzles):
+            self.e_row += range(base, base + k)
+            self.e_col += [kc] * k
+            self.e_val += (p.e_mm[:, j] * self.e_per_mm).tolist()
+        self.u = p.u
+        self.pos = (float(p.xy[-1, 0]), float(p.xy[-1, 1]))
+        self.retract([True] * self.n)
+
     def emit(self, plan: LayerPlan, cfg: Config) -> None:
         self._row(_LAYER, WORD_Z | WORD_F, *self.pos, cfg.machine.z_speed * 60.0)
-        passes = plan.passes
-        if not passes:
-            return
+        coupled = [i for i, p in enumerate(plan.passes) if isinstance(p, CoupledPass)]
+        bounds = [-1, *coupled, len(plan.passes)]
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if a >= 0:
+                self.write_coupled(plan.passes[a])
+            if b > a + 1:
+                self.emit_passes(plan.passes[a + 1:b], cfg)
+
+    def emit_passes(self, passes: tuple[Pass, ...], cfg: Config) -> None:
+        """Straight passes (between coordinated ones): grouped into runs and written."""
         hops_allowed = not (self.n > 1 and self.thesis)
         lp = _LayerPasses(passes, cfg.machine.retract_min_travel, hops_allowed, self.e_per_mm)
         for i, j in lp.groups():

@@ -48,7 +48,38 @@ class Pass:
         return np.unique(self.spans[:, 0].astype(int))
 
 
+@dataclass(frozen=True, eq=False)
+class CoupledPass:
+    """A coordinated pass: the head moves and the platform turns together so that two nozzles
+    lay two loops (or stretches of loops) at once (:mod:`.coupled`, :mod:`.pairs`).
+
+    ``k + 1`` machine states: ``u (k + 1,)`` platform angle (degrees, continuous) and
+    ``xy (k + 1, 2)`` nozzle 1's machine position, as written; per move ``e_mm (k, 2)`` the
+    path length of nozzles ``nozzles`` (0-based; their E) and ``feed (k,)`` the F word. The pass
+    carries the outer loop's ``feature`` (one ``;TYPE`` per pass, as group passes).
+    ``origin``/``end`` are nozzle 1's part-frame points at its ends, ``length`` the reference
+    nozzle's run at ``speed`` for the same time (what rough plan costs read), ``u`` the platform
+    angle it ends at (where the next item starts from), ``chain`` always False.
+    """
+
+    feature: Feature
+    nozzles: tuple[int, int]
+    u_path: np.ndarray
+    xy: np.ndarray
+    e_mm: np.ndarray
+    feed: np.ndarray
+    origin: np.ndarray
+    end: np.ndarray
+    length: float
+    speed: float
+    chain: bool = False
+
+    @property
+    def u(self) -> float:
+        return float(self.u_path[-1])
+
+
 @dataclass(frozen=True)
 class LayerPlan:
     layer: Layer
-    passes: tuple[Pass, ...]
+    passes: tuple  # of Pass and CoupledPass

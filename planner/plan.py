@@ -26,6 +26,7 @@ from .infill import band_passes, flatten_segments, line_segments
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
 from .model import LayerPlan, Pass
+from .pairs import with_coupled_pairs
 from .passes import pass_time
 
 
@@ -192,6 +193,9 @@ class LayerPlanner:
                 passes = single_loop_passes(rings[0], nozzle, self.u, head.offsets, feats[0], speeds[0])
             else:
                 passes = self._pair_passes(group, rings, feats, speeds)
+                rings = [rings[0]] + [rotate_to_start(r, rings[0][0]) for r in rings[1:]]
+            passes = with_coupled_pairs(passes, rings, feats, speeds, head, self.cfg,
+                                        self.layer, self.u)
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
@@ -346,7 +350,7 @@ class LayerPlanner:
     # ---------------------------------------------------------------- layer
     def plan(self, reg: LayerRegions) -> LayerPlan:
         idx = reg.layer.index
-        self.u, self.cursor = 0.0, SEAM_HINT
+        self.u, self.cursor, self.layer = 0.0, SEAM_HINT, reg.layer
         passes: list[Pass] = []
         for ring in reg.skirt:
             ring = rotate_to_start(np.asarray(ring, float), self.cursor)
