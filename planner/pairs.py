@@ -1,8 +1,8 @@
 """Coupled pairs in a layer's perimeter plan: two nozzles lay two loops (or two stretches of
 one loop) at once while the platform turns (:mod:`.coupled`), the rest of each loop by nozzle 1.
 
-For a group of perimeter loops (an island's outer and inner loop, or a loop alone) every
-pairing of its loops (a loop with itself too: opposite walls) is coupled at each distinct nozzle
+For a group of perimeter loops (an island's outer and inner loop, or a loop alone) the outer
+loop is coupled with the inner one and with itself (opposite walls) at each distinct nozzle
 distance of the head; the longest coupling becomes one :class:`~.model.CoupledPass`, and what
 it leaves of each loop is laid by nozzle 1 at the platform angle it ends at. That plan replaces
 the group's straight plan only where the project's estimator
@@ -30,6 +30,12 @@ from .toolpath import MoveKind, Toolpath
 
 #: couplings shorter than this many nozzle distances (on loop a) are not worth a coupled pass
 MIN_COUPLED = 1.0
+#: mm: samples of loop a while couplings are followed (the moves end at the loops' vertices)
+STEP = 2.0
+#: the longest couplings of a group that are built and timed
+CANDIDATES = 2
+#: loop groups whose choice a planner keeps
+CACHE_SIZE = 256
 #: mm: pieces of a loop left over shorter than this are dropped (they round to no motion)
 MIN_PIECE = 1e-3
 
@@ -94,21 +100,33 @@ def _rest(ring: Ring, laid: list[tuple[float, float]]) -> list[np.ndarray]:
     return out
 
 
-def _candidate(rings, feats, speeds, ia: int, ib: int, pair: tuple[int, int], head: Head,
-               cfg: Config, u_now: float):
-    """The group's plan with the longest coupling of ``rings[ia]`` (nozzle ``pair[0]``) and
-    ``rings[ib]`` (nozzle ``pair[1]``), or None."""
+def _longest_couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
+    """The ``most`` longest couplings ``[(coupling, ia, ib, pair)]`` of the group's rings
+    (ring ``ia`` by nozzle ``pair[0]``, ring ``ib`` by ``pair[1]``): the outer ring with the
+    inner one and with itself (``ia == ib``: opposite stretches of one loop; not tried
+    at a distance where the two loops couple whole)."""
     o = head.offsets
-    d = o[pair[1]] - o[pair[0]]
-    D = float(np.hypot(*d))
-    loop_b = rings[ia] if ia == ib else rings[ib]
-    found = find_couplings(rings[ia], loop_b, d, min_length=MIN_COUPLED * D)
-    if not found:
-        return None
-    c = found[0]
+    found = []
+    for pair in pairs:
+        d = o[pair[1]] - o[pair[0]]
+        D = float(np.hypot(*d))
+        for ia, ib in ((0, 1), (0, 0))[2 - len(rings):]:
+            for c in find_couplings(rings[ia], rings[ib], d, step=STEP,
+                                    min_length=MIN_COUPLED * D)[:1]:
+                found.append((-(c.length_a + c.length_b), len(found), c, ia, ib, pair))
+            if found and found[-1][2].closed and ia != ib:
+                break                          # both loops whole: nothing lays more
+    return [row[2:] for row in sorted(found, key=lambda r: r[:2])[:most]]
+
+
+def _candidate(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, int], head: Head,
+               cfg: Config, u_now: float):
+    """The group's plan with coupling ``c`` of ``rings[ia]`` (nozzle ``pair[0]``) and
+    ``rings[ib]`` (nozzle ``pair[1]``), or None where its moves miss ``w / 20``."""
+    o = head.offsets
     speed = min(speeds[ia], speeds[ib])
     w = cfg.print.line_width
-    moves = coupled_moves(rings[ia], loop_b, c, o, pair, line_width=w, speed=speed,
+    moves = coupled_moves(rings[ia], rings[ib], c, o, pair, line_width=w, speed=speed,
                           machine=cfg.machine)
     if moves.deviation.max() > w / 20.0:
         return None
@@ -137,20 +155,28 @@ def _seconds(passes: list, layer: Layer, cfg: Config) -> float:
 
 def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[Feature],
                        speeds: list[float], head: Head, cfg: Config, layer: Layer,
-                       u_now: float) -> list:
+                       u_now: float, cache: dict | None = None) -> list:
     """``passes`` (the group's straight plan) or, where the estimate says it is faster, the
-    plan with a coupled pass (see the module docstring)."""
+    plan with a coupled pass (see the module docstring). ``cache`` (one per planner: its
+    ``cfg`` and head) keeps the choice for loops met again (prismatic parts repeat layers)."""
     if head.n < 2 or cfg.print.strategy != "fast" or not passes:
         return passes
-    best, best_time = passes, _seconds(passes, layer, cfg)
-    g = len(rings)
-    for pair in nozzle_pairs(head):
-        for ia in range(g):
-            for ib in range(ia, g):
-                cand = _candidate(rings, feats, speeds, ia, ib, pair, head, cfg, u_now)
-                if cand is None:
-                    continue
-                t = _seconds(cand, layer, cfg)
-                if t < best_time - 1e-6:
-                    best, best_time = cand, t
-    return best
+    key = (tuple(r.tobytes() for r in rings), tuple(map(int, feats)), tuple(speeds),
+           float(u_now), float(layer.height))
+    if cache is not None and key in cache:
+        return cache[key] or passes
+    best, best_time = None, None
+    for c, ia, ib, pair in _longest_couplings(rings, nozzle_pairs(head), head, CANDIDATES):
+        cand = _candidate(rings, feats, speeds, c, ia, ib, pair, head, cfg, u_now)
+        if cand is None:
+            continue
+        if best_time is None:
+            best_time = _seconds(passes, layer, cfg)
+        t = _seconds(cand, layer, cfg)
+        if t < best_time - 1e-6:
+            best, best_time = cand, t
+    if cache is not None:
+        if len(cache) >= CACHE_SIZE:
+            cache.clear()
+        cache[key] = best
+    return best or passes

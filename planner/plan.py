@@ -169,6 +169,7 @@ class LayerPlanner:
         self.head = make_head(cfg)
         self.u = 0.0
         self.cursor: np.ndarray | None = SEAM_HINT
+        self.pair_cache: dict = {}   # coupled-pair choices by loop group (planner.pairs)
 
     # ---------------------------------------------------------------- speeds
     def _speed(self, name: str, layer_index: int) -> float:
@@ -195,7 +196,7 @@ class LayerPlanner:
                 passes = self._pair_passes(group, rings, feats, speeds)
                 rings = [rings[0]] + [rotate_to_start(r, rings[0][0]) for r in rings[1:]]
             passes = with_coupled_pairs(passes, rings, feats, speeds, head, self.cfg,
-                                        self.layer, self.u)
+                                        self.layer, self.u, self.pair_cache)
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
