@@ -50,7 +50,7 @@ CASES = [("cylinder", "linear2"), ("cylinder", "square4"),
 @pytest.fixture(scope="module", params=CASES, ids=["cylinder-linear2", "cylinder-square4",
                                                    "torus-linear2", "torus-square4"])
 def written(request, tmp_path_factory):
-    """``(program, summary, straight_seconds)`` of one part and preset."""
+    """``(program, summary, straight_seconds, machine)`` of one part and preset."""
     part, preset = request.param
     folder = tmp_path_factory.mktemp(f"{part}_{preset}")
     mesh, units = PARTS[part](folder)
@@ -69,11 +69,11 @@ def written(request, tmp_path_factory):
     straight.write_text(straight_text)
     program = read_program(out)
     straight_s = estimate(read_program(straight), cfg.machine).total
-    return program, json.loads(run.stdout), straight_s
+    return program, json.loads(run.stdout), straight_s, cfg.machine
 
 
 def test_the_written_deposits_stay_right(written):
-    _, summary, _ = written
+    _, summary, _, _ = written
     assert summary["outside_share"] <= 0.001
     assert summary["overlap_max"] <= 0.03
     assert summary["flow_error_max"] <= 0.01
@@ -82,7 +82,7 @@ def test_the_written_deposits_stay_right(written):
 
 
 def test_the_program_turns_the_platform_while_two_nozzles_deposit(written):
-    program, _, _ = written
+    program, _, _, _ = written
     mv = program.moves
     turning = mv.end[:, 3] != mv.start[:, 3]
     coordinated = turning & ((mv.e > 0).sum(axis=1) >= 2)
@@ -91,13 +91,24 @@ def test_the_program_turns_the_platform_while_two_nozzles_deposit(written):
     assert np.all(mv.feed[coordinated] > 0)
 
 
+def test_the_platform_keeps_its_speed_on_coordinated_moves(written):
+    """Timed by the project's estimator (the firmware's model), no coordinated move turns U
+    faster than ``max_speed_u``."""
+    program, _, _, machine = written
+    mv = program.moves
+    du = np.abs(mv.end[:, 3] - mv.start[:, 3])
+    coordinated = (du > 0) & ((mv.e > 0).sum(axis=1) >= 2)
+    seconds = estimate(program, machine).time[coordinated]
+    assert np.all(du[coordinated] <= machine.max_speed_u * seconds * (1.0 + 1e-6) + 1e-9)
+
+
 def test_perimeters_are_laid_concurrently(written):
-    _, summary, _ = written
+    _, summary, _, _ = written
     assert summary["perimeter_concurrency"] > 1.3
 
 
 def test_coupled_plan_is_not_slower_than_the_straight_one(written):
-    _, summary, straight_s = written
+    _, summary, straight_s, _ = written
     assert summary["time_s"] <= straight_s + 1e-6
 
 
