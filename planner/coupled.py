@@ -187,14 +187,13 @@ def _follow(s: np.ndarray, hits: list[np.ndarray], slopes: list[np.ndarray], rin
         h, g = hits[i % n], slopes[i % n]
         ds = s[i] - s[i - 1]
         taken = np.zeros(len(h), bool)
-        cost = np.full((len(active), len(h)), np.inf)
-        steps = np.zeros((len(active), len(h)))
-        for k, (_, ts, slope, sign) in enumerate(active):
-            step = ring_b.wrap_diff(h - ts[-1])
-            r = np.abs(step) / ds
-            ok = (r >= lo) & (r <= hi) & (step * sign >= 0)
-            cost[k] = np.where(ok, np.abs(step - slope * ds), np.inf)
-            steps[k] = step
+        last = np.array([br[1][-1] for br in active])                   # (k,) every branch
+        slope = np.array([br[2] for br in active])
+        sign = np.array([br[3] for br in active])
+        steps = ring_b.wrap_diff(h[None, :] - last[:, None])             # (k, hits)
+        r = np.abs(steps) / ds
+        ok = (r >= lo) & (r <= hi) & (steps * sign[:, None] >= 0)
+        cost = np.where(ok, np.abs(steps - slope[:, None] * ds), np.inf)
         keep = []
         while len(h) and np.isfinite(cost).any():
             k, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
