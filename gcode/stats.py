@@ -38,7 +38,8 @@ def perimeter_concurrency(sim) -> float:
     which at least one nozzle deposits; the head's length is the machine-frame XY distance of
     those moves, the laid length the part-frame length of their deposits (every nozzle). On a
     move that turns the platform the head's length is taken relative to the part, as the
-    longest of the nozzles' part-frame paths (at fixed U every nozzle's path is the XY move).
+    longest part-frame path of the nozzles depositing on it (at fixed U every nozzle's path
+    is the XY move).
     A one-nozzle program gives 1.0 (its beads are laid at fixed U); ``nan`` without perimeters.
     """
     prog = sim.program
@@ -48,9 +49,9 @@ def perimeter_concurrency(sim) -> float:
     on = np.isin(mv.feature, ids) & sim.depositing.any(axis=1)
     head_mm = np.hypot(*(mv.end[:, :2] - mv.start[:, :2]).T)
     turning = np.flatnonzero(on & (mv.end[:, 3] != mv.start[:, 3]))
-    if len(turning):   # relative to the part: the longest nozzle path along the move
+    if len(turning):   # relative to the part: the longest depositing nozzle's path
         lens = curve_pieces(mv.start, mv.end, turning, np.asarray(prog.header.offsets, float))[-1]
-        head_mm[turning] = lens.max(axis=1)
+        head_mm[turning] = np.where(sim.depositing[turning], lens, 0.0).max(axis=1)
     head = float(head_mm[on].sum())
     dep = sim.deposits
     laid = float(dep.length[np.isin(dep.feature, ids)].sum())

@@ -32,7 +32,7 @@ from .toolpath import MoveKind, Toolpath
 MIN_COUPLED = 1.0
 #: mm: samples of loop a while couplings are followed (the moves end at the loops' vertices)
 STEP = 2.0
-#: the longest couplings of a group that are built and timed
+#: the longest couplings of a group (of those that leave some of its loops) built and timed
 CANDIDATES = 2
 #: loop groups whose choice a planner keeps
 CACHE_SIZE = 256
@@ -100,23 +100,25 @@ def _rest(ring: Ring, laid: list[tuple[float, float]]) -> list[np.ndarray]:
     return out
 
 
-def _longest_couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
-    """The ``most`` longest couplings ``[(coupling, ia, ib, pair)]`` of the group's rings
-    (ring ``ia`` by nozzle ``pair[0]``, ring ``ib`` by ``pair[1]``): the outer ring with the
-    inner one and with itself (``ia == ib``: opposite stretches of one loop; not tried
-    at a distance where the two loops couple whole)."""
+def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
+    """Couplings ``(coupling, ia, ib, pair)`` of the group's rings to try, best first (ring
+    ``ia`` by nozzle ``pair[0]``, ring ``ib`` by ``pair[1]``): the outer ring with the inner
+    one and with itself (``ia == ib``: opposite stretches of one loop). A coupling that lays
+    both loops whole comes as soon as it is found (the perimeter pair's distance first; that
+    distance then tries no more), the ``most`` longest of the others at the end."""
     o = head.offsets
     found = []
     for pair in pairs:
         d = o[pair[1]] - o[pair[0]]
         D = float(np.hypot(*d))
         for ia, ib in ((0, 1), (0, 0))[2 - len(rings):]:
-            for c in find_couplings(rings[ia], rings[ib], d, step=STEP,
-                                    min_length=MIN_COUPLED * D)[:1]:
-                found.append((-(c.length_a + c.length_b), len(found), c, ia, ib, pair))
-            if found and found[-1][2].closed and ia != ib:
-                break                          # both loops whole: nothing lays more
-    return [row[2:] for row in sorted(found, key=lambda r: r[:2])[:most]]
+            cs = find_couplings(rings[ia], rings[ib], d, step=STEP, min_length=MIN_COUPLED * D)
+            if cs and cs[0].closed and ia != ib:
+                yield cs[0], ia, ib, pair
+                break
+            if cs:
+                found.append((-(cs[0].length_a + cs[0].length_b), len(found), cs[0], ia, ib, pair))
+    yield from (row[2:] for row in sorted(found, key=lambda r: r[:2])[:most])
 
 
 def _candidate(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, int], head: Head,
@@ -166,7 +168,7 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
     if cache is not None and key in cache:
         return cache[key] or passes
     best, best_time = None, None
-    for c, ia, ib, pair in _longest_couplings(rings, nozzle_pairs(head), head, CANDIDATES):
+    for c, ia, ib, pair in _couplings(rings, nozzle_pairs(head), head, CANDIDATES):
         cand = _candidate(rings, feats, speeds, c, ia, ib, pair, head, cfg, u_now)
         if cand is None:
             continue
@@ -175,6 +177,8 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
         t = _seconds(cand, layer, cfg)
         if t < best_time - 1e-6:
             best, best_time = cand, t
+            if c.closed and ia != ib:   # both loops whole and faster: nothing lays more
+                break
     if cache is not None:
         if len(cache) >= CACHE_SIZE:
             cache.clear()
