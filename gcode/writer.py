@@ -196,7 +196,11 @@ def layer_text(tp: Toolpath) -> str:
     e_text[nonzero] = _nums(e[nonzero], 5)
     cols[with_e, 4:4 + n] = e_text
     has[:, 4 + n] = (words & WORD_F) != 0
-    cols[has[:, 4 + n], 4 + n] = _nums(tp.feed[has[:, 4 + n]], 0)
+    feed_digits = tp.feed_digits()
+    for digits in (0, 3):
+        sel = has[:, 4 + n] & (feed_digits == digits)
+        if sel.any():
+            cols[sel, 4 + n] = _nums(tp.feed[sel], digits)
     templates = _templates(n)
     lines = [templates[c] for c in code.tolist()]
     prefixes = _type_lines(tp)

@@ -77,7 +77,7 @@ def toolpath_moves(toolpaths: list[Toolpath], start: np.ndarray, feed: float = 0
                 np.round(tp.written_u(), 3))
         kind = tp.kind
         e = np.where(((words & WORD_E) != 0)[:, None], np.round(tp.e, 5), 0.0)
-        f = np.round(tp.feed, 0)
+        f = tp.written_feed()
         if stops and i:
             cols = tuple(np.r_[np.nan, c] for c in cols)
             words = np.r_[np.uint8(0), words]

@@ -84,6 +84,18 @@ class Toolpath:
         """``(m,)`` the U values as the program states them (``u + u_shift``)."""
         return self.u + self.u_shift
 
+    def feed_digits(self) -> np.ndarray:
+        """``(m,)`` int: decimals of the row's F word as written — 3 on coordinated depositing
+        rows (U turning while nozzles deposit may need a few mm/min), else 0."""
+        coordinated = ((self.words & (WORD_U | WORD_E)) == (WORD_U | WORD_E)) \
+            & (self.kind == MoveKind.DEPOSIT)
+        return np.where(coordinated, 3, 0)
+
+    def written_feed(self) -> np.ndarray:
+        """``(m,)`` F (mm/min) rounded as the program states it."""
+        digits = self.feed_digits()
+        return np.where(digits == 3, np.round(self.feed, 3), np.round(self.feed, 0))
+
     def moving(self) -> np.ndarray:
         """``(m,)`` bool: the row moves the head or turns the platform."""
         return (self.words & (WORD_XY | WORD_U)) != 0

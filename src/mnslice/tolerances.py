@@ -9,3 +9,5 @@ MOVE_TOL = 1e-9
 JOIN_TOL = 1e-6
 #: filament (mm) the retract / prime balance may be off by (written E values are rounded)
 E_TOL = 1e-4
+#: mm: a depositing move that turns U is sampled within this of its curve (below w / 20)
+CURVE_TOL = 0.01
