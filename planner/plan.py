@@ -85,40 +85,51 @@ def _band_for(head: Head, geo: InfillGeometry, angle: float, u_now: float) -> tu
 def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: float, solid: bool,
                       head: Head, cfg: Config, layer_index: int, speed: float,
                       u_now: float) -> list[Pass]:
-    """The cheapest plan over the candidate bands (and, in ``fast``, one nozzle alone)."""
+    """The cheapest plan over the candidate bands (and, in ``fast``, one nozzle alone).
+
+    In ``fast``, a polygon band's spacing (its pitch over a whole number) differs a little from
+    the wanted one: a band plan off it is a candidate only where two nozzles lay together, and
+    the pieces of ``area`` its lines miss get the wanted raster's lines (the one-nozzle plan's
+    there) from nozzle 1 (see ARCHITECTURE.md)."""
     if area is None or area.is_empty:
         return []
     strategy = cfg.print.strategy
     serpentine = strategy == "fast"
+    alone = Head(head.offsets[:1])
     cands = [(head, g) for g in infill_candidates(head, spacing_wanted, layer_index, solid, strategy)]
     if strategy == "fast" and head.n > 1:
-        cands.append((Head(head.offsets[:1]), InfillGeometry(Head(head.offsets[:1]).band_at(0.0),
-                                                             spacing_wanted)))
+        cands.append((alone, InfillGeometry(alone.band_at(0.0), spacing_wanted)))
+    w = cfg.print.line_width if solid else 0.0
     rasters: dict[float, Raster] = {}
 
-    def build(h: Head, geo: InfillGeometry, phase: int) -> list[Pass]:
-        key = round(geo.spacing, 9)
+    def raster(spacing: float) -> Raster:
+        key = round(spacing, 9)
         if key not in rasters:
-            if solid:
-                local = shapely.affinity.rotate(area, -angle, origin=(0, 0))
-                y0 = local.bounds[1] + geo.spacing / 2.0
-            else:
-                y0 = 0.0
-            line, ends = flatten_segments(line_segments(
-                area, angle, geo.spacing, y0, cfg.print.line_width if solid else 0.0))
-            rasters[key] = Raster(line, ends, geo.spacing, y0, angle)
-        band, u = _band_for(h, geo, angle, u_now)
-        passes = band_passes(rasters[key], band, u, feature, speed, serpentine, phase)
+            rasters[key] = _raster(area, angle, spacing, _raster_y0(area, angle, spacing, solid), w)
+        return rasters[key]
+
+    def build(h: Head, geo: InfillGeometry, phase: int, r: Raster | None = None,
+              u_at: float = u_now) -> list[Pass]:
+        band, u = _band_for(h, geo, angle, u_at)
+        passes = band_passes(r or raster(geo.spacing), band, u, feature, speed, serpentine, phase)
         if h is not head:  # one nozzle alone: keep the platform where it is
-            passes = [replace(p, u=u_now) for p in passes]
+            passes = [replace(p, u=u_at) for p in passes]
         return passes
 
     if len(cands) == 1 and strategy == "thesis" or head.n == 1:
         return build(*cands[0], 0)
     # the cheapest candidate, then the cheapest phase for it: where the blocks of n*m lines
-    # start matters at the area's edges
+    # start matters at the area's edges. A band plan off the wanted spacing in which no two
+    # nozzles lay together is nozzle 1 alone on a denser raster (more overlap) or a looser one
+    # (less coverage): no candidate
+    def on_grid(geo: InfillGeometry) -> bool:
+        return round(geo.spacing, 9) == round(spacing_wanted, 9)
+
+    def allowed(geo: InfillGeometry, passes: list[Pass]) -> bool:
+        return on_grid(geo) or _concurrent(passes)
+
     scored = [(_plan_cost(ps, cfg, u_now), i, ps) for i, (h, g) in enumerate(cands)
-              for ps in [build(h, g, 0)]]
+              for ps in [build(h, g, 0)] if allowed(g, ps)]
     cost, i, best = min(scored, key=lambda r: (r[0], r[1]))
     h, geo = cands[i]
     block = h.n * max(1, round(geo.band.pitch / geo.spacing)) if h.n > 1 else 1
@@ -126,9 +137,45 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     for phase in range(max(1, -(-block // tries)), block, max(1, -(-block // tries))):
         passes = build(h, geo, phase)
         c = _plan_cost(passes, cfg, u_now)
-        if c < cost - 1e-9:
+        if c < cost - 1e-9 and allowed(geo, passes):
             best, cost = passes, c
-    return best
+    if on_grid(geo):
+        return best
+    missed = _unreached(area, raster(geo.spacing))
+    if missed.is_empty:
+        return best
+    wanted = _raster(missed, angle, spacing_wanted,
+                     _raster_y0(area, angle, spacing_wanted, solid), w)
+    return best + build(alone, cands[-1][1], 0, wanted, best[-1].u if best else u_now)
+
+
+def _concurrent(passes: list[Pass]) -> bool:
+    """Whether two nozzles or more deposit in some pass."""
+    return any(len(np.unique(p.spans[:, 0])) > 1 for p in passes)
+
+
+def _raster_y0(area, angle: float, spacing: float, solid: bool) -> float:
+    """Lateral position of line 0: solid areas start half a spacing inside their lowest point
+    (in the frame rotated by ``-angle``), sparse ones on a grid fixed to the part frame."""
+    if not solid:
+        return 0.0
+    return shapely.affinity.rotate(area, -angle, origin=(0, 0)).bounds[1] + spacing / 2.0
+
+
+def _raster(area, angle: float, spacing: float, y0: float, bead_width: float) -> Raster:
+    """The lines of ``area`` ``spacing`` apart at ``angle``, line 0 at lateral ``y0``."""
+    line, ends = flatten_segments(line_segments(area, angle, spacing, y0, bead_width))
+    return Raster(line, ends, spacing, y0, angle)
+
+
+def _unreached(area, raster: Raster):
+    """The polygons of ``area`` that none of the raster's line pieces lies in (MultiPolygon)."""
+    polys = shapely.get_parts(area)
+    polys = polys[shapely.get_type_id(polys) == 3]
+    mid = np.column_stack([raster.ends.mean(axis=1), raster.y0 + raster.line * raster.spacing])
+    points = shapely.points(rotate(mid, raster.angle_deg)) if len(mid) else np.array([], object)
+    reached = shapely.STRtree(points).query(polys, predicate="contains")[0]
+    return shapely.MultiPolygon(list(np.delete(polys, np.unique(reached))))
 
 
 def _plan_cost(passes: list[Pass], cfg: Config, u_now: float) -> float:

@@ -1,0 +1,59 @@
+"""Issue 10's deposition targets on the layers of the real-part study that broke them, read back
+from the written programs: coverage no lower than the one-nozzle twin's minus 0.5 points,
+overlap at most 3 %, nothing outside the part.
+
+- counter x0.6, layer 8 (z 1.8): five pegs whose sparse interiors (1.5 mm across) the square4
+  band's raster (spacing 8.944 / 4 = 2.236 mm) misses while the wanted one (2.25 mm) reaches two;
+  the layer had no ``Internal infill`` and read back as a solid layer at 79 % coverage.
+- bolt, layer 0: solid infill laid by nozzle 1 alone at the band's spacing 8.944 / 20 = 0.447 mm
+  (below the 0.45 mm bead): overlap 3.40 % where the one-nozzle twin has 3.00 %.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from mnslice.analysis.check import deposition_check
+from mnslice.analysis.simulate import simulate
+from mnslice.config import load_config, one_nozzle_config
+from mnslice.gcode.reader import read_program
+from mnslice.pipeline import program_info, write_toolpaths
+from mnslice.planner.choose import LayerChooser
+from mnslice.slicer.layers import slice_part
+from mnslice.slicer.mesh import load_part
+from mnslice.slicer.regions import make_regions
+
+from _paths import CONFIGS, shared_model
+
+CASES = [  # mesh, scale, layers, preset
+    ("counter.unitsmm.STL", 0.6, (8, 12), "square4"),
+    ("bolt_25x8_socket.stl", 1.0, (0, 1), "square4"),
+]
+
+
+def _check(mesh, scale: float, layers: tuple[int, ...], cfg) -> dict:
+    """The deposition check of a program of just ``layers`` (each as the pipeline chooses it)."""
+    part = load_part(mesh, units="mm", scale=scale, rotate_deg=0.0, machine=cfg.machine)
+    sliced = slice_part(part, cfg.print)
+    chooser = LayerChooser(cfg)
+    toolpaths = [chooser.choose(make_regions(sliced, cfg.print, i, i + 1)[0]).toolpath for i in layers]
+    text = write_toolpaths(toolpaths, cfg, program_info(mesh, part, "mm", scale, 0.0))
+    program = read_program(mesh.name + ".gcode", text=text)
+    return deposition_check(simulate(program), mesh)
+
+
+@pytest.mark.parametrize("name, scale, layers, preset", CASES, ids=[c[0].split(".")[0] for c in CASES])
+def test_solid_layers_meet_the_one_nozzle_coverage_and_the_overlap_target(name, scale, layers, preset):
+    mesh = shared_model(name)
+    cfg = load_config(CONFIGS / f"{preset}.toml")
+    multi = _check(mesh, scale, layers, cfg)
+    single = _check(mesh, scale, layers, one_nozzle_config(cfg))
+    assert [r["solid"] for r in multi["per_layer"]] == [r["solid"] for r in single["per_layer"]]
+    for m, s in zip(multi["per_layer"], single["per_layer"]):
+        if m["solid"]:
+            assert m["coverage"] >= s["coverage"] - 0.005, (m["layer"], m["coverage"], s["coverage"])
+            assert m["overlap"] <= 0.03, (m["layer"], m["overlap"])
+    assert multi["outside_share"] <= 0.001
+    assert multi["flow_error_max"] <= 0.01
