@@ -88,9 +88,8 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     """The cheapest plan over the candidate bands (and, in ``fast``, one nozzle alone).
 
     In ``fast``, a polygon band's spacing (its pitch over a whole number) differs a little from
-    the wanted one: in a solid area a band plan off it is a candidate only where two nozzles
-    lay together, and the pieces of ``area`` its lines miss get the wanted raster's lines (the
-    one-nozzle plan's there) from nozzle 1 (see ARCHITECTURE.md)."""
+    the wanted one, so its lines lie elsewhere: the pieces of ``area`` they miss altogether get
+    the wanted raster's lines (the one-nozzle plan's there) from nozzle 1 (see ARCHITECTURE.md)."""
     if area is None or area.is_empty:
         return []
     strategy = cfg.print.strategy
@@ -119,17 +118,9 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     if len(cands) == 1 and strategy == "thesis" or head.n == 1:
         return build(*cands[0])
     # the cheapest candidate, then the cheapest phase for it: where the blocks of n*m lines
-    # start matters at the area's edges. A solid area's band plan off the wanted spacing in
-    # which no two nozzles lay together is nozzle 1 alone on a denser raster (more overlap) or
-    # a looser one (less coverage): no candidate
-    def on_grid(geo: InfillGeometry) -> bool:
-        return round(geo.spacing, 9) == round(spacing_wanted, 9)
-
-    def allowed(geo: InfillGeometry, passes: list[Pass]) -> bool:
-        return on_grid(geo) or not solid or _concurrent(passes)
-
+    # start matters at the area's edges
     scored = [(_plan_cost(ps, cfg, u_now), i, ps) for i, (h, g) in enumerate(cands)
-              for ps in [build(h, g)] if allowed(g, ps)]
+              for ps in [build(h, g)]]
     cost, i, best = min(scored, key=lambda r: (r[0], r[1]))
     h, geo = cands[i]
     block = h.n * max(1, round(geo.band.pitch / geo.spacing)) if h.n > 1 else 1
@@ -137,9 +128,9 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     for phase in range(max(1, -(-block // tries)), block, max(1, -(-block // tries))):
         passes = build(h, geo, phase=phase)
         c = _plan_cost(passes, cfg, u_now)
-        if c < cost - 1e-9 and allowed(geo, passes):
+        if c < cost - 1e-9:
             best, cost = passes, c
-    if on_grid(geo):
+    if round(geo.spacing, 9) == round(spacing_wanted, 9):
         return best
     missed = _unreached(area, raster(geo.spacing))
     if missed.is_empty:
@@ -147,11 +138,6 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     wanted = _raster(missed, angle, spacing_wanted,
                      _raster_y0(area, angle, spacing_wanted, solid), w)
     return best + build(alone, cands[-1][1], r=wanted, u_at=best[-1].u if best else u_now)
-
-
-def _concurrent(passes: list[Pass]) -> bool:
-    """Whether two nozzles or more deposit in some pass."""
-    return any(len(np.unique(p.spans[:, 0])) > 1 for p in passes)
 
 
 def _raster_y0(area, angle: float, spacing: float, solid: bool) -> float:

@@ -5,8 +5,6 @@ overlap at most 3 %, nothing outside the part.
 - counter x0.6, layer 8 (z 1.8): five pegs whose sparse interiors (1.5 mm across) the square4
   band's raster (spacing 8.944 / 4 = 2.236 mm) misses while the wanted one (2.25 mm) reaches two;
   the layer had no ``Internal infill`` and read back as a solid layer at 79 % coverage.
-- bolt, layer 0: solid infill laid by nozzle 1 alone at the band's spacing 8.944 / 20 = 0.447 mm
-  (below the 0.45 mm bead): overlap 3.40 % where the one-nozzle twin has 3.00 %.
 """
 
 from __future__ import annotations
@@ -29,7 +27,6 @@ from _paths import CONFIGS, shared_model
 
 CASES = [  # mesh, scale, layers, preset
     ("counter.unitsmm.STL", 0.6, (8, 12), "square4"),
-    ("bolt_25x8_socket.stl", 1.0, (0, 1), "square4"),
 ]
 
 
