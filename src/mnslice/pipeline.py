@@ -68,14 +68,12 @@ def _plan_chunk(layers, lo: int, hi: int, cfg: Config, chooser):
     return [chooser.choose(reg) for reg in make_regions(layers, cfg.print, lo, hi)]
 
 
-def _write_chunk(toolpaths, cfg: Config, u0: float) -> tuple[str, str | None]:
-    """Consecutive layers' text from the platform angle ``u0`` they start at, and their first
-    limit violation (then no text)."""
+def _write_chunk(toolpaths, cfg: Config) -> tuple[str, str | None]:
+    """Consecutive, already unwound layers' text, and their first limit violation (then no
+    text)."""
     from mnslice.gcode.writer import layers_text
-    from mnslice.planner.crosslayer import unwind
     from mnslice.planner.limits import limit_violation
 
-    toolpaths = unwind(toolpaths, u0)
     violation = limit_violation(toolpaths, cfg.machine, cfg.head.offset_array())
     return ("" if violation else layers_text(toolpaths)), violation
 
@@ -91,16 +89,15 @@ def _end_point(toolpaths) -> tuple[float, float, float]:
 
 
 def _written_times(toolpaths, cfg: Config, u0: float, before: tuple[float, float, float]) -> list[float]:
-    """Seconds of each of these consecutive layers in the program, from the platform at ``u0``
-    and the head at ``before`` (X, Y, Z), each layer its own look-ahead segment (so a layer's
-    time does not depend on where the program's chunks are cut)."""
+    """Seconds of each of these consecutive, already unwound layers in the program, from the
+    platform at ``u0`` and the head at ``before`` (X, Y, Z), each layer its own look-ahead
+    segment (so a layer's time does not depend on where the program's chunks are cut)."""
     import numpy as np
 
-    from mnslice.planner.crosslayer import unwind
     from mnslice.planner.rowtime import moves_time, toolpath_moves, written_limits
 
     start = np.array([*before, u0], float)
-    mv = toolpath_moves(unwind(toolpaths, u0), np.round(start, 3), 0.0, stops=True)
+    mv = toolpath_moves(toolpaths, np.round(start, 3), 0.0, stops=True)
     t = moves_time(mv, written_limits(cfg)) - mv.dwell  # the stops between layers are not written
     return np.bincount(mv.layer, weights=t, minlength=len(toolpaths)).tolist()
 
@@ -139,13 +136,16 @@ class _Share:
         """Each chunk's text, first limit violation, and per layer its written time and its
         one-nozzle time (empty when not chosen among), from the U and head position it
         starts at."""
+        from mnslice.planner.crosslayer import unwind
+
         out = {}
         for c in self.ids:
             u0, before = starts[c]
-            text, violation = _write_chunk(self.toolpaths[c], self.cfg, u0)
+            unwound = unwind(self.toolpaths[c], u0)
+            text, violation = _write_chunk(unwound, self.cfg)
             timed = self.timed and not violation
             out[c] = (text, violation,
-                      _written_times(self.toolpaths[c], self.cfg, u0, before) if timed else [],
+                      _written_times(unwound, self.cfg, u0, before) if timed else [],
                       self.single_s[c] if timed else [])
         return out
 
@@ -253,8 +253,9 @@ def write_toolpaths(toolpaths, cfg: Config, info) -> str:
     """The program of these layers' toolpaths (the platform starting at U = 0), ``info`` a
     :class:`mnslice.gcode.writer.ProgramInfo`; raises :class:`PlanError` on a limit."""
     from mnslice.gcode.writer import program_text
+    from mnslice.planner.crosslayer import unwind
 
-    text, violation = _write_chunk(toolpaths, cfg, 0.0)
+    text, violation = _write_chunk(unwind(toolpaths, 0.0), cfg)
     if violation:
         raise PlanError(violation)
     return program_text(cfg, info, [text] if toolpaths else [],
