@@ -73,14 +73,17 @@ def layer_regions(program, mesh_or_regions) -> list:
     return section_polygons(mesh, heights)
 
 
-def _bead_lines(dep, sel: np.ndarray):
-    """Join touching consecutive pieces of each nozzle into LineStrings: array of geometries."""
+def _bead_lines(dep, sel: np.ndarray, with_nozzles: bool = False):
+    """Join touching consecutive pieces of each nozzle into LineStrings: array of geometries
+    (and, ``with_nozzles``, each line's nozzle)."""
     idx = np.flatnonzero(sel)
     if len(idx) == 0:
-        return np.array([], dtype=object)
+        empty = np.array([], dtype=object)
+        return (empty, np.zeros(0, np.int64)) if with_nozzles else empty
     order = idx[np.lexsort((dep.move[idx], dep.nozzle[idx]))]
-    vertices, _, first = join_pieces(dep.a[order], dep.b[order], dep.nozzle[order])
-    return shapely.linestrings(vertices, indices=polyline_ids(first, len(vertices)))
+    vertices, brk, first = join_pieces(dep.a[order], dep.b[order], dep.nozzle[order])
+    lines = shapely.linestrings(vertices, indices=polyline_ids(first, len(vertices)))
+    return (lines, dep.nozzle[order][brk]) if with_nozzles else lines
 
 
 def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.05) -> dict:
@@ -92,7 +95,7 @@ def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float
     names = prog.feature_names
     excl = [names.index(f) for f in _EXCLUDED if f in names]
     infill_id = names.index("Internal infill")
-    w = float(hdr.line_width)
+    widths = hdr.nozzle_widths   # (n,) each nozzle's bead width (contract 2: line_widths)
     keep = ~np.isin(dep.feature, excl)
     length = dep.length
     per_layer = []
@@ -115,8 +118,9 @@ def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float
             rec["solid"] = bool(solid)
             area = float(region.area)
             if solid and area > 0:
-                lines = _bead_lines(dep, sel)
-                beads = shapely.buffer(lines, w / 2.0, cap_style="flat", join_style="mitre")
+                lines, line_nozzle = _bead_lines(dep, sel, with_nozzles=True)
+                beads = shapely.buffer(lines, widths[line_nozzle] / 2.0, cap_style="flat",
+                                       join_style="mitre")
                 union = shapely.union_all(beads)
                 rec["coverage"] = float(shapely.intersection(union, region).area / area)
                 rec["overlap"] = float(max(shapely.area(beads).sum() - union.area, 0.0) / area)
@@ -138,7 +142,7 @@ def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float
         lay = prog.moves.layer[mv]
         hh = heights[np.where(lay >= 0, lay, len(heights) - 1)]
         ok = L >= min_flow_len
-        expect = w * hh / area_f
+        expect = widths[nz] * hh / area_f
         err = np.abs(E / np.where(ok, L, 1.0) / expect - 1.0)
         err = np.where(ok, err, 0.0)
         if ok.any():

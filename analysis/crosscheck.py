@@ -46,13 +46,23 @@ def _row_mismatches(mv, rows: np.ndarray, tp, simulation):
         ("U", _off(end[:, 3], tp.written_u(), POS_TOL)),
         ("F", _off(mv.feed[rows], tp.feed, 0.5)),
         ("E", _off(mv.e[rows], tp.e, E_TOL).any(axis=1)),
-        ("feature", (tp.feature[:, 0] >= 0) & (mv.feature[rows] != tp.feature[:, 0])),
+        ("feature", _feature_off(mv, rows, tp)),
     ]
     if simulation is not None:
         checks.append(("depositing nozzles",
                        (simulation.depositing[rows] != tp.deposits()).any(axis=1)))
     bad = sorted((int(j), name) for name, mask in checks for j in np.flatnonzero(mask))
     return [(j, name) for j, name in bad]
+
+
+def _feature_off(mv, rows: np.ndarray, tp) -> np.ndarray:
+    """Rows whose written feature differs: the ``;TYPE:`` in force where every nozzle's is the
+    same, each depositing nozzle's own (``;TYPES:``) where they differ."""
+    feat = tp.feature
+    uniform = (feat == feat[:, :1]).all(axis=1)
+    off = uniform & (feat[:, 0] >= 0) & (mv.feature[rows] != feat[:, 0])
+    written = mv.features[rows] if mv.features is not None else mv.feature[rows][:, None]
+    return off | (~uniform & (tp.deposits() & (written != feat)).any(axis=1))
 
 
 def _off(written: np.ndarray, meant: np.ndarray, tol: float) -> np.ndarray:

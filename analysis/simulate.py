@@ -155,7 +155,7 @@ def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
     order = np.argsort(mvr, kind="stable") if len(MV) > 1 else np.arange(len(mvr))
     mvr = mvr[order]
     return Deposits(a=a[order], b=b[order], z=np.concatenate(Z)[order], nozzle=nz[order],
-                    move=mvr, layer=mv.layer[mvr], feature=mv.feature[mvr],
+                    move=mvr, layer=mv.layer[mvr], feature=mv.nozzle_feature(mvr, nz[order]),
                     e=np.concatenate(E)[order])
 
 

@@ -10,7 +10,8 @@ import numpy as np
 
 from mnslice.config import MachineConfig
 
-from mnslice.gcode.reader import read_program
+from mnslice.errors import GcodeError
+from mnslice.gcode.reader import cut_short_message, read_program
 from .simulate import _PERIM, curve_pieces, simulate
 from .timing import estimate, estimate_naive, time_by_feature, time_by_layer, time_by_nozzle
 
@@ -59,7 +60,7 @@ def perimeter_concurrency(sim) -> float:
 
 
 def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None = None,
-              *, program=None, jobs: int = 1) -> dict:
+              *, program=None, jobs: int = 1, allow_partial: bool = False) -> dict:
     """Read, simulate, time (and with ``mesh`` check) a program: a JSON-ready dict.
 
     Keys: ``time_s`` (trapezoidal), ``time_naive_s``, ``layers``, ``filament_mm`` (per nozzle),
@@ -68,9 +69,14 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     ``u_travel_deg``, ``retract_balance_ok``, ``violations`` (counts), ``nozzles``; with
     ``mesh``: ``outside_share``, ``outside_mm``, ``coverage_min``, ``overlap_max``,
     ``flow_error_max``. NaN/inf become ``None``. ``jobs``: processes for reading (see
-    :func:`~mnslice.gcode.reader.read_program`).
+    :func:`~mnslice.gcode.reader.read_program`). A contract-2 program without its end line is
+    refused as cut short (:class:`GcodeError`) unless ``allow_partial``: then ``partial`` says
+    what it is.
     """
     prog = program if program is not None else read_program(program_path, jobs=jobs)
+    partial = cut_short_message(prog, str(program_path))
+    if partial and not allow_partial:
+        raise GcodeError(f"{partial}; --allow-partial reads what is there")
     tm, sim = time_and_simulate(prog, machine)
     naive = estimate_naive(prog)
     out = {
@@ -96,6 +102,8 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
         "violations": sim.violation_counts(),
         "unknown_lines": int(prog.unknown_lines),
     }
+    if partial:
+        out["partial"] = f"{partial}: read as far as it goes"
     if mesh is not None:
         from .check import deposition_check
 

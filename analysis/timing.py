@@ -264,8 +264,20 @@ def sum_by(values: np.ndarray, keys: np.ndarray, names=None) -> dict:
 
 def feature_seconds(moves, times: np.ndarray, names) -> dict:
     """Seconds per ``;TYPE:`` name of ``names`` (moves outside any ``;TYPE:`` run under
-    :data:`NO_FEATURE`); sums to the total."""
-    return sum_by(np.asarray(times, float), moves.feature, names)
+    :data:`NO_FEATURE`); sums to the total. Where a ``;TYPES:`` line gave a move's depositing
+    nozzles different features (``Moves.features``), its time is shared among them equally
+    per depositing nozzle (a pair pass laying an external and an inner perimeter: half each)."""
+    times = np.asarray(times, float)
+    features = getattr(moves, "features", None)
+    if features is None:
+        return sum_by(times, moves.feature, names)
+    dep = (moves.e > 0) & moving_mask(moves)[:, None]
+    count = dep.sum(axis=1)
+    mixed = (count > 0) & np.any(dep & (features != np.asarray(moves.feature)[:, None]), axis=1)
+    rows, noz = np.nonzero(dep & mixed[:, None])
+    values = np.r_[times[~mixed], times[rows] / count[rows]]
+    keys = np.r_[np.asarray(moves.feature)[~mixed], features[rows, noz].astype(np.int64)]
+    return sum_by(values, keys, names)
 
 
 def layer_seconds(moves, times: np.ndarray, count: int | None = None) -> np.ndarray:

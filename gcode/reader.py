@@ -215,16 +215,75 @@ def _make_header(keys: dict, comments: dict) -> ProgramHeader:
             raise GcodeError("header transform: expected 12 numbers", ln["transform"])
         tf = np.asarray(v, float).reshape(3, 4)
     lh = num("layer_height", 0.2)
+    line_widths = _line_widths(get, ln, n)
+    materials = _materials(get, ln, n)
+    parts = _plate_parts(get, ln)
+    source = get.get("source", "")
+    if parts:
+        source, tf = parts[0]
     known = {"contract", "nozzles", "offsets", "nozzle_diameters", "filament_diameter",
              "line_width", "layer_height", "first_layer_height", "platform_radius",
-             "travel_limits", "transform", "source"}
+             "travel_limits", "transform", "source", "line_widths", "materials", "parts", "part"}
     return ProgramHeader(
         nozzles=n, offsets=offsets, nozzle_diameters=nd,
         filament_diameter=num("filament_diameter", 1.75), line_width=num("line_width", 0.45),
         layer_height=lh, first_layer_height=num("first_layer_height", lh),
         platform_radius=num("platform_radius", 0.0, zero_ok=True), travel_limits=tl, transform=tf,
-        source=get.get("source", ""), contract=contract,
-        extra={k: v for k, v in get.items() if k not in known})
+        source=source, contract=contract,
+        extra={k: v for k, v in get.items() if k not in known},
+        line_widths=line_widths, materials=materials, parts=parts)
+
+
+def _line_widths(get: dict, ln: dict, n: int) -> np.ndarray | None:
+    """Contract 2's ``line_widths`` (one positive width per nozzle), None when absent."""
+    if "line_widths" not in get:
+        return None
+    w = np.asarray(_floats(get["line_widths"], ln["line_widths"], "line_widths"))
+    if len(w) != n:
+        raise GcodeError(f"header line_widths: {len(w)} values for {n} nozzles", ln["line_widths"])
+    if not (w > 0).all():
+        raise GcodeError("header line_widths: each must be more than 0", ln["line_widths"])
+    return w
+
+
+def _materials(get: dict, ln: dict, n: int) -> tuple[str, ...]:
+    """Contract 2's ``materials`` (one name per nozzle), empty when absent."""
+    if "materials" not in get:
+        return ()
+    names = tuple(get["materials"].split())
+    if len(names) != n:
+        raise GcodeError(f"header materials: {len(names)} names for {n} nozzles", ln["materials"])
+    return names
+
+
+def _plate_parts(get: dict, ln: dict) -> tuple[tuple[str, np.ndarray], ...]:
+    """A plate's ``(source, (3, 4) transform)`` per part from ``parts`` and its ``part``
+    lines (numbered from 1, in order); empty for a one-part program."""
+    lines = get.get("part", [])
+    if "parts" not in get:
+        if lines:
+            raise GcodeError("header has '; mnslice:part' lines but no '; mnslice:parts = N'",
+                             lines[0][1])
+        return ()
+    if "transform" in get or "source" in get:
+        raise GcodeError("header has both '; mnslice:parts' and a one-part transform/source "
+                         "line", ln.get("transform", ln.get("source")))
+    count = _floats(get["parts"], ln["parts"], "parts")
+    if len(count) != 1 or count[0] != int(count[0]) or count[0] < 1:
+        raise GcodeError(f"header parts: not a whole number of at least 1: {_shown(get['parts'])}",
+                         ln["parts"])
+    if len(lines) != int(count[0]):
+        raise GcodeError(f"header parts: {int(count[0])} parts but {len(lines)} "
+                         f"'; mnslice:part' lines", ln["parts"])
+    out = []
+    for k, (text, line) in enumerate(lines, start=1):
+        words = text.split()
+        if len(words) != 14 or words[0] != str(k):
+            raise GcodeError(f"header part: expected '{k} SOURCE a11 a12 ... a34' (the part "
+                             f"number, a name without spaces, 12 numbers): {_shown(text)}", line)
+        tf = np.asarray(_floats(" ".join(words[2:]), line, "part"), float).reshape(3, 4)
+        out.append((words[1], tf))
+    return tuple(out)
 
 
 def _mcode_words(words: list[str], line: int) -> dict:
@@ -295,11 +354,59 @@ def read_program(source: str | Path, *, text: str | None = None, jobs: int = 1) 
                 if prog is not None:
                     if text is None and body.endswith("\n"):  # a file's last newline ends a line
                         prog = replace(prog, line_count=prog.line_count - 1)
-                    return prog
-        return _read(source, text)
+                    return _with_end(prog, source, text)
+        return _with_end(_read(source, text), source, text)
     finally:
         if gc_was:
             gc.enable()
+
+
+#: contract 2's last line: a program without it was cut short
+END_LINE = "; mnslice:end"
+
+
+def _tail(source, text: str | None, size: int = 4096) -> str:
+    """The last ``size`` characters of the program (file or ``text``)."""
+    if text is not None:
+        return text[-size:]
+    with open(source, "rb") as fh:
+        fh.seek(0, 2)
+        fh.seek(max(0, fh.tell() - size))
+        return fh.read().decode("utf-8", errors="replace")
+
+
+def _with_end(prog: Program, source, text: str | None) -> Program:
+    """``prog`` with ``header.ended`` set for a contract-2 program: its last line (blank lines
+    after it aside) is ``; mnslice:end``."""
+    if prog.header.contract is None or prog.header.contract < 2:
+        return prog
+    lines = _tail(source, text).rstrip().rsplit("\n", 1)
+    ended = lines[-1].strip() == END_LINE
+    return replace(prog, header=replace(prog.header, ended=ended))
+
+
+def last_complete_layer(prog: Program) -> int | None:
+    """The ``;LAYER:`` index of the last layer a cut-short program holds whole: its last
+    layer when the end lines (``;TYPE:Custom`` after the last layer's moves) had begun, else
+    the one before it (None when there is none)."""
+    layers = prog.layers
+    if not layers:
+        return None
+    custom = _FEATURE_INDEX["Custom"]
+    mv = prog.moves
+    last_rows = np.flatnonzero(mv.layer == len(layers) - 1)
+    tail_started = len(last_rows) and mv.feature[last_rows[-1]] == custom
+    k = len(layers) - 1 if tail_started else len(layers) - 2
+    return int(layers[k][0]) if k >= 0 else None
+
+
+def cut_short_message(prog: Program, name: str) -> str | None:
+    """Why ``prog`` (a contract-2 program without its end line) is cut short; None if it is not."""
+    if prog.header.ended is not False:
+        return None
+    layer = last_complete_layer(prog)
+    where = "before its first complete layer" if layer is None else f"after layer {layer}"
+    return f"{name} is cut short {where} (no '{END_LINE}' line)"
 
 
 #: a file up to this size may be read whole for a parallel scan (larger ones are streamed)
@@ -360,8 +467,6 @@ def _read_parallel(name: str, text: str, jobs: int) -> Program | None:
         _PIECES = []
     if any(r is None for r in raws):
         return None
-    if any(any(math.isnan(v) for v in pos) for r in raws for pos in r.resets.values()):
-        return None
     return _assemble(name, keys, [head] + raws)
 
 
@@ -413,7 +518,10 @@ def _header(name: str, head: str) -> tuple[dict, int]:
             body = s[1:].strip()
             if body.startswith("mnslice:") and "=" in body:
                 k, _, v = body[8:].partition("=")
-                keys.setdefault(k.strip(), (v.strip(), i + 1))
+                if k.strip() == "part":           # a plate's part lines: every one of them
+                    keys.setdefault("part", ([], i + 1))[0].append((v.strip(), i + 1))
+                else:
+                    keys.setdefault(k.strip(), (v.strip(), i + 1))
             continue
         c = s.split(None, 1)[0].upper()
         if c in ("G0", "G1", "G2", "G3"):
@@ -469,6 +577,8 @@ class _Raw:
     unknown: int = 0
     line_count: int = 0
     state: tuple = _START
+    #: ``;TYPES:`` lines: (row, index in ``feat_marks`` of the next ``;TYPE:``, per-nozzle names)
+    types_marks: list = field(default_factory=list)
 
     def add_row(self, st: _State, e: tuple, line: int) -> None:
         """One move row ending at ``st``'s position with E values ``e``, feed ``st.f``."""
@@ -486,6 +596,8 @@ def _comment(raw: str, line: int, out: _Raw, layer_open: bool) -> bool:
     layers = out.layers
     if raw.startswith(";TYPE:"):
         out.feat_marks.append((row, _FEATURE_INDEX.get(raw[6:].strip(), _OTHER_FEATURE)))
+    elif raw.startswith(";TYPES:"):
+        out.types_marks.append((row, len(out.feat_marks), raw[7:].rstrip("\r\n"), line))
     elif raw.startswith(";LAYER_CHANGE"):
         layers.append([len(layers), math.nan, math.nan])
         out.layer_marks.append((row, len(layers) - 1))
@@ -750,14 +862,36 @@ def _assemble(name: str, keys: dict, pieces: list[_Raw]) -> Program:
             flavor = "marlinlegacy"
         else:
             flavor = "marlin2" if fl in ("marlin2", "") else fl
+    features = _nozzle_features(raw.types_marks, feat_marks, feature, nz)
     moves = Moves(start=start, end=end, e=e, feed=feed, dwell=dwell, layer=layer,
-                  feature=feature, rapid=rapid, line=line)
+                  feature=feature, rapid=rapid, line=line, features=features)
     return Program(header=header, moves=moves, machine_limits=_limits(mcodes, flavor),
                    layers=[tuple(L) for L in layers], unknown_lines=unknown,
                    feature_names=FEATURE_NAMES, flavor=flavor, comments=comments,
                    source=name, line_count=i)
 
 
+
+
+def _nozzle_features(types_marks: list, feat_marks: list, feature: np.ndarray,
+                     n: int) -> np.ndarray | None:
+    """``(m, n)`` int16 each nozzle's feature from the ``;TYPES:`` lines (a run from its
+    ``;TYPES:`` line to the next ``;TYPE:``; an empty name: the run's ``;TYPE:``), None when
+    there is none."""
+    if not types_marks:
+        return None
+    m = len(feature)
+    out = np.repeat(feature.astype(np.int16)[:, None], n, axis=1)
+    for row, nxt, text, line in types_marks:
+        names = text.split("|")
+        if len(names) != n:
+            raise GcodeError(f";TYPES: line has {len(names)} names for {n} nozzles", line)
+        end = feat_marks[nxt][0] if nxt < len(feat_marks) else m
+        for k, name in enumerate(names):
+            name = name.strip()
+            if name:
+                out[row:end, k] = _FEATURE_INDEX.get(name, _OTHER_FEATURE)
+    return out
 
 
 def _check_values(end: np.ndarray, e: np.ndarray, feed: np.ndarray, line: np.ndarray) -> None:
@@ -810,6 +944,7 @@ def _join(pieces: list[_Raw]) -> _Raw:
         before = tuple(np.where(_is_unset(after), before, after).tolist())
     dwells, resets, comments = {}, {}, {}
     rapids, feat_marks, layer_marks, layers, mcodes = [], [], [], [], []
+    types_marks, n_feats = [], 0
     for k, p in enumerate(pieces):
         r0 = int(rows[k])
         dwells.update({r + r0: v for r, v in p.dwells.items()})
@@ -820,8 +955,15 @@ def _join(pieces: list[_Raw]) -> _Raw:
         layers += p.layers
         mcodes += p.mcodes
         comments.update(p.comments)
+        types_marks += [(r + r0, j + n_feats, names, ln + int(lines[k]))
+                        for r, j, names, ln in p.types_marks]
+        n_feats += len(p.feat_marks)
+    for r, pos in resets.items():   # a G92 (U) before a run's first move: the axes it left
+        if r > 0 and any(_is_unset(np.array(pos))):   # as they were are where the last row ended
+            resets[r] = tuple(np.where(_is_unset(np.array(pos)), ends[r - 1], pos).tolist())
     return _Raw(ends, es, feeds, line_no, dwells, resets, rapids, feat_marks, layer_marks, layers,
-                mcodes, comments, sum(p.unknown for p in pieces), int(lines[-1]), pieces[-1].state)
+                mcodes, comments, sum(p.unknown for p in pieces), int(lines[-1]), pieces[-1].state,
+                types_marks)
 
 
 _MOVES = frozenset(("G1", "G0", "g1", "g0"))

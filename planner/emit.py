@@ -120,6 +120,8 @@ class _Emitter:
         self.primed = [False] * n
         self.fresh = True   # the next travel is the layer's first: written in full
         self.feature = NO_FEATURE
+        self.nozzle_features: tuple = ()   # (nozzle, feature) of nozzles laying another one
+        self.feature_marks: list[tuple[int, tuple]] = []   # (first row, nozzle_features)
 
     # ------------------------------------------------------------ rows
     def _row(self, kind: int, words: int, x: float, y: float, feed: float) -> int:
@@ -131,6 +133,13 @@ class _Emitter:
         self.feed.append(feed)
         self.feat.append(self.feature)
         return len(self.kind) - 1
+
+    def _set_feature(self, p) -> None:
+        """Pass ``p``'s feature (and its nozzles' own, ``p.nozzle_features``) in force."""
+        self.feature = int(p.feature)
+        if p.nozzle_features != self.nozzle_features:
+            self.feature_marks.append((len(self.kind), p.nozzle_features))
+            self.nozzle_features = p.nozzle_features
 
     def _e(self, row: int, nozzles, value: float) -> None:
         for k in nozzles:
@@ -186,7 +195,7 @@ class _Emitter:
             if not short_hop and any(self.primed):
                 self.retract([True] * self.n)
             self.travel(lp.start_raw[i], p.u)
-        self.feature = int(lp.feature[i])
+        self._set_feature(p)
 
     def write_pass(self, lp: _LayerPasses, i: int, keep_primed_at_end: list[bool], short_hop: bool) -> None:
         """One pass, priming by the strategy (see the module docstring)."""
@@ -335,7 +344,7 @@ class _Emitter:
         ``G1 U X Y E`` row per move (each nozzle's E from its own path length), retract."""
         self.retract([True] * self.n)
         self.travel(p.xy[0], float(p.u_path[0]))
-        self.feature = int(p.feature)
+        self._set_feature(p)
         self.prime([k in p.nozzles for k in range(self.n)])
         k = len(p.feed)
         base = len(self.kind)
@@ -384,6 +393,10 @@ class _Emitter:
         kind = np.array(self.kind, np.int8)
         moving = (np.array(self.words, np.uint8) & (WORD_XY | WORD_U)) != 0
         feature = np.repeat(np.array(self.feat, np.int16)[:, None], n, axis=1)
+        ends = [r for r, _ in self.feature_marks[1:]] + [m]
+        for (row, others), end in zip(self.feature_marks, ends):
+            for k, f in others:
+                feature[row:end, k] = int(f)
         layer = self.layer
         return Toolpath(index=layer.index, print_z=layer.z, height=layer.height, kind=kind,
                         words=np.array(self.words, np.uint8),

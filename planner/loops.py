@@ -119,6 +119,8 @@ def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: floa
     passes: list[Pass] = []
     printed = [np.zeros(len(r), bool) for r in rings]
     u = u_start
+    inner_features = tuple((nozzles[j], features[j]) for j in range(1, g)
+                           if features[j] != features[0])
     for i in np.flatnonzero(grouped):
         t = (a1[i] - a0[i]) / lengths[i]
         nrm = np.array([-t[1], t[0]])
@@ -133,8 +135,9 @@ def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: floa
             s = np.array([(p0[e] - base) @ t, (p1[e] - base) @ t])
             seg.append((nozzles[j], s.min(), s.max()))
             printed[j][e] = True
-        # one ;TYPE per pass: a group pass carries its outermost ring's feature
-        p = build_pass(features[0], u, t, base, seg, offsets, speeds[0])
+        # a group pass carries its outermost ring's feature, each other ring's nozzle its own
+        p = build_pass(features[0], u, t, base, seg, offsets, speeds[0],
+                       nozzle_features=inner_features)
         if p is not None:
             passes.append(p)
     # everything not printed by the group: its own nozzle, contiguous runs chained

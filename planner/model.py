@@ -22,6 +22,8 @@ class Pass:
     ``[s_on, s_off]``. A nozzle may have several spans (a line crossing a hole).
     ``chain`` marks a pass that continues the previous one (same ``u``, ends meet, the same
     nozzle depositing on both sides): its nozzles stay primed across the joint.
+    ``nozzle_features`` ``((nozzle, Feature), ...)``: nozzles that lay another feature than
+    ``feature`` (a group pass's inner rings; the writer's ``;TYPES:`` line).
     """
 
     feature: Feature
@@ -32,6 +34,7 @@ class Pass:
     spans: np.ndarray
     speed: float  # mm/s of the reference nozzle
     chain: bool = False
+    nozzle_features: tuple = ()
 
     def point(self, s: float | np.ndarray) -> np.ndarray:
         """Nozzle-1 part-frame point(s) at track position(s) ``s``: ``(2,)`` or ``(m, 2)``."""
@@ -56,7 +59,8 @@ class CoupledPass:
     ``k + 1`` machine states: ``u (k + 1,)`` platform angle (degrees, continuous) and
     ``xy (k + 1, 2)`` nozzle 1's machine position, as written; per move ``e_mm (k, 2)`` the
     path length of nozzles ``nozzles`` (0-based; their E) and ``feed (k,)`` the F word. The pass
-    carries the outer loop's ``feature`` (one ``;TYPE`` per pass, as group passes).
+    carries the outer loop's ``feature``; ``nozzle_features`` as :class:`Pass`'s (the inner
+    loop's nozzle, where its feature differs).
     ``origin``/``end`` are nozzle 1's part-frame points at its ends, ``length`` the reference
     nozzle's run at ``speed`` for the same time (what rough plan costs read), ``u`` the platform
     angle it ends at (where the next item starts from), ``chain`` always False.
@@ -73,6 +77,7 @@ class CoupledPass:
     length: float
     speed: float
     chain: bool = False
+    nozzle_features: tuple = ()
 
     @property
     def u(self) -> float:

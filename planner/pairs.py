@@ -68,10 +68,11 @@ def nozzle_pairs(head: Head) -> list[tuple[int, int]]:
     return out
 
 
-def _coupled_pass(moves: CoupledMoves, feature: Feature, speed: float, offsets: np.ndarray,
-                  u_now: float) -> CoupledPass:
+def _coupled_pass(moves: CoupledMoves, features: tuple[Feature, Feature], speed: float,
+                  offsets: np.ndarray, u_now: float) -> CoupledPass:
     """``moves`` as a plan item: U shifted by whole turns to start near ``u_now``, moves that
-    round to no motion merged into the next one."""
+    round to no motion merged into the next one; ``features`` are the two nozzles' (the
+    pass carries the first's, the second's where it differs)."""
     u = moves.u + 360.0 * round((u_now - float(moves.u[0])) / 360.0)
     xy = moves.xy
     moved = (np.diff(u) != 0) | np.any(np.diff(xy, axis=0) != 0, axis=1)
@@ -81,7 +82,9 @@ def _coupled_pass(moves: CoupledMoves, feature: Feature, speed: float, offsets: 
                      for j in range(2)], axis=1)
     states = np.r_[0, keep + 1]
     ends = nozzle_part_positions(xy[states[[0, -1]]], u[states[[0, -1]]], offsets[:1])[:, 0]
-    return CoupledPass(feature=feature, nozzles=tuple(int(k) for k in moves.nozzles),
+    nozzles = tuple(int(k) for k in moves.nozzles)
+    other = ((nozzles[1], features[1]),) if features[1] != features[0] else ()
+    return CoupledPass(feature=features[0], nozzles=nozzles, nozzle_features=other,
                        u_path=u[states], xy=xy[states], e_mm=e_mm, feed=moves.feed[keep],
                        origin=ends[0], end=ends[1], length=float(moves.duration.sum()) * speed,
                        speed=speed)
@@ -132,7 +135,7 @@ def _candidate(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, int],
                           machine=cfg.machine)
     if moves.deviation.max() > w / 20.0:
         return None
-    cp = _coupled_pass(moves, feats[min(ia, ib)], speed, o, u_now)
+    cp = _coupled_pass(moves, (feats[ia], feats[ib]), speed, o, u_now)
     laid = {ia: [(float(moves.s[0]), float(moves.s[-1]))]}
     t0, t1 = sorted((float(moves.t[0]), float(moves.t[-1])))
     laid.setdefault(ib, []).append((t0, t1))

@@ -16,7 +16,8 @@ MIN_SPAN = 1e-3  # mm: shorter pieces are dropped (they would round to no motion
 
 
 def build_pass(feature: Feature, u: float, t: np.ndarray, base: np.ndarray, segments: np.ndarray,
-               offsets: np.ndarray, speed: float, chain: bool = False) -> Pass | None:
+               offsets: np.ndarray, speed: float, chain: bool = False,
+               nozzle_features: tuple = ()) -> Pass | None:
     """A pass at platform angle ``u`` along part-frame unit direction ``t (2,)``.
 
     ``base (2,)`` is a point on nozzle 1's track line; ``segments (j, 3)`` rows
@@ -38,7 +39,8 @@ def build_pass(feature: Feature, u: float, t: np.ndarray, base: np.ndarray, segm
     order = np.lexsort((k, s_on))
     spans = np.column_stack([k, s_on - s0, s_off - s0])[order]
     return Pass(feature=feature, u=float(u), origin=np.asarray(base, float) + s0 * t,
-                direction=t, length=s1 - s0, spans=spans, speed=float(speed), chain=chain)
+                direction=t, length=s1 - s0, spans=spans, speed=float(speed), chain=chain,
+                nozzle_features=nozzle_features)
 
 
 def pass_time(p: Pass, stop_penalty_s: float = 0.12, stops_per_span: bool = True) -> float:

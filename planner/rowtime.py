@@ -78,13 +78,18 @@ def toolpath_moves(toolpaths: list[Toolpath], start: np.ndarray, feed: float = 0
         kind = tp.kind
         e = np.where(((words & WORD_E) != 0)[:, None], np.round(tp.e, 5), 0.0)
         f = tp.written_feed()
+        renamed = np.zeros(len(words), bool)
+        if tp.u_rename is not None and len(words):   # G92 U before the layer's first row
+            renamed[0] = True
+            cols = cols[:3] + (np.where(renamed, round(tp.u_rename, 3), cols[3]),)
         if stops and i:
             cols = tuple(np.r_[np.nan, c] for c in cols)
             words = np.r_[np.uint8(0), words]
             kind = np.r_[np.int8(MoveKind.TRAVEL), kind]
             e = np.vstack([np.zeros((1, n)), e])
             f = np.r_[np.nan, f]
-        parts.append((cols, words, kind, e, f, i))
+            renamed = np.r_[False, renamed]
+        parts.append((cols, words, kind, e, f, i, renamed))
     if not parts:
         return Moves(*(np.zeros((0, 4)),) * 2, np.zeros((0, 1)), *(np.zeros(0),) * 2,
                      *(np.zeros(0, int),) * 3, np.zeros(0, bool))
@@ -94,13 +99,15 @@ def toolpath_moves(toolpaths: list[Toolpath], start: np.ndarray, feed: float = 0
     e = np.vstack([p[3] for p in parts])
     f = np.concatenate([p[4] for p in parts])
     layer = np.concatenate([np.full(len(p[1]), p[5]) for p in parts])
+    renamed = np.concatenate([p[6] for p in parts])
     m = len(words)
     start = np.asarray(start, float)
     bits = (WORD_XY, WORD_XY, WORD_Z, WORD_U)
-    end = np.column_stack([_carried(c, (words & bit) != 0, start[a])
+    end = np.column_stack([_carried(c, ((words & bit) != 0) | (renamed & (bit == WORD_U)), start[a])
                            for a, (c, bit) in enumerate(zip(cols, bits))])
     first = np.where(np.isnan(start), end[0] if m else start, start)
     begin = np.vstack([first[None], end[:-1]])  # (a column never written stays NaN: no motion)
+    begin[renamed, 3] = end[renamed, 3]         # G92 U renames without a motion
     dwell = np.zeros(m)
     stop = np.isnan(f)
     dwell[stop] = LAYER_STOP_S
@@ -116,7 +123,10 @@ def moves_time(moves: Moves, limits: dict) -> np.ndarray:
 
 
 def joined_moves(parts: list[Moves]) -> Moves:
-    return Moves(*(np.concatenate([getattr(p, f) for p in parts]) for f in Moves.__dataclass_fields__))
+    def joined(f: str):
+        values = [getattr(p, f) for p in parts]
+        return None if any(v is None for v in values) else np.concatenate(values)
+    return Moves(*(joined(f) for f in Moves.__dataclass_fields__))
 
 
 def toolpaths_time(toolpaths: list[Toolpath], cfg: Config, before: Moves | None = None,

@@ -46,8 +46,9 @@ class Toolpath:
     X, Y and U are the values as meant; the writer rounds them to 3 decimals (and E to 5).
     Per layer: ``index``, ``print_z``, ``height`` (the ``;LAYER:``, ``;Z:``, ``;HEIGHT:``
     lines) and ``u_shift``, the whole turns the cross-layer step adds to this layer's U so the
-    platform turns the short way between layers. A later ``G92 U`` (renaming U between
-    layers) would be another per-layer field set by that step.
+    platform turns the short way between layers, and ``u_rename``, set by the same step: the
+    value a ``G92 U`` line gives the platform's angle before the layer's first move (contract
+    2: the current U plus whole turns, so |U| stays small on long prints; None: no such line).
     """
 
     index: int
@@ -63,6 +64,7 @@ class Toolpath:
     feature: np.ndarray
     width: np.ndarray
     u_shift: float = 0.0
+    u_rename: float | None = None
 
     def __len__(self) -> int:
         return len(self.kind)
@@ -72,13 +74,14 @@ class Toolpath:
         return self.e.shape[1]
 
     @property
-    def u_ends(self) -> tuple[float, float] | None:
-        """The platform angle (own frame) at the layer's first travel and at its end; None
-        when the layer never moves the head or the platform."""
+    def u_ends(self) -> tuple[float, float, float, float] | None:
+        """The platform angle (own frame) at the layer's first travel, at its end, and the
+        lowest and highest; None when the layer never moves the head or the platform."""
         known = np.flatnonzero(~np.isnan(self.u))
         if not len(known):
             return None
-        return float(self.u[known[0]]), float(self.u[-1])
+        u = self.u[known]
+        return float(u[0]), float(self.u[-1]), float(u.min()), float(u.max())
 
     def written_u(self) -> np.ndarray:
         """``(m,)`` the U values as the program states them (``u + u_shift``)."""

@@ -71,7 +71,8 @@ def test_whole_study_is_never_slower_than_one_nozzle():
 
 
 def _program_moves(prog, a: int, b: int | None) -> Moves:
-    return Moves(*(getattr(prog.moves, f.name)[a:b] for f in fields(Moves)))
+    return Moves(*(None if getattr(prog.moves, f.name) is None else getattr(prog.moves, f.name)[a:b]
+                   for f in fields(Moves)))
 
 
 @pytest.mark.parametrize("preset,model", [("square4", "star.stl"), ("linear2", "ring.stl"),

@@ -179,7 +179,8 @@ def _no_moves(index: int) -> Toolpath:
 
 def test_unwinding_turns_the_platform_the_short_way_between_layers():
     layers = [_turns(0.0, 350.0, 0), _no_moves(1), _turns(10.0, -170.0, 2), _turns(170.0, 0.0, 3)]
-    assert layer_u_ends(layers) == [(0.0, 350.0), None, (10.0, -170.0), (170.0, 0.0)]
+    assert layer_u_ends(layers) == [(0.0, 350.0, 0.0, 350.0), None, (10.0, -170.0, -170.0, 10.0),
+                                    (170.0, 0.0, 0.0, 170.0)]
     # 350 -> 10: +20 degrees (370), not -340; -170 + 360 = 190 -> 170: -20 (no shift)
     assert unwind_shifts(layer_u_ends(layers)) == [0.0, 0.0, 360.0, 0.0]
     assert unwound_end(layer_u_ends(layers)) == 0.0

@@ -62,6 +62,8 @@ Microsteps = bounded(0.0, 256.0, "", above=True)
 NozzleDiameter = bounded(0.05, 2.0, "mm")
 FilamentDiameter = bounded(1.0, 3.5, "mm")
 BedTemperature = bounded(0.0, 200.0, "degC")
+#: a material's name as the header writes it (``; mnslice:materials``): no spaces
+MaterialName = Annotated[str, Field(pattern=r"^\S{1,64}$")]
 
 # {field: (low, high)} as multiples of head.nozzle_diameter (PrusaSlicer: a layer no higher
 # than the nozzle, an extrusion narrower than 3 nozzles); checked once the whole config is read.
@@ -129,6 +131,18 @@ class HeadConfig(_Section):
     filament_diameter: FilamentDiameter = 1.75
     temperature: Temperature = 210.0
     bed_temperature: BedTemperature = 0.0
+    # contract 2's optional per-nozzle header lines (one value per nozzle; the planner still
+    # lays print.line_width: only the header states line_widths, for readers)
+    line_widths: list[LineWidth] | None = None
+    materials: list[MaterialName] | None = None
+
+    @model_validator(mode="after")
+    def _per_nozzle(self) -> "HeadConfig":
+        for name in ("line_widths", "materials"):
+            values = getattr(self, name)
+            if values is not None and len(values) != self.nozzles:
+                raise ValueError(f"{name}: {len(values)} values given for {self.nozzles} nozzles")
+        return self
 
     @model_validator(mode="after")
     def _offsets(self) -> "HeadConfig":

@@ -25,6 +25,8 @@ def simulate_command(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML config or preset name ([machine] limits)."),
     jobs: int = typer.Option(0, "--jobs", "-j", help="processes for reading (0: one per core)"),
+    allow_partial: bool = typer.Option(False, "--allow-partial",
+                                       help="Read a program cut short (no '; mnslice:end' line) as far as it goes."),
 ) -> None:
     """Simulate a program: time, filament, deposits per nozzle, Rip, concurrency, checks."""
     from mnslice.config import load_config
@@ -37,7 +39,8 @@ def simulate_command(
     machine = load_config(config).machine if config is not None else None
     if not program.is_file():
         raise GcodeError(f"program not found: {program}")
-    res = summarize(program, mesh=mesh, machine=machine, jobs=jobs or available_cores())
+    res = summarize(program, mesh=mesh, machine=machine, jobs=jobs or available_cores(),
+                    allow_partial=allow_partial)
     if as_json:
         typer.echo(json.dumps(res, allow_nan=False))
         return
@@ -45,6 +48,8 @@ def simulate_command(
     from rich.table import Table
 
     con = Console()
+    if "partial" in res:
+        con.print(f"partial: {res['partial']}")
     t = Table(title=f"{program.name}", show_header=False)
     t.add_row("nozzles", str(res["nozzles"]))
     t.add_row("moves / layers", f"{res['moves']} / {res['layers']}")
