@@ -13,6 +13,7 @@ import numpy as np
 
 from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
+from mnslice.tolerances import SEAM_TIE_TOL
 
 from .head import Head
 from .model import Pass
@@ -25,11 +26,16 @@ def _edges(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def rotate_to_start(points: np.ndarray, near: np.ndarray | None) -> np.ndarray:
-    """Start the ring at the vertex nearest to ``near`` (the seam), keeping its orientation."""
+    """Start the ring at the vertex nearest to ``near`` (the seam), keeping its orientation.
+
+    Vertices as near as the nearest within ``SEAM_TIE_TOL`` tie (the two rear corners of a square
+    seen from far behind): the left-most of them starts, so the choice does not hang on
+    rounding noise in the coordinates."""
     if near is None or len(points) == 0:
         return points
-    d = points - near
-    i = int(np.argmin(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1]))
+    dist = np.hypot(*(points - near).T)
+    tied = np.flatnonzero(dist <= dist.min() + SEAM_TIE_TOL)
+    i = int(tied[np.argmin(points[tied, 0])])
     return np.concatenate([points[i:], points[:i]])
 
 

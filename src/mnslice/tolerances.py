@@ -11,3 +11,8 @@ JOIN_TOL = 1e-6
 E_TOL = 1e-4
 #: mm: a depositing move that turns U is sampled within this of its curve (below w / 20)
 CURVE_TOL = 0.01
+
+#: Seam vertices whose distances to the seam hint differ by less than this (mm) tie; the
+#: left-most wins (``planner.loops.rotate_to_start``). Well below any bead, well above the
+#: rounding of offset polygons' coordinates.
+SEAM_TIE_TOL = 1e-6
