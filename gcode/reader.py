@@ -8,6 +8,12 @@ as change points and expanded with ``np.repeat``.
 Rules (contract, section "Moves"): absolute positions (``G90``; ``G91`` is honoured), relative
 extrusion (``M83``; ``M82`` absolute E is converted to relative, ``G92 E`` resets), ``F`` modal.
 A foreign program (no ``; mnslice:contract`` line) gets one nozzle at 0,0.
+
+Contract 2: ``G92 U`` renames U without a motion (the next row starts at the new name);
+``;TYPES:`` lines give the run's nozzles their own features (``Moves.features``); the header's
+``line_widths``, ``materials`` and plate ``parts``/``part`` lines are read into the header, and
+``ProgramHeader.ended`` says whether the last line is ``; mnslice:end``
+(:func:`cut_short_message`).
 """
 
 from __future__ import annotations

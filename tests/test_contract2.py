@@ -112,6 +112,11 @@ def test_g92_u_keeps_u_below_720_on_a_long_winding_print(cfg2, monkeypatch):
     np.testing.assert_allclose(a.deposits.a, b.deposits.a, atol=2e-3)
     np.testing.assert_allclose(a.deposits.b, b.deposits.b, atol=2e-3)
     assert a.retract_balance_ok
+    # the planner's row times (never-slower guard) see the renames as the read-back does
+    from mnslice.analysis.timing import time_by_layer
+    from mnslice.planner.rowtime import toolpaths_time
+    row_s = toolpaths_time(unwind(layers), cfg2)
+    np.testing.assert_allclose(row_s[1:-1], time_by_layer(prog, estimate(prog))[1:-1], rtol=1e-9)
     # the written rows are the toolpaths (U and all), and a parallel read gives the same
     assert toolpath_mismatches(prog, unwind(layers), simulate(prog)) == []
     from mnslice.gcode import reader as reader_mod

@@ -101,11 +101,14 @@ def view_command(
         raise MnsliceError(f"--max-layers {max_layers}: must be at least 1")
     if not program.is_file():
         raise MnsliceError(f"cannot read program {program}: no such file")
-    from mnslice.gcode.reader import read_program
+    from mnslice.gcode.reader import cut_short_message, read_program
     from mnslice.analysis.simulate import simulate
     from mnslice.pipeline import available_cores
 
     prog = read_program(program, jobs=available_cores())
+    partial = cut_short_message(prog, str(program))
+    if partial:   # drawn as far as it goes, and said so
+        typer.echo(f"warning: {partial}: drawn as far as it goes", err=True)
     times, model = vd.program_times(prog)
     sim = simulate(prog, times=times)
     header, moves, deposits = prog.header, prog.moves, sim.deposits
