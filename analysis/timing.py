@@ -125,8 +125,12 @@ def _block_speeds(mv, idx, d, length, is_xyz, is_u, lim, vmax, amax, jerk):
     ratio = np.abs(D) / L[:, None]                    # axis units per unit of L
     with np.errstate(divide="ignore", invalid="ignore"):
         cap_v = np.where(ratio > 0, vmax[None, :] / ratio, np.inf).min(axis=1)
+        # an extruder-only move: the retract acceleration and the jerk hold per drive (its
+        # length is the sum of the drives' movements: k drives moving alike each go 1/k of it)
+        e_share = np.where(bx | bu, 1.0, ratio[:, 4:].max(axis=1, initial=0.0))
+        e_share = np.where(e_share > 0, e_share, 1.0)
         base = np.where(bx, np.where(extruding, lim["acceleration"], lim["travel_acceleration"]),
-                        np.where(bu, np.inf, lim["retract_acceleration"]))
+                        np.where(bu, np.inf, lim["retract_acceleration"] / e_share))
         cap_a = np.where(ratio > 0, amax[None, :] / ratio, np.inf).min(axis=1)
     v = np.minimum(v, cap_v)
     acc = np.minimum(base, cap_a)
@@ -136,7 +140,10 @@ def _block_speeds(mv, idx, d, length, is_xyz, is_u, lim, vmax, amax, jerk):
     abs_v = np.abs(axis_v)
     # PrusaSlicer's "safe" speed: min(cruise, jerk of any axis whose rate exceeds its jerk)
     over = abs_v > jerk[None, :]
-    safe = np.minimum(v, np.where(over, jerk[None, :], np.inf).min(axis=1))
+    per_drive = ~(bx | bu)[:, None] & (np.arange(abs_v.shape[1]) >= 4)[None, :]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        axis_jerk = np.where(per_drive, jerk[None, :] / ratio, jerk[None, :])
+    safe = np.minimum(v, np.where(over, axis_jerk, np.inf).min(axis=1))
     if k < 2:
         return v, acc, safe, np.zeros(0)
     # junction (entry) limit from the previous block

@@ -56,8 +56,22 @@ def test_xy_plus_u_slowed_by_u_limit():
 def test_extruder_only_sum_of_drives():
     p = _prog("G1 E-0.8:-0.8 F2100\n", n=2, offsets="0,0 20,0")
     assert estimate_naive(p).total == pytest.approx(1.6 / 35)
-    t = estimate(p, M0).total           # 35 mm/s over 1.6 mm at 3000 mm/s^2 (per-drive rate 17.5)
-    assert t == pytest.approx(2 * 35 / 3000 + (1.6 - 35**2 / 3000) / 35, rel=1e-12)
+    t = estimate(p, M0).total  # 35 mm/s over 1.6 mm; each drive 17.5 mm/s at 3000 mm/s^2
+    assert t == pytest.approx(2 * 35 / 6000 + (1.6 - 35**2 / 6000) / 35, rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_drives_retracting_together_take_the_time_of_one(n):
+    """An extruder-only move of n drives alike at n times the feed (F is over the sum of the
+    drives' movements) moves each drive as one drive alone: its acceleration and jerk hold per
+    drive, so it takes the time of the one-drive move."""
+    m = M0.model_copy(update={"jerk_e": 5.0})
+    one = estimate(_prog("G1 E-0.8 F2100\nG1 E0.8 F2100\n"), m).total
+    offsets = " ".join(f"{20 * k},0" for k in range(n))
+    e = lambda v: ":".join([v] * n)
+    many = _prog(f"G1 E{e('-0.8')} F{2100 * n}\nG1 E{e('0.8')} F{2100 * n}\n", n=n, offsets=offsets)
+    assert estimate(many, m).total == pytest.approx(one, rel=1e-12)
+    assert one > 2 * 0.8 / 35  # the test means something: acceleration and jerk count
 
 
 def test_junction_straight_line_keeps_speed():

@@ -117,6 +117,8 @@ class _Share:
         self.timed = chooser.choosing and not one_nozzle_only
         self.toolpaths: dict[int, list] = {}
         self.single_s: dict[int, list[float]] = {}
+        self.singles: dict[int, list] = {}
+        self.pruned: dict[int, list[bool]] = {}
         while True:
             with counter.get_lock():
                 c = counter.value
@@ -126,10 +128,15 @@ class _Share:
             choices = _plan_chunk(layers, *chunks[c], cfg, chooser)
             self.toolpaths[c] = [ch.toolpath for ch in choices]
             self.single_s[c] = [ch.single_s for ch in choices]
+            if self.timed:  # the one-nozzle program, as written (a pruned layer: the chosen)
+                self.singles[c] = [ch.toolpath if ch.single is None else ch.single for ch in choices]
+                self.pruned[c] = [ch.single is None for ch in choices]
             if progress:  # chunks taken so far, by every process: a fair measure of the whole
                 progress("planning", min(counter.value, len(chunks)), len(chunks))
         self.ids = sorted(self.toolpaths)
-        self.ends = {c: (layer_u_ends(self.toolpaths[c]), _end_point(self.toolpaths[c]))
+        self.ends = {c: (layer_u_ends(self.toolpaths[c]), _end_point(self.toolpaths[c]),
+                         *((layer_u_ends(self.singles[c]), _end_point(self.singles[c]))
+                           if self.timed else ((), (float("nan"),) * 3)))
                      for c in self.ids}
 
     def write(self, starts: dict[int, tuple]) -> dict[int, tuple[str, str | None, list, list]]:
@@ -140,14 +147,24 @@ class _Share:
 
         out = {}
         for c in self.ids:
-            u0, before = starts[c]
+            u0, before, u0_single, before_single = starts[c]
             unwound = unwind(self.toolpaths[c], u0)
             text, violation = _write_chunk(unwound, self.cfg)
             timed = self.timed and not violation
             out[c] = (text, violation,
                       _written_times(unwound, self.cfg, u0, before) if timed else [],
-                      self.single_s[c] if timed else [])
+                      self._single_times(c, u0_single, before_single) if timed else [])
         return out
+
+    def _single_times(self, c: int, u0: float, before: tuple[float, float, float]) -> list[float]:
+        """Per layer of chunk ``c``, its time in the one-nozzle program as written (from where
+        that program's previous layer ends); a layer whose one-nozzle plan was pruned: its
+        estimate (``LayerChoice.single_s``)."""
+        from mnslice.planner.crosslayer import unwind
+
+        written = _written_times(unwind(self.singles[c], u0), self.cfg, u0, before)
+        return [s if pruned else w
+                for pruned, w, s in zip(self.pruned[c], written, self.single_s[c])]
 
 
 def _child(conn, layers, chunks, counter, cfg: Config, one_nozzle_only: bool) -> None:
@@ -229,11 +246,13 @@ def _plan_and_write_once(layers, cfg: Config, jobs: int, progress, one_nozzle_on
             ends.update(_receive(conn, "ends"))
         if progress:
             progress("writing", len(chunks), len(chunks))
-        starts, u, at = {}, 0.0, (float("nan"),) * 3
+        starts, u, at, u_single, at_single = {}, 0.0, (float("nan"),) * 3, 0.0, (float("nan"),) * 3
         for c in range(len(chunks)):  # where each chunk starts: where the last one ends
-            starts[c] = (u, at)
+            starts[c] = (u, at, u_single, at_single)
             u = unwound_end(ends[c][0], u)
             at = at if np.isnan(ends[c][1][0]) else ends[c][1]
+            u_single = unwound_end(ends[c][2], u_single)
+            at_single = at_single if np.isnan(ends[c][3][0]) else ends[c][3]
         for _, conn in children:
             conn.send(starts)
         gc.unfreeze()
