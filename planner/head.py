@@ -142,6 +142,53 @@ class Head:
         return tuple(uniq)
 
 
+TILING_STEP_DEG = 0.002      # the scan of machine directions for tiling bands (then refined)
+TILING_LATERAL_TOL = 1e-4    # mm: how far a nozzle's track may lie from its line
+
+
+def _tiles(rank: np.ndarray) -> bool:
+    """Whether the line offsets ``rank (n,)`` (first 0) tile the lines: over their greatest
+    common divisor they are a complete residue system mod n."""
+    n = len(rank)
+    g = int(np.gcd.reduce(np.abs(rank[1:])))
+    return g > 0 and len(set(((rank // g) % n).tolist())) == n
+
+
+def _line_fit(offsets: np.ndarray, phi: np.ndarray, spacing: float):
+    """Per direction ``phi (m,)`` rad: the nearest whole line offsets ``(m, n)`` of the tracks
+    (nozzle 1 on line 0), the spacing that fits them best ``(m,)`` and the worst track's
+    distance from its line ``(m,)`` mm."""
+    v = offsets - offsets[0]
+    lat = np.cos(phi)[:, None] * v[None, :, 1] - np.sin(phi)[:, None] * v[None, :, 0]
+    rank = np.rint(lat / spacing)
+    s = (rank * lat).sum(axis=1) / np.maximum((rank * rank).sum(axis=1), 1e-12)
+    return rank, s, np.abs(lat - rank * s[:, None]).max(axis=1)
+
+
+def tiling_bands(head: Head, spacing: float, rel_tol: float) -> tuple[tuple[Band, float], ...]:
+    """``(band, line spacing)`` of every machine direction (mod 180) where all the head's
+    nozzles lay tracks on lines ``s`` apart, ``s`` within ``rel_tol`` of ``spacing``, each
+    line laid once (:func:`_tiles`): the tracks need not be equally spaced, only whole
+    numbers of lines apart. The best direction of each set of line offsets, sorted by it."""
+    step = math.radians(TILING_STEP_DEG)
+    phi = np.arange(0.0, math.pi, step)
+    rank, s, err = _line_fit(head.offsets, phi, spacing)
+    near = np.flatnonzero((err < 2.0 * step * np.abs(head.offsets).max() + TILING_LATERAL_TOL)
+                          & (np.abs(s / spacing - 1.0) <= 1.5 * rel_tol))
+    found: dict[tuple, tuple[float, float, float]] = {}
+    fine = np.linspace(-step, step, 201)
+    for i in near.tolist():
+        ph = phi[i] + fine
+        r, sf, e = _line_fit(head.offsets, ph, spacing)
+        j = int(np.argmin(e))
+        key = tuple(r[j].astype(int).tolist())
+        ok = e[j] < TILING_LATERAL_TOL and abs(sf[j] / spacing - 1.0) <= rel_tol
+        if ok and (key not in found or e[j] < found[key][2]) and _tiles(r[j].astype(int)):
+            found[key] = (float(ph[j]), float(sf[j]), float(e[j]))
+    rows = sorted(found.values())
+    return tuple((head.band_at(math.degrees(ph) % 360.0), sf) for ph, sf, _ in rows)
+
+
 def thesis_polygon_angles(n: int, side: float) -> tuple[float, float, float]:
     """Thesis eq. 3, 4 and 6 for a regular n-gon: ``(a, p, dp)`` (radians, radians, mm)."""
     a = 2.0 * math.pi / n

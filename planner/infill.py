@@ -118,25 +118,41 @@ class Raster:
     angle_deg: float
 
 
+def band_tiling(band: Band, spacing: float) -> tuple[np.ndarray, int, np.ndarray]:
+    """How ``band``'s nozzles share the lines ``spacing`` apart: ``rank (n,)`` each member's
+    line offset from the first member's (0, m, 2m, ... for equally spaced tracks; any whole
+    numbers that tile the lines for other bands), ``g`` their greatest common divisor and
+    ``by_residue (n,)`` the member whose ``rank / g`` is each residue mod n. The pass that
+    starts on line ``i0`` lays ``i0 + rank``; passes start on the lines whose block
+    ``(i - phase) // g`` is a multiple of n, so every line is laid once (the ranks over ``g``
+    are a complete residue system mod n, :meth:`~.head.Head.tiling_bands`)."""
+    lat = band.lateral[band.members]
+    rank = np.rint((lat - lat[0]) / spacing).astype(int)
+    n = len(rank)
+    g = max(1, int(np.gcd.reduce(rank[1:]))) if n > 1 else 1
+    by_residue = np.zeros(n, int)
+    by_residue[(rank // g) % n] = np.arange(n)
+    return rank, g, by_residue
+
+
 def band_passes(raster: Raster, band: Band, u: float, feature: Feature, speed: float,
                 serpentine: bool, phase: int = 0) -> list[Pass]:
     """Group the raster's line pieces into passes of ``band`` and build them in lateral order.
 
     ``band.lateral``/``band.ahead`` are the nozzles' offsets (left of / ahead of nozzle 1) for
     the raster's direction at platform angle ``u``; the laterals must be multiples of the
-    raster's spacing. ``serpentine`` alternates the travel direction. ``phase`` shifts the
-    grouping of lines into blocks of ``n * m`` lines.
+    raster's spacing (:func:`band_tiling`). ``serpentine`` alternates the travel direction.
+    ``phase`` shifts the grouping of lines into blocks of ``n * g`` lines.
     """
     line, ends, spacing, y0, angle_deg = raster.line, raster.ends, raster.spacing, raster.y0, raster.angle_deg
     if len(line) == 0:
         return []
     members = band.members
     lat = band.lateral[members]
-    rank = np.rint((lat - lat[0]) / spacing).astype(int)     # 0, m, 2m, ...
-    m = int(rank[1]) if len(rank) > 1 else 1
+    rank, g, by_residue = band_tiling(band, spacing)
     n = len(members)
-    q = ((line - phase) // m) % n
-    i0 = line - q * m
+    q = by_residue[((line - phase) // g) % n]
+    i0 = line - rank[q]
     nozzle = members[q]
     ahead = band.ahead
     t = rotate(np.array([1.0, 0.0]), angle_deg)

@@ -21,8 +21,8 @@ from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
-from .head import Band, Head
-from .infill import Raster, band_passes, flatten_segments, line_segments
+from .head import Band, Head, tiling_bands
+from .infill import Raster, band_passes, band_tiling, flatten_segments, line_segments
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
 from .model import LayerPlan, Pass
@@ -70,7 +70,25 @@ def infill_candidates(head: Head, spacing: float, layer_index: int, solid: bool,
         ratio = band.pitch / spacing
         m = max(1, round(ratio))  # nearest spacing: solid beads overlap or gap by < 3%
         out.append(InfillGeometry(band, band.pitch / m))
+    if strategy == "fast" and solid:  # solid areas: no gaps between the beads
+        out = [g for g in out if g.spacing <= spacing * (1.0 + SOLID_GAP_TOL)]
+        out += [InfillGeometry(b, s) for b, s in head_tiling_bands(head, spacing)]
     return out
+
+
+SOLID_GAP_TOL = 1e-3     # a solid band's line spacing may exceed the wanted one by this share
+SOLID_TILING_TOL = 3e-3  # and a tiling band's differ from it by this share
+
+
+def head_tiling_bands(head: Head, spacing: float):
+    """:func:`.head.tiling_bands` of ``head`` near ``spacing`` (once per head and spacing)."""
+    key = (head.offsets.tobytes(), round(spacing, 9))
+    if key not in _TILING_CACHE:
+        _TILING_CACHE[key] = tiling_bands(head, spacing, SOLID_TILING_TOL)
+    return _TILING_CACHE[key]
+
+
+_TILING_CACHE: dict = {}
 
 
 def _band_for(head: Head, geo: InfillGeometry, angle: float, u_now: float) -> tuple[Band, float]:
@@ -124,7 +142,7 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
               for ps in [build(h, g)]]
     cost, i, best = min(scored, key=lambda r: (r[0], r[1]))
     h, geo = cands[i]
-    block = h.n * max(1, round(geo.band.pitch / geo.spacing)) if h.n > 1 else 1
+    block = h.n * band_tiling(geo.band, geo.spacing)[1] if h.n > 1 else 1
     tries = 1 if strategy == "thesis" else (4 if solid else 8)
     for phase in range(max(1, -(-block // tries)), block, max(1, -(-block // tries))):
         passes = build(h, geo, phase=phase)
@@ -133,12 +151,19 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
             best, cost = passes, c
     if round(geo.spacing, 9) == round(spacing_wanted, 9):
         return best
+    if solid and h is head and not _others_lay(best):
+        return build(alone, cands[-1][1])  # nozzle 1 alone after all: at the wanted spacing
     missed = _unreached(area, raster(geo.spacing))
     if missed.is_empty:
         return best
     wanted = _raster(missed, angle, spacing_wanted,
                      _raster_y0(area, angle, spacing_wanted, solid), w)
     return best + build(alone, cands[-1][1], r=wanted, u_at=best[-1].u if best else u_now)
+
+
+def _others_lay(passes: list[Pass]) -> bool:
+    """Whether any nozzle but nozzle 1 lays a span in ``passes``."""
+    return any(len(p.spans) and bool((p.spans[:, 0] != 0).any()) for p in passes)
 
 
 def _raster_y0(area, angle: float, spacing: float, solid: bool) -> float:
