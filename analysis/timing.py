@@ -3,7 +3,8 @@
 Axes are X, Y, Z, U and one E drive per nozzle. The feed rule is the contract's (RepRapFirmware,
 NIST rule A): a move that changes X/Y/Z runs at ``F`` along XYZ (its "length" is the XYZ
 distance); a U-only move at ``F`` deg/min (length ``|dU|``); an extruder-only move at ``F``
-over the sum of all drives' movements. On every move the per-axis rates and accelerations are
+over the sum of all drives' movements (its retract acceleration and jerk hold per drive, so n
+drives retracting alike take one drive's time). On every move the per-axis rates and accelerations are
 capped (``M203``/``M201``); when the U (or E) part would exceed its limit the whole move is
 slowed. Junction speeds follow PrusaSlicer's jerk rule (``M205 X..`` / ``M566``), entry speeds
 are planned with a reverse and a forward pass over the whole program, and each move is a

@@ -5,6 +5,11 @@ overlap at most 3 %, nothing outside the part.
 - counter x0.6, layer 8 (z 1.8): five pegs whose sparse interiors (1.5 mm across) the square4
   band's raster (spacing 8.944 / 4 = 2.236 mm) misses while the wanted one (2.25 mm) reaches two;
   the layer had no ``Internal infill`` and read back as a solid layer at 79 % coverage.
+- bolt, layer 0, square4: a band whose other nozzles miss the small section laid it with
+  nozzle 1 alone at the band's 0.447 mm (overlap 3.40 %); now at the wanted 0.45 mm (3.00 %,
+  the one-nozzle program's own overlap there, which the bound allows).
+- bolt, layers 0 and 2, triangle3: its equally spaced bands lay solid lines 0.4545 mm apart
+  (coverage 1.1 points short); now tiling bands at 0.449 mm.
 """
 
 from __future__ import annotations
@@ -27,6 +32,8 @@ from _paths import CONFIGS, shared_model
 
 CASES = [  # mesh, scale, layers, preset
     ("counter.unitsmm.STL", 0.6, (8, 12), "square4"),
+    ("bolt_25x8_socket.stl", 1.0, (0, 2), "square4"),
+    ("bolt_25x8_socket.stl", 1.0, (0, 2), "triangle3"),
 ]
 
 
@@ -41,7 +48,7 @@ def _check(mesh, scale: float, layers: tuple[int, ...], cfg) -> dict:
     return deposition_check(simulate(program), mesh)
 
 
-@pytest.mark.parametrize("name, scale, layers, preset", CASES, ids=[c[0].split(".")[0] for c in CASES])
+@pytest.mark.parametrize("name, scale, layers, preset", CASES, ids=[f"{c[0].split('.')[0]}-{c[3]}" for c in CASES])
 def test_solid_layers_meet_the_one_nozzle_coverage_and_the_overlap_target(name, scale, layers, preset):
     mesh = shared_model(name)
     cfg = load_config(CONFIGS / f"{preset}.toml")
@@ -51,6 +58,6 @@ def test_solid_layers_meet_the_one_nozzle_coverage_and_the_overlap_target(name, 
     for m, s in zip(multi["per_layer"], single["per_layer"]):
         if m["solid"]:
             assert m["coverage"] >= s["coverage"] - 0.005, (m["layer"], m["coverage"], s["coverage"])
-            assert m["overlap"] <= 0.03, (m["layer"], m["overlap"])
+            assert m["overlap"] <= max(0.03, s["overlap"] + 1e-6), (m["layer"], m["overlap"])
     assert multi["outside_share"] <= 0.001
     assert multi["flow_error_max"] <= 0.01

@@ -58,16 +58,30 @@ def test_shipped_models_at_coarse_layers_are_never_slower_than_one_nozzle():
 
 @pytest.mark.slow
 def test_whole_study_is_never_slower_than_one_nozzle():
-    """Every cell of the study at most 1.000 as the study prints it (three decimals): where no
-    layer gains, every layer is laid as by ``single`` and what is left is the start lines'
-    retraction of all n drives at once (about 0.01 s per extra nozzle: 1.00004 on the ball)."""
+    """Every cell of the study at most 1.000 as the study prints it (three decimals), and at
+    most 1 + 1e-6 unrounded: n drives retracting at once take one drive's time (acceleration
+    and jerk per drive) and the whole-program guard compares with the one-nozzle program as
+    written (linear2 on the ball was 1.000044)."""
     parts = [p for p in load_manifest(MANIFEST) if p.sha256 is not None]
     if not any(p.entry.group == "shared" for p in parts):
         pytest.skip(f"no shared study mesh found in {SHARED_MODELS}")
     rows = _ratios(parts, {})
     assert len(rows) == len(parts) * len(PRESETS)
     assert [(part, preset, r) for part, preset, r, _ in rows if round(r, 3) > 1.0] == []
-    assert max(r for _, _, r, _ in rows) < 1.0 + 1e-4
+    assert max(r for _, _, r, _ in rows) < 1.0 + 1e-6
+
+
+@pytest.mark.slow
+def test_a_part_no_layer_of_which_gains_is_laid_as_by_one_nozzle():
+    """linear2 on the 13.8 mm ball: a few layers' plans gain 0.01 s by their own estimate and
+    lose it at the next layer's start; the whole program is then no slower than ``single``."""
+    mesh = SHARED_MODELS / "ballA.off"
+    if not mesh.is_file():
+        pytest.skip(f"{mesh} not found")
+    cfg = load_config(CONFIGS / "linear2.toml")
+    times = [estimate(read_program("b", text=slice_to_text(mesh, c)[0])).total
+             for c in (cfg, one_nozzle_config(cfg))]
+    assert times[0] <= times[1] * (1.0 + 1e-6)
 
 
 def _program_moves(prog, a: int, b: int | None) -> Moves:
