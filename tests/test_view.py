@@ -190,7 +190,7 @@ def test_render_sliced_layer_pixels_on_the_part(sliced, tmp_path):
         assert len(xy) > 500, f"nozzle {k + 1}: only {len(xy)} pixels of its colour"
         assert np.abs(xy).max() < 12.5 + 0.5, f"nozzle {k + 1} drawn outside the 25 mm square"
     inner = np.all(np.abs(part_xy) < 11.0, axis=-1)
-    # a solid layer: the tracks fill the square (68 % of its pixels, the rest light gaps between
+    # a solid layer: the tracks fill the square (beads drawn 90 % of their width, less antialiased edges; the rest light gaps between
     # tracks), each nozzle a good share of it
     assert (masks[0] | masks[1])[inner].mean() > 0.6
     assert min(m[inner].mean() for m in masks) > 0.2

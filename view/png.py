@@ -53,13 +53,14 @@ def _save(fig, path, dpi: float) -> Path:
 
 
 def _linewidth_pts(ax, fig, header, lim) -> float:
-    """Bead width in points at the current scale, clamped to [0.25, 3]."""
+    """Bead width in points at the current scale (90 % of the bead, so tracks stay apart),
+    clamped to [0.25, 12]: zoomed views draw beads to scale."""
     x0, y0, x1, y1 = lim
     pos = ax.get_position()
     w_in = pos.width * fig.get_figwidth()
     h_in = pos.height * fig.get_figheight()
     pts_per_mm = min(w_in / max(x1 - x0, 1e-9), h_in / max(y1 - y0, 1e-9)) * 72.0
-    return float(np.clip(0.9 * float(header.line_width or 0.45) * pts_per_mm, 0.25, 3.0))
+    return float(np.clip(0.9 * float(header.line_width or 0.45) * pts_per_mm, 0.25, 12.0))
 
 
 def _draw_platform(ax, radius: float, lw: float = 0.8):
