@@ -469,6 +469,7 @@ class _Raw:
     unknown: int = 0
     line_count: int = 0
     state: tuple = _START
+    fw_retracts: list = field(default_factory=list)  # (row, +1 G11 / -1 G10): firmware retraction
 
     def add_row(self, st: _State, e: tuple, line: int) -> None:
         """One move row ending at ``st``'s position with E values ``e``, feed ``st.f``."""
@@ -561,6 +562,137 @@ def _machine_limit(code: str):
     return handle
 
 
+def _arc(clockwise: bool):
+    """A handler for ``G2`` (clockwise) / ``G3``: the arc to the end point (``X Y [Z] [E] [F]``)
+    around the centre ``I J`` (from the start) or of radius ``R`` (negative: the long way), read as
+    chords within ``ARC_TOL`` of it (a helix when Z changes); E is spread evenly along it."""
+    def handle(st: _State, parts: list[str], line: int, out: _Raw) -> _State:
+        geo = {w[0].upper(): _number(w, w[1:], line) for w in parts[1:] if w[0] in "IJRPijrp"}
+        rest = [w for w in parts if w[0] not in "IJRPijrp"]
+        n = len(st.epos)
+        (x, y, z, u, f), epos, ev, _, _ = _move_words(rest, n, line, (st.x, st.y, st.z, st.u, st.f),
+                                                       st.abs_pos, st.abs_e, st.epos)
+        pts = _arc_points(st.x, st.y, x, y, geo, clockwise, line)
+        k = len(pts)
+        e = tuple(v / k for v in ev) if ev is not None else (0.0,) * n
+        for j, (px, py) in enumerate(pts, 1):
+            out.add_row(st._replace(x=px, y=py, z=st.z + (z - st.z) * j / k, u=u, f=f), e, line)
+        return st._replace(x=x, y=y, z=z, u=u, f=f, epos=epos, layer_open=False)
+    return handle
+
+
+def _arc_points(x0: float, y0: float, x1: float, y1: float, geo: dict, clockwise: bool,
+                line: int) -> list[tuple[float, float]]:
+    """The chord ends of an arc from ``(x0, y0)`` to ``(x1, y1)``, the last exactly the end."""
+    from mnslice.tolerances import ARC_TOL
+
+    if "I" in geo or "J" in geo:
+        cx, cy = x0 + geo.get("I", 0.0), y0 + geo.get("J", 0.0)
+    elif "R" in geo:
+        r = geo["R"]
+        mx, my, dx, dy = (x0 + x1) / 2, (y0 + y1) / 2, x1 - x0, y1 - y0
+        chord = math.hypot(dx, dy)
+        if chord == 0.0 or abs(r) < chord / 2 - 1e-6:
+            raise GcodeError(f"arc radius R{r:g} is shorter than half its chord", line)
+        h = math.sqrt(max(r * r - chord * chord / 4, 0.0))
+        side = 1.0 if (r > 0) != clockwise else -1.0   # the centre left of the chord (short way CCW)
+        cx, cy = mx - side * h * dy / chord, my + side * h * dx / chord
+    else:
+        raise GcodeError("arc without I/J or R", line)
+    r = math.hypot(x0 - cx, y0 - cy)
+    a0, a1 = math.atan2(y0 - cy, x0 - cx), math.atan2(y1 - cy, x1 - cx)
+    sweep = (a0 - a1) if clockwise else (a1 - a0)
+    sweep %= 2 * math.pi
+    if sweep < 1e-12:
+        sweep = 2 * math.pi   # end on the start: a full circle
+    step = 2 * math.acos(max(-1.0, 1 - ARC_TOL / r)) if r > ARC_TOL else math.pi
+    k = min(max(1, math.ceil(sweep / step)), 10_000)
+    sgn = -1.0 if clockwise else 1.0
+    pts = [(cx + r * math.cos(a0 + sgn * sweep * j / k), cy + r * math.sin(a0 + sgn * sweep * j / k))
+           for j in range(1, k)]
+    return pts + [(x1, y1)]
+
+
+def _firmware_retract(sign: int):
+    """A handler for ``G10`` (retract, ``sign`` -1) / ``G11`` (prime, +1) without words: an
+    E-only row whose length and speed come from the program's config block (:func:`_assemble`);
+    ``G10`` with words (``G10 P.. L..``: tool offsets, temperatures) is no retraction."""
+    def handle(st: _State, parts: list[str], line: int, out: _Raw) -> _State:
+        if len(parts) == 1:
+            out.fw_retracts.append((len(out.feeds), sign))
+            out.add_row(st, (0.0,) * len(st.epos), line)
+        return st
+    return handle
+
+
+def _config_number(comments: dict, key: str, default: float) -> float:
+    """The first value of a config-block line ``; key = a,b`` (``default`` when absent or bad)."""
+    try:
+        v = float(str(comments.get(key, "")).split(",")[0].strip().rstrip("%"))
+    except ValueError:
+        return default
+    return v if math.isfinite(v) and 0 <= v <= MAX_ABS else default
+
+
+def _firmware_retractions(raw: _Raw, comments: dict, e: np.ndarray, feed: np.ndarray) -> None:
+    """Fill the ``G10``/``G11`` rows: the config block's ``retract_length`` (1 mm when absent)
+    at ``retract_speed`` (35 mm/s); a prime adds ``retract_restart_extra`` at
+    ``deretract_speed`` (0 or absent: the retract speed)."""
+    length = _config_number(comments, "retract_length", 1.0)
+    speed = _config_number(comments, "retract_speed", 35.0)
+    extra = _config_number(comments, "retract_restart_extra", 0.0)
+    prime_speed = _config_number(comments, "deretract_speed", 0.0) or speed
+    for row, sign in raw.fw_retracts:
+        e[row] = -length if sign < 0 else length + extra
+        feed[row] = 60.0 * (speed if sign < 0 else prime_speed)
+
+
+#: config-block keys (PrusaSlicer / SuperSlicer) -> the limit each sets: (limit, axis or None)
+_CONFIG_LIMITS = {
+    **{f"machine_max_acceleration_{a.lower()}": ("max_acceleration", a) for a in "XYZE"},
+    **{f"machine_max_feedrate_{a.lower()}": ("max_feedrate", a) for a in "XYZE"},
+    **{f"machine_max_jerk_{a.lower()}": ("max_jerk", a) for a in "XYZE"},
+    "machine_max_acceleration_extruding": ("acceleration", None),
+    "machine_max_acceleration_travel": ("travel_acceleration", None),
+    "machine_max_acceleration_retracting": ("retract_acceleration", None),
+    "machine_min_extruding_rate": ("min_feedrate", None),
+    "machine_min_travel_rate": ("min_travel_feedrate", None),
+}
+
+
+def _config_limits(comments: dict) -> dict:
+    """The machine limits a foreign program's own config block states (its first, "normal"
+    mode values; ``machine_limits_usage = ignore`` states none), in :func:`_limits`' form.
+    A travel acceleration of 0 means the printing one (PrusaSlicer's rule)."""
+    if comments.get("machine_limits_usage", "") == "ignore":
+        return {}
+    lim: dict = {}
+    for key, (name, axis) in _CONFIG_LIMITS.items():
+        if key not in comments:
+            continue
+        v = _config_number(comments, key, math.nan)
+        if math.isnan(v):
+            continue
+        if axis is None:
+            lim[name] = v
+        else:
+            lim.setdefault(name, {})[axis] = v
+    if lim.get("travel_acceleration") == 0.0:
+        if "acceleration" in lim:
+            lim["travel_acceleration"] = lim["acceleration"]
+        else:
+            del lim["travel_acceleration"]
+    return lim
+
+
+def _with_config_limits(lim: dict, comments: dict) -> dict:
+    """The program's M-code limits ``lim`` over its config block's (:func:`_config_limits`)."""
+    base = _config_limits(comments)
+    for k, v in lim.items():
+        base[k] = {**base.get(k, {}), **v} if isinstance(v, dict) else v
+    return base
+
+
 #: the machine-limit M-codes the reader keeps (normalised by :func:`_limits`)
 LIMIT_CODES = ("M201", "M203", "M204", "M205", "M566")
 #: every command other than G0/G1 the reader understands: upper-case code -> handler
@@ -570,6 +702,8 @@ _COMMANDS = {
     "M82": _mode(abs_e=True), "M83": _mode(abs_e=False),
     "G21": lambda st, parts, line, out: st,   # millimetres: what the reader assumes anyway
     **{code: _machine_limit(code) for code in LIMIT_CODES},
+    "G2": _arc(True), "G02": _arc(True), "G3": _arc(False), "G03": _arc(False),
+    "G10": _firmware_retract(-1), "G11": _firmware_retract(1),
 }
 
 
@@ -723,6 +857,8 @@ def _assemble(name: str, keys: dict, pieces: list[_Raw]) -> Program:
     feed = np.frombuffer(feeds, dtype=float).copy() if isinstance(feeds, array) else feeds
     line = np.frombuffer(line_no, dtype=np.int64).copy() if isinstance(line_no, array) else line_no
     _check_values(end, e, feed, line)
+    if raw.fw_retracts:
+        _firmware_retractions(raw, comments, e, feed)
     dwell = np.zeros(m)
     if dwells:
         idx = np.fromiter(dwells.keys(), int)
@@ -752,7 +888,7 @@ def _assemble(name: str, keys: dict, pieces: list[_Raw]) -> Program:
             flavor = "marlin2" if fl in ("marlin2", "") else fl
     moves = Moves(start=start, end=end, e=e, feed=feed, dwell=dwell, layer=layer,
                   feature=feature, rapid=rapid, line=line)
-    return Program(header=header, moves=moves, machine_limits=_limits(mcodes, flavor),
+    return Program(header=header, moves=moves, machine_limits=_with_config_limits(_limits(mcodes, flavor), comments),
                    layers=[tuple(L) for L in layers], unknown_lines=unknown,
                    feature_names=FEATURE_NAMES, flavor=flavor, comments=comments,
                    source=name, line_count=i)
@@ -820,8 +956,10 @@ def _join(pieces: list[_Raw]) -> _Raw:
         layers += p.layers
         mcodes += p.mcodes
         comments.update(p.comments)
+    fw = [(r + int(rows[k]), s) for k, p in enumerate(pieces) for r, s in p.fw_retracts]
     return _Raw(ends, es, feeds, line_no, dwells, resets, rapids, feat_marks, layer_marks, layers,
-                mcodes, comments, sum(p.unknown for p in pieces), int(lines[-1]), pieces[-1].state)
+                mcodes, comments, sum(p.unknown for p in pieces), int(lines[-1]), pieces[-1].state,
+                fw)
 
 
 _MOVES = frozenset(("G1", "G0", "g1", "g0"))

@@ -65,6 +65,9 @@ def _plan_chunk(layers, lo: int, hi: int, cfg: Config, chooser):
     """The chosen plan of each layer ``lo..hi-1`` (``planner.choose.LayerChoice``)."""
     from mnslice.slicer.regions import make_regions
 
+    own = getattr(layers, "choose_chunk", None)
+    if own is not None:  # layers recovered from another slicer's program (mnslice.convert)
+        return own(lo, hi, chooser)
     return [chooser.choose(reg) for reg in make_regions(layers, cfg.print, lo, hi)]
 
 

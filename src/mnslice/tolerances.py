@@ -11,3 +11,5 @@ JOIN_TOL = 1e-6
 E_TOL = 1e-4
 #: mm: a depositing move that turns U is sampled within this of its curve (below w / 20)
 CURVE_TOL = 0.01
+#: mm: an arc (``G2``/``G3``) is read as chords that stray at most this far from it
+ARC_TOL = 0.002
