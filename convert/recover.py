@@ -53,10 +53,9 @@ def _chains(rows: np.ndarray, src: SourceProgram) -> list[np.ndarray]:
 def _ring(chain: np.ndarray, src: SourceProgram, w: float) -> np.ndarray | None:
     """The chain's points when it closes into a loop (no closing repeat), else None."""
     pts = np.vstack([src.a[chain[:1]], src.b[chain]])
-    if np.hypot(*(pts[-1] - pts[0])) <= 1e-9:
-        pts = pts[:-1]
-    elif np.hypot(*(pts[-1] - pts[0])) > CLOSE_GAP * w:
+    if np.hypot(*(pts[-1] - pts[0])) > CLOSE_GAP * w:
         return None
+    pts = pts[:-1]   # the end meets the start (or stops a seam gap short of it)
     if len(pts) < 3:
         return None
     x, y = pts[:, 0], pts[:, 1]
@@ -70,13 +69,40 @@ def _oriented(pts: np.ndarray, ccw: bool) -> np.ndarray:
     return pts if (area > 0) == ccw else pts[::-1].copy()
 
 
-def _is_external(chains: list[np.ndarray], src: SourceProgram, w_ext: float | None) -> np.ndarray:
-    """Per chain: laid as the external perimeter (by role; Slic3r 1.3 by its narrower width)."""
+def _is_external(chains: list[np.ndarray], rings: list[np.ndarray], src: SourceProgram,
+                 w_ext: tuple[float, float] | None, w: float, others: np.ndarray) -> np.ndarray:
+    """Per chain: laid as the external perimeter, by role; in Slic3r 1.3 (one role for every
+    loop) by its narrower width, or where all loops are as wide by shape (:func:`_outermost`)."""
     ext = np.array([src.feature[c[0]] == int(Feature.EXTERNAL_PERIMETER) for c in chains], bool)
-    if ext.any() or w_ext is None or not chains:
+    if ext.any() or not chains:
         return ext
-    widths = np.array([float(np.median(src.width[c])) for c in chains])
-    return np.abs(widths - w_ext[0]) < np.abs(widths - w_ext[1])
+    if w_ext is not None:
+        widths = np.array([float(np.median(src.width[c])) for c in chains])
+        return np.abs(widths - w_ext[0]) < np.abs(widths - w_ext[1])
+    return _outermost(rings, w, others)
+
+
+def _outermost(rings: list[np.ndarray], w: float, others: np.ndarray) -> np.ndarray:
+    """Loops that lie on a boundary: no loop within 1.5 w outside them (an island's outline),
+    or none inside them and nothing laid inside (a hole's). ``others`` ``(p, 2)``: the
+    midpoints of the layer's other beads."""
+    n = len(rings)
+    polys = shapely.polygons([np.vstack([r, r[:1]]) for r in rings])
+    lines = shapely.linearrings([np.vstack([r, r[:1]]) for r in rings])
+    near = shapely.dwithin(lines[:, None], lines[None, :], 1.5 * w) & ~np.eye(n, dtype=bool)
+    probe = np.array([r[0] for r in rings])
+    inside = np.array([shapely.contains_xy(polys, *probe[i]) for i in range(n)]).reshape(n, n)
+    inside[np.arange(n), np.arange(n)] = False          # inside[i, j]: ring i lies in ring j
+    out = np.zeros(n, bool)
+    for i in range(n):
+        nb = np.flatnonzero(near[i])
+        if not inside[i, nb].any():
+            out[i] = True                                 # nothing near it is around it
+        elif not inside[nb, i].any():                     # nothing near it inside it ...
+            empty = not inside[:, i].any() and not (
+                len(others) and shapely.contains_xy(polys[i], others[:, 0], others[:, 1]).any())
+            out[i] = empty                                # ... and nothing laid inside: a hole
+    return out
 
 
 def _loops(rings: list[np.ndarray], ext: np.ndarray, w: float, max_depth: int):
@@ -141,7 +167,9 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
     chains = _chains(per, src)
     closed = [(c, _ring(c, src, w)) for c in chains]
     closed = [(c, r) for c, r in closed if r is not None]
-    ext = _is_external([c for c, _ in closed], src, w_ext)
+    nonper = rows[~np.isin(src.feature[rows], _PERIMETERS)]
+    ext = _is_external([c for c, _ in closed], [r for _, r in closed], src, w_ext, w,
+                       0.5 * (src.a[nonper] + src.b[nonper]))
     loops, outer, holes, used = _loops([r for _, r in closed], ext, w, max_depth)
     in_loops = np.concatenate([c for (c, _), u in zip(closed, used) if u] or [np.zeros(0, int)])
     empty = shapely.MultiPolygon()
