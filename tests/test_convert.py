@@ -1,0 +1,185 @@
+"""`mnslice convert`: reading other slicers' programs, recovering their layers, re-planning them.
+
+The fixtures in ``tests/data/convert`` (PrusaSlicer and Slic3r 1.3 programs of the 10 mm cube cut
+to their first layers, and a Cura one written by hand in Cura's comment format) test the parser
+without slicers; the real-slicer tests make their programs with prusa-slicer / slic3r and skip
+when those are not installed.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from _paths import MODELS, MNSLICE, shared_model
+
+from mnslice.analysis.stats import summarize
+from mnslice.config import load_config
+from mnslice.convert import convert_program, read_source
+from mnslice.convert.reference import slicer_binary, slicer_command
+from mnslice.convert.run import RecoveredLayers, _centre, conversion_config
+from mnslice.errors import GcodeError
+from mnslice.gcode.reader import read_program
+from mnslice.slicer.mesh import load_part
+
+DATA = Path(__file__).parent / "data" / "convert"
+FIXTURES = {"prusaslicer": DATA / "prusa_cube10_4layers.gcode",
+            "slic3r": DATA / "slic3r_cube10_4layers.gcode",
+            "cura": DATA / "cura_cube10_3layers.gcode"}
+
+
+def _recovered(path: Path, preset: str = "linear2"):
+    src = read_source(path)
+    cfg = conversion_config(load_config(preset), src)
+    layers = RecoveredLayers(src, cfg, _centre(src))
+    return src, cfg, [layers.recovered(k) for k in range(len(src.layers))]
+
+
+@pytest.mark.parametrize("flavor", sorted(FIXTURES))
+def test_fixture_layers_recover_nested_loops_and_fill(flavor):
+    src, cfg, recs = _recovered(FIXTURES[flavor])
+    assert src.flavor == flavor
+    assert len(src.layers) == (3 if flavor == "cura" else 4)
+    w = cfg.print.line_width
+    for rec in recs:
+        loops = rec.regions.loops
+        depths = sorted(lp.depth for lp in loops)
+        assert depths == list(range(len(depths))) and len(depths) >= 2, depths
+        assert not any(lp.is_hole for lp in loops)
+        outer = loops[0].points
+        # the external loop of the 10 mm cube runs w/2 inside its 10 mm outline
+        span = outer.max(axis=0) - outer.min(axis=0)
+        assert np.all((span > 9.4) & (span < 9.7)), span
+        area = rec.regions.solid.area + rec.regions.sparse.area
+        inner = loops[-1].points
+        inner_box = np.prod(inner.max(axis=0) - inner.min(axis=0) - w)
+        assert area == pytest.approx(inner_box, rel=0.08)      # inside the innermost bead
+        assert len(rec.replanned) > 0
+
+
+@pytest.mark.parametrize("flavor", sorted(FIXTURES))
+def test_fixture_conversion_reads_back_inside_and_balanced(flavor, tmp_path):
+    cfg = load_config("linear2")
+    res = convert_program(FIXTURES[flavor], cfg)
+    out = tmp_path / "out.gcode"
+    out.write_text(res.text)
+    part = load_part(MODELS / "cube_10.stl")
+    s = summarize(out, mesh=part, machine=res.cfg.machine)
+    assert s["retract_balance_ok"], s["violations"]
+    assert s["outside_share"] <= 0.001
+    assert s["layers"] == len(res.source.layers)
+    prog = read_program(out)
+    assert prog.header.source == FIXTURES[flavor].name
+    assert np.allclose(prog.header.transform[:2, 3], [-100.0, -100.0], atol=0.3)
+    # filament volume: re-planned and kept beads lay about what the source laid
+    src_mm3 = res.source.e.sum() * res.source.filament_area
+    ours_mm3 = sum(s["filament_mm"]) * res.cfg.filament_area
+    assert ours_mm3 == pytest.approx(src_mm3, rel=0.15)
+
+
+def test_cura_fixture_solid_and_sparse_layers():
+    _, _, recs = _recovered(FIXTURES["cura"])
+    assert [r.regions.solid.area > 0 for r in recs] == [True, True, False]
+    assert [r.regions.sparse.area > 0 for r in recs] == [False, False, True]
+
+
+BAD = {
+    "tools": ("T1\n", "several tools"),
+    "colon": ("G1 X1 Y1 E0.1:0.1\n", "several extruders"),
+    "relative": ("G91\nG1 X1 Y1 E0.1\nG90\n", "relative"),
+}
+
+
+def _run(*args):
+    return subprocess.run([str(MNSLICE), *map(str, args)], capture_output=True, text=True)
+
+
+@pytest.mark.parametrize("case", sorted(BAD) + ["no_layers", "cut_short"])
+def test_bad_programs_refused_in_one_line(case, tmp_path):
+    text = FIXTURES["prusaslicer"].read_text()
+    if case in BAD:
+        cut = text.index(";LAYER_CHANGE", text.index(";LAYER_CHANGE") + 1)
+        text = text[:cut] + BAD[case][0] + text[cut:]
+        word = BAD[case][1]
+    elif case == "no_layers":
+        text, word = text.replace(";LAYER_CHANGE", ";"), "layer markers"
+    else:
+        text, word = text[: len(text) * 2 // 3], "cut short"
+    src = tmp_path / "bad.gcode"
+    src.write_text(text)
+    out = tmp_path / "out.gcode"
+    r = _run("convert", src, "-c", "linear2", "-o", out)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and word in lines[0], r.stderr
+    assert not out.exists()
+    with pytest.raises(GcodeError):
+        read_source(src)
+
+
+def test_cli_converts_with_mesh_check(tmp_path):
+    out = tmp_path / "c.gcode"
+    r = _run("convert", FIXTURES["cura"], "-c", "square4", "-o", out, "--mesh",
+             MODELS / "cube_10.stl", "-j", "1")
+    assert r.returncode == 0, r.stderr
+    assert "outside share: 0.000 %" in r.stdout
+    assert out.is_file()
+
+
+# ----------------------------------------------------------------------------- real slicers
+def _source(flavor: str, mesh: Path, tmp_path: Path, cfg, scale: float = 1.0) -> Path:
+    if slicer_binary(flavor) is None:
+        pytest.skip(f"{flavor} is not installed (apt-get install prusa-slicer slic3r)")
+    out = tmp_path / f"src_{flavor}.gcode"
+    subprocess.run(slicer_command(flavor, mesh, out, cfg, scale), check=True, capture_output=True)
+    return out
+
+
+def _check_converted(flavor, mesh, preset, tmp_path, scale=1.0, units="mm"):
+    cfg = load_config(preset)
+    src = _source(flavor, mesh, tmp_path, cfg, scale)
+    res = convert_program(src, cfg, jobs=2)
+    prog = read_program("c.gcode", text=res.text)
+    part = load_part(mesh, units=units)
+    s = summarize("c.gcode", mesh=part, machine=res.cfg.machine, program=prog)
+    assert s["retract_balance_ok"], s["violations"]
+    assert s["outside_share"] <= 0.001
+    # the re-planned beads of nozzles 2.. have the header's flow exactly
+    from mnslice.analysis.simulate import simulate
+
+    dep = simulate(prog).deposits
+    hdr = prog.header
+    heights = np.array([L[2] for L in prog.layers])
+    sel = (dep.nozzle > 0) & (dep.length > 0.05)
+    if sel.any():
+        ratio = dep.e[sel] / dep.length[sel] / (
+            hdr.line_width * heights[dep.layer[sel]] / (math.pi * (hdr.filament_diameter / 2) ** 2))
+        assert np.abs(ratio - 1).max() <= 0.01
+    assert s["time_s"] <= 1.0 * res.source.time_s   # never slower than the source here
+    return s, res
+
+
+def test_prusaslicer_cube_converted_linear2(tmp_path):
+    _check_converted("prusaslicer", MODELS / "cube_10.stl", "linear2", tmp_path)
+
+
+def test_slic3r_cube_converted_square4(tmp_path):
+    _check_converted("slic3r", MODELS / "cube_10.stl", "square4", tmp_path)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["linear2", "triangle3", "square4"])
+@pytest.mark.parametrize("flavor", ["prusaslicer", "slic3r"])
+@pytest.mark.parametrize("model", ["square_100", "bolt", "torus"])
+def test_real_programs_converted(model, flavor, preset, tmp_path):
+    if model == "square_100":
+        mesh, scale, units = MODELS / "square_100.stl", 1.0, "mm"
+    elif model == "bolt":
+        mesh, scale, units = shared_model("bolt_25x8_socket.stl"), 1.0, "mm"
+    else:
+        mesh, scale, units = shared_model("torus.STL"), 25.4, "inch"
+    _check_converted(flavor, mesh, preset, tmp_path, scale, units)
