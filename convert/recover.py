@@ -63,6 +63,15 @@ def _ring(chain: np.ndarray, src: SourceProgram, w: float) -> np.ndarray | None:
     return pts if abs(area) > w * w else None
 
 
+def _closed_rings(rings: list[np.ndarray]) -> np.ndarray:
+    """The rings (no closing repeat, any lengths) as an array of shapely LinearRings."""
+    if not rings:
+        return np.array([], dtype=object)
+    coords = np.vstack([np.vstack([r, r[:1]]) for r in rings])
+    ids = np.repeat(np.arange(len(rings)), [len(r) + 1 for r in rings])
+    return shapely.linearrings(coords, indices=ids)
+
+
 def _oriented(pts: np.ndarray, ccw: bool) -> np.ndarray:
     x, y = pts[:, 0], pts[:, 1]
     area = float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
@@ -87,8 +96,8 @@ def _outermost(rings: list[np.ndarray], w: float, others: np.ndarray) -> np.ndar
     or none inside them and nothing laid inside (a hole's). ``others`` ``(p, 2)``: the
     midpoints of the layer's other beads."""
     n = len(rings)
-    polys = shapely.polygons([np.vstack([r, r[:1]]) for r in rings])
-    lines = shapely.linearrings([np.vstack([r, r[:1]]) for r in rings])
+    lines = _closed_rings(rings)
+    polys = shapely.polygons(lines)
     near = shapely.dwithin(lines[:, None], lines[None, :], 1.5 * w) & ~np.eye(n, dtype=bool)
     probe = np.array([r[0] for r in rings])
     inside = np.array([shapely.contains_xy(polys, *probe[i]) for i in range(n)]).reshape(n, n)
@@ -107,7 +116,7 @@ def _outermost(rings: list[np.ndarray], w: float, others: np.ndarray) -> np.ndar
 
 def _loops(rings: list[np.ndarray], ext: np.ndarray, w: float, max_depth: int):
     """``(loops, outer polygons, hole polygons, used)``: rings nested into islands and holes."""
-    polys = shapely.polygons([np.vstack([r, r[:1]]) for r in rings]) if rings else np.array([])
+    polys = shapely.polygons(_closed_rings(rings)) if rings else np.array([])
     ext_idx = np.flatnonzero(ext)
     loops: list[Loop] = []
     used = np.zeros(len(rings), bool)
@@ -129,9 +138,9 @@ def _loops(rings: list[np.ndarray], ext: np.ndarray, w: float, max_depth: int):
             loops.append(Loop(_oriented(rings[i], not is_hole[k]), 0, bool(is_hole[k]),
                               rank[int(island[k])]))
             used[i] = True
-    rings_geo = shapely.linearrings([np.vstack([rings[i], rings[i][:1]]) for i in ext_idx])
+    rings_geo = _closed_rings([rings[i] for i in ext_idx])
     for i in np.flatnonzero(~ext):
-        dist = shapely.distance(shapely.linearrings(np.vstack([rings[i], rings[i][:1]])), rings_geo)
+        dist = shapely.distance(_closed_rings([rings[i]])[0], rings_geo)
         k = int(np.argmin(dist))
         depth = int(round(float(dist[k]) / w))
         if depth < 1 or depth > max_depth or int(island[k]) not in rank:

@@ -183,3 +183,25 @@ def test_real_programs_converted(model, flavor, preset, tmp_path):
     else:
         mesh, scale, units = shared_model("torus.STL"), 25.4, "inch"
     _check_converted(flavor, mesh, preset, tmp_path, scale, units)
+
+
+def test_loops_of_different_lengths_nest_into_island_and_hole():
+    from mnslice.convert.recover import _loops
+
+    sq = lambda r: np.array([[-r, -r], [r, -r], [r, r], [-r, r]], float)
+    octagon = lambda r: r * np.column_stack([np.cos(np.arange(8) * np.pi / 4), np.sin(np.arange(8) * np.pi / 4)])
+    w = 0.45
+    rings = [sq(10.0), sq(10.0 - w), octagon(3.0), octagon(3.0 + w)]
+    loops, outer, holes, used = _loops(rings, np.array([True, False, True, False]), w, 4)
+    assert used.all() and len(outer) == 1 and len(holes) == 1
+    got = sorted((lp.depth, lp.is_hole, len(lp.points)) for lp in loops)
+    assert got == [(0, False, 4), (0, True, 8), (1, False, 4), (1, True, 8)]
+    for lp in loops:   # islands CCW, holes CW
+        x, y = lp.points.T
+        assert (np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)) > 0) == (not lp.is_hole)
+
+
+@pytest.mark.slow
+def test_prusaslicer_ring_converted_square4(tmp_path):
+    s, res = _check_converted("prusaslicer", MODELS / "ring.stl", "square4", tmp_path)
+    assert s["concurrency"] > 1.0          # the re-planned layers share the work
