@@ -28,6 +28,7 @@ def slicer_command(flavor: str, mesh: str | Path, out: str | Path, cfg: Config,
             "--perimeters", str(p.perimeters), "--top-solid-layers", str(p.top_solid_layers),
             "--bottom-solid-layers", str(p.bottom_solid_layers),
             "--fill-density", f"{100 * p.infill_density:g}%", "--skirts", "1",
+            "--solid-infill-below-area", "0",   # small areas sparse too, as mnslice lays them
             "--nozzle-diameter", f"{cfg.head.nozzle_diameter:g}",
             "--filament-diameter", f"{cfg.head.filament_diameter:g}"]
     if scale != 1.0:
