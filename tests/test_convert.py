@@ -205,3 +205,14 @@ def test_loops_of_different_lengths_nest_into_island_and_hole():
 def test_prusaslicer_ring_converted_square4(tmp_path):
     s, res = _check_converted("prusaslicer", MODELS / "ring.stl", "square4", tmp_path)
     assert s["concurrency"] > 1.0          # the re-planned layers share the work
+
+
+def test_conversion_byte_identical_for_any_jobs_and_thesis_strategy():
+    cfg = load_config("square4")
+    one = convert_program(FIXTURES["slic3r"], cfg, strategy="thesis", jobs=1).text
+    two = convert_program(FIXTURES["slic3r"], cfg, strategy="thesis", jobs=2).text
+    assert one == two
+    prog = read_program("t.gcode", text=one)
+    assert prog.header.extra.get("strategy") == "thesis"
+    s = summarize("t.gcode", program=prog)
+    assert s["retract_balance_ok"] and s["layers"] == 4
