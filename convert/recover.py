@@ -27,6 +27,7 @@ from .source import SourceProgram
 
 CLOSE_GAP = 2.0      # line widths: a perimeter chain ending this near its start is a loop
 SOLID_COVER = 0.6    # share of a fill piece the source's infill beads cover: solid fill
+GRID = 1e-5         # mm: the grid beads are snapped to where GEOS fails on them
 SLIVER = 0.3         # line widths: fill pieces narrower than twice this are dropped
 _PERIMETERS = (int(Feature.EXTERNAL_PERIMETER), int(Feature.PERIMETER))
 _INFILL = (int(Feature.INTERNAL_INFILL), int(Feature.SOLID_INFILL), int(Feature.TOP_SOLID_INFILL))
@@ -156,10 +157,23 @@ def _loops(rings: list[np.ndarray], ext: np.ndarray, w: float, max_depth: int):
 
 def _beads(idx: np.ndarray, src: SourceProgram, w: float):
     """The beads of source moves ``idx`` (their segments grown by half a line width)."""
+    idx = idx[np.hypot(*(src.b[idx] - src.a[idx]).T) > GRID] if len(idx) else idx
     if len(idx) == 0:
         return shapely.Polygon()
     segs = shapely.linestrings(np.stack([src.a[idx], src.b[idx]], axis=1))
-    return shapely.buffer(shapely.multilinestrings(segs), w / 2.0, cap_style="flat", join_style="mitre")
+    try:
+        return shapely.buffer(shapely.multilinestrings(segs), w / 2.0, cap_style="flat",
+                              join_style="mitre")
+    except shapely.errors.GEOSException:   # a robustness failure: bead by bead on a grid
+        return _on_grid(shapely.union_all, shapely.buffer(segs, w / 2.0, cap_style="flat"))
+
+
+def _on_grid(op, *geoms):
+    """``op(*geoms)``, and where GEOS fails on nearly touching edges, on a ``GRID`` mm grid."""
+    try:
+        return op(*geoms)
+    except shapely.errors.GEOSException:
+        return op(*[shapely.set_precision(g, GRID) for g in geoms])
 
 
 def _as_multi(geom) -> shapely.MultiPolygon:
@@ -184,20 +198,20 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
     empty = shapely.MultiPolygon()
     section = empty
     if outer:
-        shell = shapely.union_all(outer)
+        shell = _on_grid(shapely.union_all, outer)
         if holes:
-            shell = shapely.difference(shell, shapely.union_all(holes))
+            shell = _on_grid(shapely.difference, shell, _on_grid(shapely.union_all, holes))
         section = _as_multi(shapely.buffer(shell, w / 2.0, join_style="mitre", mitre_limit=3.0))
     infill = rows[np.isin(src.feature[rows], _INFILL)]
     others = np.setdiff1d(rows, np.concatenate([in_loops, infill]))
     solid = top = sparse = empty
     replanned = np.zeros(0, int)
     if not section.is_empty and len(infill):
-        taken = shapely.union(_beads(in_loops, src, w), _beads(others, src, w))
-        fill = shapely.difference(section, taken)
+        taken = _on_grid(shapely.union, _beads(in_loops, src, w), _beads(others, src, w))
+        fill = _on_grid(shapely.difference, section, taken)
         fill = shapely.buffer(shapely.buffer(fill, -SLIVER * w, join_style="mitre", mitre_limit=3.0),
                               SLIVER * w, join_style="mitre", mitre_limit=3.0)
-        fill = _as_multi(shapely.intersection(fill, section))
+        fill = _as_multi(_on_grid(shapely.intersection, fill, section))
         mid = 0.5 * (src.a[infill] + src.b[infill])
         pieces = list(fill.geoms)
         owner = np.full(len(infill), -1)
