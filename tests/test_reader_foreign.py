@@ -60,3 +60,28 @@ def test_limits_from_the_config_block_unless_the_program_sets_them():
     assert own["max_acceleration"]["X"] == 700 and own["max_feedrate"]["X"] == 500
     assert read_program("i.gcode", text=HEAD + block + "; machine_limits_usage = ignore\n"
                         ).machine_limits == {}
+
+
+@pytest.mark.parametrize("model,scale", [("20mm-xyz-cube.stl", 1.0), ("bolt_25x8_socket.stl", 1.0),
+                                         ("torus.STL", 25.4)])
+def test_prusaslicer_default_program_estimate_within_2_percent(tmp_path, model, scale):
+    """PrusaSlicer's default program states no limits (``time_estimate_only``): its config
+    block's limits are used, as its own estimate uses them."""
+    import re
+    import shutil
+    import subprocess
+
+    from _paths import shared_model
+    from test_prusa_crosscheck import _seconds
+
+    prusa = shutil.which("prusa-slicer")
+    if prusa is None:
+        pytest.skip("prusa-slicer not installed")
+    out = tmp_path / "p.gcode"
+    subprocess.run([prusa, "--export-gcode", "--scale", str(scale), "-o", str(out),
+                    str(shared_model(model))], capture_output=True, check=True, timeout=300)
+    text = out.read_text()
+    assert not re.search(r"^M20[1-5]", text, re.M)
+    ref = _seconds(text)
+    ours = estimate(read_program(out)).total
+    assert abs(ours - ref) / ref < 0.02, (ours, ref)
