@@ -169,11 +169,16 @@ def _beads(idx: np.ndarray, src: SourceProgram, w: float):
 
 
 def _on_grid(op, *geoms):
-    """``op(*geoms)``, and where GEOS fails on nearly touching edges, on a ``GRID`` mm grid."""
+    """``op(*geoms)``; where GEOS fails on nearly touching edges, on the geometries made valid,
+    then also snapped to a ``GRID`` mm grid."""
     try:
         return op(*geoms)
     except shapely.errors.GEOSException:
-        return op(*[shapely.set_precision(g, GRID) for g in geoms])
+        valid = [shapely.make_valid(g) for g in geoms]
+    try:
+        return op(*valid)
+    except shapely.errors.GEOSException:
+        return op(*[shapely.make_valid(shapely.set_precision(g, GRID)) for g in valid])
 
 
 def _as_multi(geom) -> shapely.MultiPolygon:
