@@ -164,6 +164,7 @@ class PrintConfig(_Section):
     external_perimeter_first: bool = False
     skirt_loops: Annotated[int, Field(ge=0, le=20)] = 1
     skirt_distance: Distance = 3.0
+    copy_gap: Distance = 3.0  # plates: the smallest distance between two parts (mnslice.plates)
     perimeter_speed: Speed = 40.0
     external_perimeter_speed: Speed = 30.0
     infill_speed: Speed = 60.0

@@ -21,7 +21,7 @@ import typer
 
 from ..errors import MnsliceError
 from .app import app
-from . import slice_cmd, simulate_cmd, view_cmd, batch_cmd, bench_cmd, firmware_cmd, presets_cmd  # noqa: F401  (register)
+from . import slice_cmd, simulate_cmd, view_cmd, batch_cmd, bench_cmd, firmware_cmd, presets_cmd, plate_cmd  # noqa: F401  (register)
 
 __all__ = ["app", "main"]
 

@@ -72,6 +72,7 @@ def slice_command(
     preview_layer: Optional[int] = typer.Option(None, "--preview-layer"),
     jobs: int = typer.Option(0, "--jobs", "-j", help="processes for planning and writing (0: one per core)"),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
+    copies: Optional[str] = typer.Option(None, "--copies", help="N or auto: copies at the nozzle offsets (mnslice plate)"),
 ) -> None:
     """Slice one part into 4-axis multi-nozzle G-code."""
     from ..pipeline import slice_file
@@ -91,6 +92,15 @@ def slice_command(
     out = output if output is not None else part.with_suffix(".gcode")
     png = out.with_suffix(".png") if preview else None
     check_outputs([("G-code output", out), ("preview", png)], [("mesh", part), ("config", config)])
+    if copies is not None:  # copies at the nozzle offsets: mnslice.plates
+        from .plate_cmd import parse_copies, report, run_plate
+
+        if preview or rotate:
+            raise ConfigError("--copies: takes no --preview or --rotate")
+        result, stats = run_plate([part], cfg, out, parse_copies(copies), keep_placement=False,
+                                  units=units.value, scale=scale, jobs=jobs)
+        report(result, stats, out, quiet)
+        return
     if quiet or not sys.stderr.isatty():
         result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate, jobs=jobs,
                             preview=png, preview_layer=preview_layer)

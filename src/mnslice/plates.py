@@ -1,0 +1,494 @@
+"""Part sets on one platform: copies at the nozzle offsets, and plates of several parts.
+
+**Copies** (:func:`copies_program`): identical copies placed exactly where the nozzles are, the
+head seen at one platform angle ``U0``. The part is sliced and planned once for nozzle 1
+alone (the ``single`` twin of the configuration); that one motion, turned by ``U0`` and
+shifted, is the plate's motion, and every nozzle in use gets nozzle 1's ``E`` on every row, so
+the plate takes the time of one copy. The platform stays at ``U0`` (a turn would move the
+copies off the nozzles). Which nozzles and which ``U0``: every subset of the nozzles and
+``U0`` in whole degrees, the copies' footprints (the union of the part's layers) at least
+``[print] copy_gap`` apart and on the platform; the most copies, then the widest clearance
+(in steps of :data:`CLEARANCE_STEP`), then the smallest turn.
+
+**Plates of different parts** (:func:`plate_program`): the parts are packed on the platform
+apart by the gap in a few candidate arrangements (:func:`plate_arrangements`); each is sliced
+as one part (the union of the placed meshes) and planned by the normal planner (which lays its
+bands across islands), and the fastest by the trapezoidal estimate of its program wins.
+
+Both write contract 2's plate header: one ``; mnslice:part`` line per copy or part with the
+transform that takes its mesh into the shared part frame.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from mnslice.config import Config, config_from_dict, one_nozzle_config
+from mnslice.errors import MnsliceError
+from mnslice.frames import rotate
+
+ANGLE_STEP = 1.0        # degrees between the platform angles U0 tried for copies
+CLEARANCE_STEP = 0.5    # mm: clearances this close count as equal (then the smaller turn wins)
+FOOTPRINT_SIMPLIFY = 0.02  # mm: the footprint's outline is simplified this much (kept outside)
+MAX_SUBSET_NOZZLES = 8  # heads with more nozzles try only the first k nozzles for k copies
+
+
+class PlateError(MnsliceError):
+    """Copies or parts that cannot be placed (one line: how many fit and why)."""
+
+
+@dataclass(frozen=True)
+class PlateSource:
+    """One placed mesh of a plate: ``name`` as the header states it (no spaces: a file name,
+    or ``FILE.3mf:OBJECT`` for one object of a 3MF) and the :class:`~mnslice.slicer.model.Part`
+    in its own frame (lowest point on Z = 0, XY bounding box centred on the origin)."""
+
+    name: str
+    part: object
+
+
+def contract_name(text: str) -> str:
+    """A source name as the plate header may write it (no whitespace)."""
+    return "_".join(str(text).split()) or "part"
+
+
+# ----------------------------------------------------------------------------- footprints
+def footprint(layers) -> shapely.Geometry:
+    """The union of the layers' regions (part frame), its outline simplified outwards by at
+    most :data:`FOOTPRINT_SIMPLIFY`."""
+    union = shapely.union_all([la.region for la in layers if not la.region.is_empty])
+    return shapely.buffer(shapely.simplify(union, FOOTPRINT_SIMPLIFY), FOOTPRINT_SIMPLIFY,
+                          join_style="mitre")
+
+
+def _translated(geom, t) -> shapely.Geometry:
+    return shapely.transform(geom, lambda c: c + np.asarray(t, float))
+
+
+def copy_margin(cfg: Config) -> float:
+    """How far a copy's deposits reach beyond its footprint: its skirt (pulled in between the
+    copies, :func:`copy_config`) or half a bead."""
+    p = copy_config(cfg).print
+    return (p.skirt_distance + p.line_width) if p.skirt_loops > 0 else p.line_width / 2.0
+
+
+def copy_config(cfg: Config) -> Config:
+    """The one-nozzle twin of ``cfg`` that plans one copy: print settings identical except the
+    skirt, drawn at most half the gap minus a bead from the part so neighbouring copies'
+    skirts stay apart."""
+    one = one_nozzle_config(cfg)
+    p = one.print
+    skirt = min(p.skirt_distance, max(p.line_width, p.copy_gap / 2.0 - p.line_width))
+    if skirt == p.skirt_distance:
+        return one
+    data = one.model_dump()
+    data["print"]["skirt_distance"] = skirt
+    return config_from_dict(data, "single")
+
+
+# ----------------------------------------------------------------------------- copy layout
+@dataclass(frozen=True)
+class CopyLayout:
+    """Copies at the nozzle offsets: ``nozzles`` the 0-based nozzles in use, ``u0`` the
+    platform angle (degrees), ``shifts`` ``(k, 2)`` each copy's translation in the part frame
+    (copy ``j`` under nozzle ``nozzles[j]``), ``head_shift`` ``(2,)`` the machine shift of the
+    head (``P = R(u0) q + head_shift`` for nozzle 1 at ``q`` of the one-nozzle plan) and
+    ``clearance`` the smallest distance between two copies' footprints (mm; inf for one)."""
+
+    nozzles: tuple[int, ...]
+    u0: float
+    shifts: np.ndarray
+    head_shift: np.ndarray
+    clearance: float
+
+    @property
+    def count(self) -> int:
+        return len(self.nozzles)
+
+
+def _subsets(n: int, k: int):
+    if n <= MAX_SUBSET_NOZZLES:
+        return list(itertools.combinations(range(n), k))
+    return [tuple(range(k))]
+
+
+def _layout(offsets: np.ndarray, nozzles: tuple[int, ...], u0: float, clearance: float) -> CopyLayout:
+    o = offsets[list(nozzles)]
+    centre = o.mean(axis=0)
+    shifts = rotate(o - centre, -u0)            # t_j = R(-U0) (o_j + b), b = -centre
+    return CopyLayout(tuple(nozzles), float(u0), shifts, -centre, float(clearance))
+
+
+class CopyFit:
+    """Where ``k`` copies of one footprint fit on a head (:meth:`best`), and why not."""
+
+    def __init__(self, fp, offsets: np.ndarray, gap: float, reach: float):
+        self.fp = fp
+        self.offsets = np.asarray(offsets, float)
+        self.gap = gap
+        self.reach = reach                    # the copies' hull must stay within this radius
+        self.angles = np.arange(0.0, 180.0, ANGLE_STEP)  # U0 and U0 + 180 place copies alike
+        self.hull = shapely.get_coordinates(shapely.convex_hull(fp))
+        self._pair: dict[tuple[int, int], np.ndarray] = {}
+
+    def pair_distance(self, a: int, b: int) -> np.ndarray:
+        """``(angles,)`` distance between the footprints under nozzles ``a`` and ``b``."""
+        if (a, b) not in self._pair:
+            d = self.offsets[b] - self.offsets[a]
+            moved = [_translated(self.fp, t) for t in rotate(np.tile(d, (len(self.angles), 1)),
+                                                              -self.angles)]
+            self._pair[(a, b)] = shapely.distance(self.fp, np.array(moved, dtype=object))
+        return self._pair[(a, b)]
+
+    def _radius(self, nozzles: tuple[int, ...]) -> np.ndarray:
+        """``(angles,)`` the copies' largest distance from the platform axis."""
+        o = self.offsets[list(nozzles)]
+        o = o - o.mean(axis=0)
+        out = np.zeros(len(self.angles))
+        for oj in o:
+            t = rotate(np.tile(oj, (len(self.angles), 1)), -self.angles)   # (angles, 2)
+            r = np.hypot(self.hull[None, :, 0] + t[:, None, 0], self.hull[None, :, 1] + t[:, None, 1])
+            out = np.maximum(out, r.max(axis=1))
+        return out
+
+    def candidates(self, k: int):
+        """``(clearance (angles,), on_platform (angles,), nozzles)`` of every subset of ``k``."""
+        for sub in _subsets(len(self.offsets), k):
+            if k == 1:
+                clear = np.full(len(self.angles), math.inf)
+            else:
+                clear = np.min([self.pair_distance(a, b) for a, b in itertools.combinations(sub, 2)],
+                               axis=0)
+            yield clear, self._radius(sub) <= self.reach, sub
+
+    def best(self, k: int) -> CopyLayout | None:
+        """The layout of ``k`` copies, or None when they do not fit."""
+        found = None
+        turn = np.minimum(self.angles, 180.0 - self.angles)
+        for clear, on, sub in self.candidates(k):
+            ok = on & (clear >= self.gap)
+            if not ok.any():
+                continue
+            steps = np.floor(np.minimum(clear, 1e6) / CLEARANCE_STEP)
+            i = min(np.flatnonzero(ok), key=lambda j: (-steps[j], turn[j], j))
+            key = (-steps[i], turn[i])
+            if found is None or key < found[0]:
+                found = (key, _layout(self.offsets, sub, self.angles[i], clear[i]))
+        return None if found is None else found[1]
+
+    def most(self) -> CopyLayout | None:
+        """The layout of as many copies as fit (None when not even one fits the platform)."""
+        for k in range(len(self.offsets), 0, -1):
+            lay = self.best(k)
+            if lay is not None:
+                return lay
+        return None
+
+    def why_not(self, k: int) -> str:
+        """Why ``k`` copies do not fit (the closest they come)."""
+        best_clear, best_on = -math.inf, False
+        for clear, on, _ in self.candidates(k):
+            best_clear = max(best_clear, float(np.max(np.where(on, clear, -math.inf))))
+            best_on = best_on or bool(on.any())
+        x0, y0, x1, y1 = self.fp.bounds
+        size = f"the footprint is {x1 - x0:.1f} x {y1 - y0:.1f} mm"
+        if not best_on:
+            return f"{size} and {k} copies at the nozzle offsets leave the platform"
+        return (f"{size}, {k} copies at the nozzle offsets come at best {max(best_clear, 0.0):.1f} mm "
+                f"apart and [print] copy_gap is {self.gap:g} mm")
+
+
+def copy_fit(layers, cfg: Config) -> CopyFit:
+    return CopyFit(footprint(layers), cfg.head.offset_array(), cfg.print.copy_gap,
+                   cfg.machine.platform_radius - copy_margin(cfg))
+
+
+def choose_copy_layout(fit: CopyFit, count: int | None, name: str) -> CopyLayout:
+    """``count`` copies (None: as many as print at once), or a one-line :class:`PlateError`."""
+    n = len(fit.offsets)
+    if count is not None and count < 1:
+        raise PlateError(f"--copies: {count} is not a number of copies (1 or more, or auto)")
+    if count is not None and count > n:
+        most = fit.most()
+        raise PlateError(f"{name}: {count} copies do not print at once: the head has {n} nozzle"
+                         f"{'s' if n > 1 else ''} and {most.count if most else 0} copies fit")
+    lay = fit.most() if count is None else fit.best(count)
+    if lay is None:
+        most = fit.most() if count is not None else None
+        k = count if count is not None else 1
+        raise PlateError(f"{name}: {k} copies do not fit: at most {most.count if most else 0} "
+                         f"fit, since {fit.why_not(k)}")
+    return lay
+
+
+# ----------------------------------------------------------------------------- copy toolpaths
+def copy_toolpath(tp, layout: CopyLayout, n: int):
+    """A one-nozzle layer's :class:`~mnslice.planner.toolpath.Toolpath` laid by every nozzle of
+    ``layout`` at once on a head of ``n``: the motion turned by ``u0`` and shifted, nozzle 1's
+    ``E`` for each nozzle in use (an E-only row's F is the sum of the drives: times the count)."""
+    from mnslice.planner.toolpath import MoveKind
+
+    u = tp.u[~np.isnan(tp.u)]
+    if len(u) and np.any(np.abs(np.mod(u + 180.0, 360.0) - 180.0) > 1e-9):
+        raise MnsliceError("internal error: a one-nozzle plan turns the platform")  # pragma: no cover
+    cols = list(layout.nozzles)
+    m = len(tp)
+    e = np.zeros((m, n))
+    e[:, cols] = tp.e[:, :1]
+    width = np.zeros((m, n))
+    width[:, cols] = tp.width[:, :1]
+    feature = np.repeat(tp.feature[:, :1], n, axis=1)
+    e_only = np.isin(tp.kind, (MoveKind.RETRACT, MoveKind.PRIME))
+    return replace(tp, xy=rotate(tp.xy, layout.u0) + layout.head_shift, u=tp.u + layout.u0,
+                   e=e, width=width, feature=feature,
+                   feed=np.where(e_only, tp.feed * len(cols), tp.feed))
+
+
+def shifted_transform(transform: np.ndarray, shift) -> np.ndarray:
+    """``(3, 4)`` ``transform`` followed by the XY translation ``shift``."""
+    tf = np.array(transform, float).reshape(3, 4)
+    tf[:2, 3] += np.asarray(shift, float)
+    return tf
+
+
+def one_nozzle_toolpaths(layers, one: Config) -> list:
+    """The one-nozzle plan of every layer (``one`` a one-nozzle configuration)."""
+    from mnslice.planner.choose import LayerChooser
+    from mnslice.slicer.regions import make_regions
+
+    chooser = LayerChooser(one)
+    return [chooser.choose(reg).toolpath for reg in make_regions(layers, one.print)]
+
+
+@dataclass
+class PlateResult:
+    """A plate's program text and what it holds: ``parts`` ``(name, (3, 4) transform)`` per
+    copy or part, ``layers``, ``warnings`` and ``report`` (one line for the user)."""
+
+    text: str
+    parts: tuple
+    layers: int
+    warnings: list
+    report: str
+    layout: object = None
+
+
+def copies_program(source: PlateSource, cfg: Config, count: int | None,
+                   extra: dict | None = None) -> PlateResult:
+    """The program of ``count`` copies of ``source`` (None: as many as print at once)."""
+    from mnslice.gcode.writer import ProgramInfo
+    from mnslice.pipeline import write_toolpaths
+    from mnslice.slicer.layers import slice_part
+
+    one = copy_config(cfg)
+    layers = slice_part(source.part, one.print)
+    layout = choose_copy_layout(copy_fit(layers, cfg), count, source.name)
+    n = cfg.head.nozzles
+    toolpaths = [copy_toolpath(tp, layout, n) for tp in one_nozzle_toolpaths(layers, one)]
+    parts = tuple((source.name, shifted_transform(source.part.transform, s)) for s in layout.shifts)
+    info = ProgramInfo(source=source.name, transform=source.part.transform,
+                       extra={**(extra or {}), "copies": str(layout.count),
+                              "copy_nozzles": " ".join(str(k + 1) for k in layout.nozzles),
+                              "copy_u": f"{layout.u0:g}"},
+                       parts=parts)
+    text = write_toolpaths(toolpaths, cfg, info)
+    report = (f"copies: {layout.count} of {source.name} on nozzles "
+              f"{' '.join(str(k + 1) for k in layout.nozzles)} at U {layout.u0:g} deg, "
+              f"{'-' if math.isinf(layout.clearance) else f'{layout.clearance:.1f} mm'} apart")
+    return PlateResult(text, parts, len(layers), list(source.part.warnings), report, layout)
+
+
+# ----------------------------------------------------------------------------- sources
+def _is_multi_object_3mf(path: Path) -> bool:
+    return path.suffix.lower() == ".3mf"
+
+
+def load_sources(path: str | Path, *, units: str = "mm", scale: float = 1.0,
+                 rotate_deg: float = 0.0, machine=None, keep_placement: bool = False) -> list[PlateSource]:
+    """The parts of one mesh file: the file itself, or a 3MF's placed objects (one part per
+    object placement, named ``FILE.3mf:OBJECT``). Each part in its own frame, or with
+    ``keep_placement`` where the file puts it (the whole set centred on the platform)."""
+    from mnslice.slicer.mesh import load_part
+
+    p = Path(path)
+    nodes = _threemf_nodes(p) if _is_multi_object_3mf(p) else []
+    if len(nodes) <= 1:
+        part = load_part(p, units=units, scale=scale, rotate_deg=rotate_deg, machine=machine)
+        return [PlateSource(contract_name(p.name), part)]
+    return _node_sources(p, nodes, scale, rotate_deg, keep_placement)
+
+
+def _threemf_nodes(path: Path) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """``(object name, (4, 4) placement, vertices, faces)`` of each placed object of a 3MF, in
+    the file's node order."""
+    import trimesh
+
+    from mnslice.slicer.mesh import check_mesh_file, quiet_loading
+
+    check_mesh_file(path, path.name)
+    with quiet_loading():
+        try:
+            scene = trimesh.load(str(path), force="scene", process=True)
+        except Exception:  # noqa: BLE001 - the single-part loader says what is wrong
+            return []
+    out = []
+    for node in scene.graph.nodes_geometry:
+        T, g = scene.graph[node]
+        mesh = scene.geometry[g]
+        out.append((contract_name(g), np.asarray(T, float), np.asarray(mesh.vertices, float),
+                    np.asarray(mesh.faces, np.int64)))
+    return out
+
+
+def _node_sources(path: Path, nodes, scale: float, rotate_deg: float, keep: bool) -> list[PlateSource]:
+    from mnslice.errors import MeshError
+    from mnslice.slicer.mesh import closed_manifold, placement_transform
+    from mnslice.slicer.model import Part
+
+    placed = [(name, v @ T[:3, :3].T + T[:3, 3], f, T) for name, T, v, f in nodes]
+    whole = placement_transform(np.vstack([v for _, v, _, _ in placed]), scale, rotate_deg)
+    out = []
+    for name, v, f, T in placed:
+        tf = whole if keep else placement_transform(v, scale, rotate_deg)
+        verts = v @ tf[:, :3].T + tf[:, 3]
+        solid = closed_manifold(verts, f)
+        if solid is None:
+            raise MeshError(f"{path.name}: object {name} is not a closed volume")
+        mesh_tf = np.hstack([tf[:, :3] @ T[:3, :3], (tf[:, :3] @ T[:3, 3] + tf[:, 3])[:, None]])
+        out.append(PlateSource(f"{contract_name(path.name)}:{name}",
+                               Part(verts, f, mesh_tf, str(path), (), solid)))
+    return out
+
+
+def combined_part(sources: list[PlateSource], shifts: np.ndarray):
+    """One :class:`~mnslice.slicer.model.Part` of every source moved by its ``(2,)`` shift."""
+    from mnslice.slicer.model import Part
+
+    verts, faces, base = [], [], 0
+    for s, t in zip(sources, shifts):
+        verts.append(s.part.vertices + np.array([t[0], t[1], 0.0]))
+        faces.append(s.part.faces + base)
+        base += len(s.part.vertices)
+    return Part(np.vstack(verts), np.vstack(faces), np.hstack([np.eye(3), np.zeros((3, 1))]),
+                "plate")
+
+
+# ----------------------------------------------------------------------------- packing
+def _bboxes(fps) -> np.ndarray:
+    return np.array([fp.bounds for fp in fps], float)   # (k, 4) x0 y0 x1 y1
+
+
+def shelf_shifts(fps, gap: float, width: float) -> np.ndarray:
+    """``(k, 2)`` shifts that lay the footprints in rows (largest first) no wider than
+    ``width``, ``gap`` apart, the whole set centred on the axis."""
+    b = _bboxes(fps)
+    size = b[:, 2:] - b[:, :2]
+    order = sorted(range(len(fps)), key=lambda i: (-size[i, 1], -size[i, 0], i))
+    shifts = np.zeros((len(fps), 2))
+    x = y = row_h = 0.0
+    for i in order:
+        if x > 0 and x + size[i, 0] > width:
+            x, y, row_h = 0.0, y + row_h + gap, 0.0
+        shifts[i] = (x - b[i, 0], y - b[i, 1])
+        x += size[i, 0] + gap
+        row_h = max(row_h, size[i, 1])
+    return _centred(fps, shifts)
+
+
+def _centred(fps, shifts: np.ndarray) -> np.ndarray:
+    b = _bboxes(fps)
+    lo = (b[:, :2] + shifts).min(axis=0)
+    hi = (b[:, 2:] + shifts).max(axis=0)
+    return shifts - (lo + hi) / 2.0
+
+
+def plate_arrangements(fps, cfg: Config) -> list[tuple[str, np.ndarray]]:
+    """Candidate ``(name, (k, 2) shifts)``: rows of about the set's square width, one row along
+    X, one column along Y (each kept only when it stays on the platform)."""
+    gap = cfg.print.copy_gap
+    b = _bboxes(fps)
+    size = b[:, 2:] - b[:, :2]
+    area = float(((size[:, 0] + gap) * (size[:, 1] + gap)).sum())
+    cands = [("rows", shelf_shifts(fps, gap, math.sqrt(area))),
+             ("row", shelf_shifts(fps, gap, math.inf))]
+    swapped = [shapely.transform(fp, lambda c: c[:, ::-1]) for fp in fps]
+    cands.append(("column", shelf_shifts(swapped, gap, math.inf)[:, ::-1]))
+    reach = cfg.machine.platform_radius - copy_margin_plate(cfg)
+    out, seen = [], []
+    for name, sh in cands:
+        r = max(float(np.hypot(*(shapely.get_coordinates(fp) + t).T).max()) for fp, t in zip(fps, sh))
+        key = np.round(sh, 6).tobytes()
+        if r <= reach and key not in seen:
+            out.append((name, sh))
+            seen.append(key)
+    return out
+
+
+def copy_margin_plate(cfg: Config) -> float:
+    """How far a plate's deposits reach beyond its parts: the skirt around the whole set."""
+    p = cfg.print
+    return (p.skirt_distance + p.line_width) if p.skirt_loops > 0 else p.line_width / 2.0
+
+
+def _program_seconds(text: str, cfg: Config) -> float:
+    from mnslice.analysis.timing import estimate
+    from mnslice.gcode.reader import read_program
+
+    program = read_program("plate.gcode", text=text)
+    return float(estimate(program, cfg.machine).time.sum())
+
+
+def plate_program(sources: list[PlateSource], cfg: Config, *, keep_placement: bool = False,
+                  jobs: int = 1, extra: dict | None = None) -> PlateResult:
+    """The program of a plate of different parts (each once): the fastest candidate
+    arrangement (:func:`plate_arrangements`; with ``keep_placement`` the parts as given)."""
+    from mnslice.gcode.writer import ProgramInfo, program_text
+    from mnslice.pipeline import plan_and_write
+    from mnslice.slicer.layers import slice_part
+
+    names = [s.name for s in sources]
+    if keep_placement:
+        cands = [("as placed", np.zeros((len(sources), 2)))]
+    else:
+        fps = [footprint(slice_part(s.part, cfg.print)) for s in sources]
+        cands = plate_arrangements(fps, cfg)
+        if not cands:
+            raise PlateError(f"the {len(sources)} parts ({', '.join(names)}) do not fit the "
+                             f"platform {cfg.machine.platform_radius:g} mm with [print] copy_gap "
+                             f"{cfg.print.copy_gap:g} mm")
+    best = None
+    for name, shifts in cands:
+        part = combined_part(sources, shifts)
+        layers = slice_part(part, cfg.print)
+        body = plan_and_write(layers, cfg, jobs)
+        parts = tuple((s.name, shifted_transform(s.part.transform, t)) for s, t in zip(sources, shifts))
+        info = ProgramInfo(source=sources[0].name, transform=sources[0].part.transform,
+                           extra={**(extra or {}), "arrangement": name.replace(" ", "_")},
+                           parts=parts)
+        text = program_text(cfg, info, body, layers[-1].z if layers else 0.0)
+        secs = _program_seconds(text, cfg) if len(cands) > 1 else 0.0
+        if best is None or secs < best[0]:
+            best = (secs, name, text, parts, len(layers))
+    secs, name, text, parts, n_layers = best
+    warnings = [w for s in sources for w in s.part.warnings]
+    report = f"plate: {len(sources)} parts, arrangement {name} (of {len(cands)} tried)"
+    return PlateResult(text, parts, n_layers, warnings, report, name)
+
+
+def write_plate(result: PlateResult, out: str | Path, cfg: Config) -> dict:
+    """Write the plate's program (atomically) and return its read-back summary."""
+    from mnslice.analysis.stats import summarize
+    from mnslice.files import all_or_nothing
+    from mnslice.gcode.reader import read_program
+    from mnslice.gcode.writer import write_atomically
+
+    with all_or_nothing():
+        path = write_atomically(out, result.text)
+        program = read_program(path, text=result.text)
+        return summarize(path, machine=cfg.machine, program=program)
