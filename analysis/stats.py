@@ -99,7 +99,16 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     if mesh is not None:
         from .check import deposition_check
 
-        chk = deposition_check(sim, mesh)
+        if prog.header.parts:  # a plate: each part's mesh (analysis.platecheck)
+            from .platecheck import plate_check
+
+            chk = plate_check(sim, mesh)
+            out["parts_check"] = [{k: (_num(v) if isinstance(v, float) else v) for k, v in r.items()}
+                                  for r in chk["parts"]]
+            out["touching"] = chk["touching"]
+            out["min_part_distance_mm"] = _num(chk["min_distance_mm"])
+        else:
+            chk = deposition_check(sim, mesh[0] if isinstance(mesh, (list, tuple)) else mesh)
         for k in ("outside_share", "outside_mm", "coverage_min", "overlap_max", "flow_error_max"):
             out[k] = _num(chk[k])
         out["flow_error_by_nozzle"] = [_num(v) for v in chk["flow_error_by_nozzle"]]

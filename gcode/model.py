@@ -24,6 +24,7 @@ class ProgramHeader:
     source: str
     contract: int | None           # None: not an mnslice program
     extra: dict = field(default_factory=dict)
+    parts: tuple = ()              # a plate: ((source, (3, 4) transform), ...) per part, in order
 
 
 @dataclass(frozen=True)

@@ -215,7 +215,8 @@ def _make_header(keys: dict, comments: dict) -> ProgramHeader:
             raise GcodeError("header transform: expected 12 numbers", ln["transform"])
         tf = np.asarray(v, float).reshape(3, 4)
     lh = num("layer_height", 0.2)
-    known = {"contract", "nozzles", "offsets", "nozzle_diameters", "filament_diameter",
+    parts = _plate_parts(get, ln)
+    known = {"parts", *(k for k in get if k.startswith("part:")), "contract", "nozzles", "offsets", "nozzle_diameters", "filament_diameter",
              "line_width", "layer_height", "first_layer_height", "platform_radius",
              "travel_limits", "transform", "source"}
     return ProgramHeader(
@@ -223,8 +224,25 @@ def _make_header(keys: dict, comments: dict) -> ProgramHeader:
         filament_diameter=num("filament_diameter", 1.75), line_width=num("line_width", 0.45),
         layer_height=lh, first_layer_height=num("first_layer_height", lh),
         platform_radius=num("platform_radius", 0.0, zero_ok=True), travel_limits=tl, transform=tf,
-        source=get.get("source", ""), contract=contract,
+        source=get.get("source", ""), contract=contract, parts=parts,
         extra={k: v for k, v in get.items() if k not in known})
+
+
+def _plate_parts(get: dict, ln: dict) -> tuple:
+    """Contract 2's plate lines: ``((source, (3, 4) transform), ...)`` in part order."""
+    lines = sorted((int(k[5:]), k) for k in get if k.startswith("part:"))
+    out = []
+    for _, k in lines:
+        words = get[k].split()
+        v = _floats(" ".join(words[:1] + words[2:]), ln[k], "part")
+        if len(words) != 14 or v[0] != len(out) + 1:
+            raise GcodeError("header part: expected 'i NAME' and 12 numbers, i counting from 1",
+                             ln[k])
+        out.append((words[1], np.asarray(v[1:], float).reshape(3, 4)))
+    if "parts" in get and int(_floats(get["parts"], ln["parts"], "parts")[0]) != len(out):
+        raise GcodeError(f"header parts: says {get['parts']} but {len(out)} part lines follow",
+                         ln["parts"])
+    return tuple(out)
 
 
 def _mcode_words(words: list[str], line: int) -> dict:
@@ -413,7 +431,10 @@ def _header(name: str, head: str) -> tuple[dict, int]:
             body = s[1:].strip()
             if body.startswith("mnslice:") and "=" in body:
                 k, _, v = body[8:].partition("=")
-                keys.setdefault(k.strip(), (v.strip(), i + 1))
+                k = k.strip()
+                if k == "part":  # a plate: one line per part, kept in order as part:1, part:2, ...
+                    k = f"part:{sum(x.startswith('part:') for x in keys) + 1}"
+                keys.setdefault(k, (v.strip(), i + 1))
             continue
         c = s.split(None, 1)[0].upper()
         if c in ("G0", "G1", "G2", "G3"):

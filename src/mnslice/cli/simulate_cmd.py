@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
+from typing import List, Optional
 
 import typer
 
@@ -21,7 +21,7 @@ def _fmt_time(s: float) -> str:
 @app.command("simulate")
 def simulate_command(
     program: Path = typer.Argument(..., help="G-code program (mnslice contract or 3-axis)."),
-    mesh: Optional[Path] = typer.Option(None, "--mesh", help="Part mesh for the deposition check."),
+    mesh: Optional[List[Path]] = typer.Option(None, "--mesh", help="Part mesh for the deposition check (a plate: one per distinct part; repeat)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML config or preset name ([machine] limits)."),
     jobs: int = typer.Option(0, "--jobs", "-j", help="processes for reading (0: one per core)"),
@@ -37,7 +37,7 @@ def simulate_command(
     machine = load_config(config).machine if config is not None else None
     if not program.is_file():
         raise GcodeError(f"program not found: {program}")
-    res = summarize(program, mesh=mesh, machine=machine, jobs=jobs or available_cores())
+    res = summarize(program, mesh=(mesh[0] if len(mesh) == 1 else mesh) if mesh else None, machine=machine, jobs=jobs or available_cores())
     if as_json:
         typer.echo(json.dumps(res, allow_nan=False))
         return
@@ -65,6 +65,11 @@ def simulate_command(
         t.add_row("coverage min (solid)", pct(res["coverage_min"]))
         t.add_row("overlap max (solid)", pct(res["overlap_max"]))
         t.add_row("flow error max", pct(res["flow_error_max"]))
+        for i, r in enumerate(res.get("parts_check", []), start=1):
+            t.add_row(f"part {i} {r['source']}", f"coverage min {pct(r['coverage_min'])}, "
+                      f"overlap max {pct(r['overlap_max'])}")
+        if "touching" in res:
+            t.add_row("parts touching", ", ".join(f"{a}-{b}" for a, b in res["touching"]) or "none")
     con.print(t)
     ft = Table(title="time per feature")
     ft.add_column("feature")
