@@ -8,7 +8,7 @@ the plate takes the time of one copy. The platform stays at ``U0`` (a turn would
 copies off the nozzles). Which nozzles and which ``U0``: every subset of the nozzles and
 ``U0`` in whole degrees, the copies' footprints (the union of the part's layers) at least
 ``[print] copy_gap`` apart and on the platform; the most copies, then the widest clearance
-(in steps of :data:`CLEARANCE_STEP`), then the smallest turn.
+(within :data:`CLEARANCE_STEP` of the widest), then the smallest turn.
 
 **Plates of different parts** (:func:`plate_program`): the parts are packed on the platform
 apart by the gap in a few candidate arrangements (:func:`plate_arrangements`); each is sliced
@@ -34,7 +34,7 @@ from mnslice.errors import MnsliceError
 from mnslice.frames import rotate
 
 ANGLE_STEP = 1.0        # degrees between the platform angles U0 tried for copies
-CLEARANCE_STEP = 0.5    # mm: clearances this close count as equal (then the smaller turn wins)
+CLEARANCE_STEP = 0.5    # mm: clearances this close to the widest count as equal (the smaller turn wins)
 FOOTPRINT_SIMPLIFY = 0.02  # mm: the footprint's outline is simplified this much (kept outside)
 MAX_SUBSET_NOZZLES = 8  # heads with more nozzles try only the first k nozzles for k copies
 
@@ -175,12 +175,13 @@ class CopyFit:
             ok = on & (clear >= self.gap)
             if not ok.any():
                 continue
-            steps = np.floor(np.minimum(clear, 1e6) / CLEARANCE_STEP)
-            i = min(np.flatnonzero(ok), key=lambda j: (-steps[j], turn[j], j))
-            key = (-steps[i], turn[i])
-            if found is None or key < found[0]:
-                found = (key, _layout(self.offsets, sub, self.angles[i], clear[i]))
-        return None if found is None else found[1]
+            top = float(np.max(np.where(ok, np.minimum(clear, 1e6), -np.inf)))
+            near = np.flatnonzero(ok & (np.minimum(clear, 1e6) >= top - CLEARANCE_STEP))
+            i = min(near, key=lambda j: (turn[j], j))
+            if found is None or top > found[0] + CLEARANCE_STEP or \
+                    (top >= found[0] - CLEARANCE_STEP and turn[i] < found[1]):
+                found = (top, turn[i], _layout(self.offsets, sub, self.angles[i], clear[i]))
+        return None if found is None else found[2]
 
     def most(self) -> CopyLayout | None:
         """The layout of as many copies as fit (None when not even one fits the platform)."""
@@ -492,3 +493,68 @@ def write_plate(result: PlateResult, out: str | Path, cfg: Config) -> dict:
         path = write_atomically(out, result.text)
         program = read_program(path, text=result.text)
         return summarize(path, machine=cfg.machine, program=program)
+
+
+# ----------------------------------------------------------------------------- batches
+def parse_counted(spec: str) -> tuple[Path, int]:
+    """``bolt.stl:8`` -> (bolt.stl, 8); ``bolt.stl`` -> (bolt.stl, 1)."""
+    head, sep, tail = spec.rpartition(":")
+    if sep and tail.isdigit() and head:
+        if int(tail) < 1:
+            raise PlateError(f"{spec}: a count must be 1 or more")
+        return Path(head), int(tail)
+    return Path(spec), 1
+
+
+def batch_plates(sources: list[tuple[PlateSource, int]], cfg: Config) -> list[tuple[PlateSource, int]]:
+    """The plates of a counted set: per part, as many copies per plate as print at once
+    (:class:`CopyFit`), the last plate the remainder. ``[(source, copies), ...]`` in order."""
+    from mnslice.slicer.layers import slice_part
+
+    one = copy_config(cfg)
+    out = []
+    for src, count in sources:
+        most = copy_fit(slice_part(src.part, one.print), cfg).most()
+        if most is None:
+            raise PlateError(f"{src.name}: does not fit the platform")
+        full, rest = divmod(count, most.count)
+        out += [(src, most.count)] * full + ([(src, rest)] if rest else [])
+    return out
+
+
+PLATE_COLUMNS = ("plate", "part", "copies", "time_s", "time_per_part_s", "concurrency", "output")
+
+
+def run_plate_batch(specs: list[str], cfg: Config, out_dir: str | Path, *, units: str = "mm",
+                    scale: float = 1.0) -> list[dict]:
+    """``mnslice batch --plates``: every counted part (``bolt.stl:8``) on as few plates as
+    print at once, one program per plate (``plate_01.gcode`` ...) and ``summary.csv``
+    (:data:`PLATE_COLUMNS`). Nothing is written unless every plate is planned."""
+    from mnslice.files import all_or_nothing
+    from mnslice.studyio import csv_text
+    from mnslice.files import write_text_atomically
+
+    counted = [parse_counted(s) for s in specs]
+    for p, _ in counted:
+        if not p.is_file():
+            raise PlateError(f"part not found: {p}")
+    sources = [(load_sources(p, units=units, scale=scale, machine=cfg.machine)[0], c)
+               for p, c in counted]
+    plan = batch_plates(sources, cfg)
+    results = [copies_program(src, cfg, k) for src, k in plan]
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rows = []
+    with all_or_nothing():
+        for i, ((src, k), res) in enumerate(zip(plan, results), start=1):
+            path = out_dir / f"plate_{i:02d}.gcode"
+            stats = write_plate(res, path, cfg)
+            rows.append({"plate": i, "part": src.name, "copies": k, "time_s": stats["time_s"],
+                         "time_per_part_s": stats["time_s"] / k,
+                         "concurrency": stats["concurrency"], "output": path.name})
+        write_text_atomically(out_dir / "summary.csv", csv_text(rows, PLATE_COLUMNS, _csv_cell))
+    return rows
+
+
+def _csv_cell(v) -> str:
+    return f"{v:.3f}" if isinstance(v, float) else str(v)

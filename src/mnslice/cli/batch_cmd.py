@@ -25,6 +25,7 @@ def batch_command(
     scale: float = typer.Option(1.0, "--scale", help="uniform scale factor for every part"),
     units: Units = typer.Option(Units.mm, "--units", help="units of the mesh files"),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
+    plates: bool = typer.Option(False, "--plates", help="pack counted parts (bolt.stl:8) on plates of copies (mnslice.plates)"),
 ) -> None:
     """Slice every part with every config in parallel; writes OUT/summary.csv and summary.json.
 
@@ -32,6 +33,21 @@ def batch_command(
     """
     from ..batch import run_batch
     from ..config import config_path
+
+    if plates:  # one config: every counted part on as few plates as print at once
+        from ..config import load_config
+        from ..errors import ConfigError
+        from ..plates import run_plate_batch
+
+        if len(config) != 1:
+            raise ConfigError("--plates: takes one --config")
+        check_transform(scale, 0.0)
+        rows = run_plate_batch(inputs, load_config(config[0]), out, units=units.value, scale=scale)
+        if not quiet:
+            total = sum(r["time_s"] for r in rows)
+            typer.echo(f"{len(rows)} plates, {sum(r['copies'] for r in rows)} parts, estimated "
+                       f"{total / 60:.1f} min; summary: {out / 'summary.csv'}")
+        return
 
     config = [config_path(c) for c in config]   # a preset name becomes its file
     baseline = config_path(baseline) if baseline is not None else None
