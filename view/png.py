@@ -89,6 +89,7 @@ def _draw_layer_on(ax, fig, header, data: LayerData, lim, *, travel: bool, head:
         if len(segs):
             ax.add_collection(LineCollection(segs, colors=nozzle_color(k), linewidths=lw,
                                              capstyle="butt", zorder=2 + 0.01 * k))
+    _draw_part_outlines(ax, header, data, labels)
     if head and data.head is not None:
         h = data.head
         poly = np.vstack([h, h[:1]]) if len(h) >= 3 else h
@@ -99,6 +100,37 @@ def _draw_layer_on(ax, fig, header, data: LayerData, lim, *, travel: bool, head:
             for k, (x, y) in enumerate(h):
                 ax.annotate(str(k + 1), (x, y), xytext=(4, 4), textcoords="offset points",
                             fontsize=8, color=HEAD_COLOR, zorder=7)
+
+
+def part_outlines(header, data: LayerData) -> list[np.ndarray]:
+    """A plate's parts on this layer (contract 2's ``; mnslice:part`` lines): per part the
+    convex hull ``(k, 2)`` of the beads nearest to its placement (the transform's translation);
+    empty for a program of one part."""
+    parts = getattr(header, "parts", ())
+    segs = [s for s in data.segs if len(s)]
+    if len(parts) < 2 or not segs:
+        return []
+    import shapely
+
+    pts = np.concatenate(segs).reshape(-1, 2)
+    centres = np.array([np.asarray(tf, float)[:2, 3] for _, tf in parts])
+    owner = np.argmin(((pts[:, None, :] - centres[None]) ** 2).sum(axis=2), axis=1)
+    out = []
+    for i in range(len(parts)):
+        mine = pts[owner == i]
+        hull = shapely.convex_hull(shapely.multipoints(mine)) if len(mine) >= 3 else None
+        out.append(shapely.get_coordinates(shapely.get_exterior_ring(hull))
+                   if hull is not None and hull.geom_type == "Polygon" else np.zeros((0, 2)))
+    return out
+
+
+def _draw_part_outlines(ax, header, data: LayerData, labels: bool) -> None:
+    for i, ring in enumerate(part_outlines(header, data), start=1):
+        if len(ring):
+            ax.plot(ring[:, 0], ring[:, 1], color=HEAD_COLOR, lw=0.6, ls="--", alpha=0.7, zorder=4)
+            if labels:
+                ax.annotate(f"part {i}", ring[np.argmax(ring[:, 1])], xytext=(0, 3),
+                            textcoords="offset points", fontsize=7, color=HEAD_COLOR, ha="center")
 
 
 # ----------------------------------------------------------------------------- public API
