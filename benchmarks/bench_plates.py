@@ -10,6 +10,7 @@ Run: ``python benchmarks/bench_plates.py [--quick] [--out benchmarks/results/pla
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 import tempfile
@@ -49,7 +50,13 @@ def plate_figures(result, cfg, meshes, tmp: Path) -> dict:
     prog = read_program(tmp / "plate.gcode", text=result.text)
     sim = simulate(prog)
     chk = plate_check(sim, meshes)
+    from mnslice.plates import CopyLayout
+
+    k = result.layout.count if isinstance(result.layout, CopyLayout) else 1
+    lim = {**prog.machine_limits, "retract_acceleration": k * cfg.machine.accel_e}
+    per_drive = float(estimate(dataclasses.replace(prog, machine_limits=lim), cfg.machine).time.sum())
     return {"time_s": float(estimate(prog, cfg.machine).time.sum()), "concurrency": sim.concurrency,
+            "time_s_per_drive_retraction": per_drive,
             "outside_share": chk["outside_share"], "overlap_max": chk["overlap_max"],
             "coverage_min_by_part": [p["coverage_min"] for p in chk["parts"]],
             "touching": chk["touching"], "min_distance_mm": chk["min_distance_mm"]}
@@ -68,6 +75,7 @@ def copies_case(name, mesh: Path, preset: str, k: int, target: float, tmp: Path)
     t1, chk1 = single_time(src, cfg, tmp)
     ratio = fig["time_s"] / (k * t1)
     return {"case": name, "preset": preset, "parts": k, "layout": res.report, **fig,
+            "ratio_per_drive_retraction": fig["time_s_per_drive_retraction"] / (k * t1),
             "single_s": t1, "single_coverage_min": chk1["coverage_min"],
             "sequential_single_s": k * t1, "ratio": ratio, "target": target,
             "met": ratio <= target, "plan_wall_s": wall}
@@ -132,12 +140,14 @@ def main(argv=None) -> int:
             print(json.dumps(rows[-1]), flush=True)
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "plates.json").write_text(json.dumps(rows, indent=1) + "\n")
-    lines = ["| case | preset | parts | plate s | one after another with single s | ratio | target | met |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| case | preset | parts | plate s | one after another with single s | ratio | target | met "
+             "| ratio, per-drive retraction accel. |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
+        alt = r.get("ratio_per_drive_retraction")
         lines.append(f"| {r['case']} | {r['preset']} | {r['parts']} | {r['time_s']:.1f} | "
                      f"{r['sequential_single_s']:.1f} | {r['ratio']:.3f} | {r['target']} | "
-                     f"{'yes' if r['met'] else 'no'} |")
+                     f"{'yes' if r['met'] else 'no'} | {'-' if alt is None else f'{alt:.3f}'} |")
     (a.out / "plates.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -445,41 +445,172 @@ def _program_seconds(text: str, cfg: Config) -> float:
     return float(estimate(program, cfg.machine).time.sum())
 
 
+def _same_mesh(a, b, tol: float = 1e-5) -> bool:
+    """Parts in their own frames with the same vertices (within ``tol`` mm, in any order) and
+    the same face count are one geometry."""
+    va, vb = np.asarray(a.vertices, float), np.asarray(b.vertices, float)
+    if va.shape != vb.shape or len(a.faces) != len(b.faces):
+        return False
+    return bool(np.allclose(va[np.lexsort(np.round(va, 3).T[::-1])],
+                            vb[np.lexsort(np.round(vb, 3).T[::-1])], atol=tol))
+
+
+def copy_group(sources: list[PlateSource], cfg: Config):
+    """The largest set of identical parts that print as copies: ``(indices, layout)`` or None."""
+    from mnslice.slicer.layers import slice_part
+
+    groups: list[list[int]] = []
+    for i, s in enumerate(sources):
+        g = next((g for g in groups if _same_mesh(sources[g[0]].part, s.part)), None)
+        if g is None:
+            groups.append([i])
+        else:
+            g.append(i)
+    best = max(groups, key=lambda g: (len(g), -g[0]))
+    if len(best) < 2 or cfg.head.nozzles < 2:
+        return None
+    fit = copy_fit(slice_part(sources[best[0]].part, copy_config(cfg).print), cfg)
+    for k in range(min(len(best), cfg.head.nozzles), 1, -1):
+        lay = fit.best(k)
+        if lay is not None:
+            return best[:k], lay, fit.fp
+    return None
+
+
+def _joined(a, b):
+    """One layer's toolpath ``a`` followed by ``b`` (same layer; ``b``'s Z row dropped: every
+    layer starts and ends retracted, and ``b``'s first travel is written in full)."""
+    from mnslice.planner.toolpath import MoveKind
+
+    keep = b.kind != MoveKind.LAYER
+    return replace(a, **{f: np.concatenate([getattr(a, f), getattr(b, f)[keep]])
+                         for f in ("kind", "words", "xy", "u", "z", "feed", "e", "feature", "width")})
+
+
+def _merged_layers(first: list, second: list) -> list:
+    out = []
+    for i in range(max(len(first), len(second))):
+        a = first[i] if i < len(first) else None
+        b = second[i] if i < len(second) else None
+        if a is not None and b is not None and not math.isclose(a.print_z, b.print_z, abs_tol=1e-9):
+            raise MnsliceError("internal error: a plate's layers do not line up")  # pragma: no cover
+        out.append(_joined(a, b) if a is not None and b is not None else (a or b))
+    return out
+
+
+def _grouped_candidate(sources, cfg: Config, group, rest_shifts: np.ndarray, rest_fps) -> tuple:
+    """Shifts of every source when the copy group sits left of the packed rest (the rest's
+    skirt runs around the rest's hull, so the group keeps that much more room)."""
+    idx, lay, fp = group
+    block = shapely.union_all([_translated(fp, t) for t in lay.shifts])
+    bx0, by0, bx1, by1 = block.bounds
+    rest = shapely.union_all([_translated(f, t) for f, t in zip(rest_fps, rest_shifts)])
+    rx0, ry0, rx1, ry1 = rest.bounds
+    sep = cfg.print.copy_gap + copy_margin(cfg) + copy_margin_plate(cfg)
+    s_g = np.array([rx0 - sep - bx1, (ry0 + ry1 - by0 - by1) / 2.0])
+    centre = np.array([(bx0 + s_g[0] + rx1) / 2.0, (min(by0 + s_g[1], ry0) + max(by1 + s_g[1], ry1)) / 2.0])
+    return s_g - centre, rest_shifts - centre
+
+
 def plate_program(sources: list[PlateSource], cfg: Config, *, keep_placement: bool = False,
                   jobs: int = 1, extra: dict | None = None) -> PlateResult:
     """The program of a plate of different parts (each once): the fastest candidate
-    arrangement (:func:`plate_arrangements`; with ``keep_placement`` the parts as given)."""
-    from mnslice.gcode.writer import ProgramInfo, program_text
-    from mnslice.pipeline import plan_and_write
+    arrangement (:func:`plate_arrangements`; with ``keep_placement`` the parts as given).
+    Where several parts are the same mesh, the candidates also hold them as copies at the
+    nozzle offsets (one motion, :func:`copy_group`) beside the others packed and planned
+    normally, each layer the copies' moves then the others'."""
     from mnslice.slicer.layers import slice_part
 
     names = [s.name for s in sources]
+    cands: list[tuple[str, np.ndarray, object]] = []
     if keep_placement:
-        cands = [("as placed", np.zeros((len(sources), 2)))]
+        cands = [("as placed", np.zeros((len(sources), 2)), None)]
     else:
         fps = [footprint(slice_part(s.part, cfg.print)) for s in sources]
-        cands = plate_arrangements(fps, cfg)
+        cands = [(n, sh, None) for n, sh in plate_arrangements(fps, cfg)]
+        group = copy_group(sources, cfg)
+        rest = [i for i in range(len(sources)) if group is None or i not in group[0]]
+        if group is not None and rest:
+            for n, sh in plate_arrangements([fps[i] for i in rest], cfg):
+                s_g, rest_sh = _grouped_candidate(sources, cfg, group, sh, [fps[i] for i in rest])
+                cands.append((f"copies+{n}", (s_g, rest_sh), group))
         if not cands:
             raise PlateError(f"the {len(sources)} parts ({', '.join(names)}) do not fit the "
                              f"platform {cfg.machine.platform_radius:g} mm with [print] copy_gap "
                              f"{cfg.print.copy_gap:g} mm")
     best = None
-    for name, shifts in cands:
-        part = combined_part(sources, shifts)
-        layers = slice_part(part, cfg.print)
-        body = plan_and_write(layers, cfg, jobs)
-        parts = tuple((s.name, shifted_transform(s.part.transform, t)) for s, t in zip(sources, shifts))
-        info = ProgramInfo(source=sources[0].name, transform=sources[0].part.transform,
-                           extra={**(extra or {}), "arrangement": name.replace(" ", "_")},
-                           parts=parts)
-        text = program_text(cfg, info, body, layers[-1].z if layers else 0.0)
+    for name, shifts, group in cands:
+        text, parts, n_layers = (_plain_plate(sources, shifts, cfg, jobs, name, extra) if group is None
+                                 else _grouped_plate(sources, shifts, group, cfg, name, extra))
+        if not _on_platform(parts, sources, cfg):
+            continue
         secs = _program_seconds(text, cfg) if len(cands) > 1 else 0.0
         if best is None or secs < best[0]:
-            best = (secs, name, text, parts, len(layers))
+            best = (secs, name, text, parts, n_layers)
+    if best is None:
+        raise PlateError(f"the {len(sources)} parts ({', '.join(names)}) do not fit the platform")
     secs, name, text, parts, n_layers = best
     warnings = [w for s in sources for w in s.part.warnings]
     report = f"plate: {len(sources)} parts, arrangement {name} (of {len(cands)} tried)"
     return PlateResult(text, parts, n_layers, warnings, report, name)
+
+
+def _on_platform(parts, sources, cfg: Config) -> bool:
+    by_name = {}
+    for s in sources:
+        by_name.setdefault(s.name, s.part)
+    reach = cfg.machine.platform_radius - max(copy_margin(cfg), copy_margin_plate(cfg))
+    for (name, tf), s in zip(parts, sources):
+        v = s.part.vertices[:, :2] - s.part.transform[:2, 3] + tf[:2, 3]
+        if float(np.hypot(v[:, 0], v[:, 1]).max()) > reach:
+            return False
+    return True
+
+
+def _info(sources, parts, name: str, extra: dict | None):
+    from mnslice.gcode.writer import ProgramInfo
+
+    return ProgramInfo(source=sources[0].name, transform=sources[0].part.transform,
+                       extra={**(extra or {}), "arrangement": name.replace(" ", "_")}, parts=parts)
+
+
+def _plain_plate(sources, shifts, cfg: Config, jobs: int, name: str, extra) -> tuple:
+    from mnslice.gcode.writer import program_text
+    from mnslice.pipeline import plan_and_write
+    from mnslice.slicer.layers import slice_part
+
+    layers = slice_part(combined_part(sources, shifts), cfg.print)
+    body = plan_and_write(layers, cfg, jobs)
+    parts = tuple((s.name, shifted_transform(s.part.transform, t)) for s, t in zip(sources, shifts))
+    text = program_text(cfg, _info(sources, parts, name, extra), body, layers[-1].z if layers else 0.0)
+    return text, parts, len(layers)
+
+
+def _grouped_plate(sources, shifts, group, cfg: Config, name: str, extra) -> tuple:
+    from mnslice.planner.choose import LayerChooser
+    from mnslice.pipeline import write_toolpaths
+    from mnslice.slicer.layers import slice_part
+    from mnslice.slicer.regions import make_regions
+
+    idx, lay, _ = group
+    s_g, rest_shifts = shifts
+    lay = replace(lay, shifts=lay.shifts + s_g, head_shift=lay.head_shift + rotate(s_g, lay.u0))
+    one = copy_config(cfg)
+    n = cfg.head.nozzles
+    src = sources[idx[0]]
+    copies = [copy_toolpath(tp, lay, n) for tp in one_nozzle_toolpaths(slice_part(src.part, one.print), one)]
+    rest = [s for i, s in enumerate(sources) if i not in idx]
+    layers = slice_part(combined_part(rest, rest_shifts), cfg.print)
+    chooser = LayerChooser(cfg)
+    others = [chooser.choose(reg).toolpath for reg in make_regions(layers, cfg.print)]
+    parts, r = [], iter(rest_shifts)
+    j = iter(lay.shifts)
+    for i, s in enumerate(sources):
+        parts.append((s.name, shifted_transform(s.part.transform, next(j) if i in idx else next(r))))
+    parts = tuple(parts)
+    merged = _merged_layers(copies, others)
+    text = write_toolpaths(merged, cfg, _info(sources, parts, name, extra))
+    return text, parts, len(merged)
 
 
 def write_plate(result: PlateResult, out: str | Path, cfg: Config) -> dict:
