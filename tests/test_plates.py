@@ -130,18 +130,29 @@ def test_more_copies_than_nozzles_is_refused():
         copies_program(src, cfg, 3)
 
 
-def test_a_plate_of_two_parts_is_packed_apart_and_checked():
+def _box(tmp_path, name, size):
+    import trimesh
+
+    path = tmp_path / name
+    trimesh.creation.box(extents=size).export(path)
+    return path
+
+
+def test_a_plate_of_different_parts_is_packed_apart_and_checked(tmp_path):
     cfg = load_config("square4")
-    srcs = load_sources(MODELS / "cube_10.stl", machine=cfg.machine) + \
-        load_sources(MODELS / "sphere_20.stl", machine=cfg.machine)
+    meshes = [_box(tmp_path, "a.stl", (8, 6, 1.0)), _box(tmp_path, "b.stl", (5, 9, 0.8)),
+              _box(tmp_path, "a2.stl", (8, 6, 1.0))]
+    srcs = [s for m in meshes for s in load_sources(m, machine=cfg.machine)]
     res = plate_program(srcs, cfg)
+    assert "copies+" in res.report              # the two same boxes print as copies beside b
     prog, sim = _plate(res.text)
-    assert [n for n, _ in prog.header.parts] == ["cube_10.stl", "sphere_20.stl"]
-    chk = plate_check(sim, [MODELS / "cube_10.stl", MODELS / "sphere_20.stl"])
+    assert [n for n, _ in prog.header.parts] == ["a.stl", "b.stl", "a2.stl"]
+    chk = plate_check(sim, meshes)
     assert chk["outside_share"] < 0.001 and chk["touching"] == []
     assert chk["min_distance_mm"] >= cfg.print.copy_gap - 0.05
-    with pytest.raises(MnsliceError, match="no mesh given for the plate's part sphere_20.stl"):
-        plate_check(sim, [MODELS / "cube_10.stl"])
+    assert min(p["coverage_min"] for p in chk["parts"]) > 0.9
+    with pytest.raises(MnsliceError, match="no mesh given for the plate's part b.stl"):
+        plate_check(sim, meshes[::2])
 
 
 def test_batch_plates_writes_one_program_per_plate(tmp_path):
@@ -154,3 +165,16 @@ def test_batch_plates_writes_one_program_per_plate(tmp_path):
     t4, t1 = (float(ln.split(",")[3]) for ln in rows[1:])
     assert t4 < 1.1 * t1                                   # four copies in about one's time
     assert len(read_program(tmp_path / "b" / "plate_01.gcode").header.parts) == 4
+
+
+def test_the_reader_checks_the_plate_lines():
+    from mnslice.errors import GcodeError
+
+    head = ("; mnslice:contract = 2\n; mnslice:nozzles = 1\n; mnslice:parts = {n}\n"
+            "; mnslice:part = 1 a.stl 1 0 0 5 0 1 0 0 0 0 1 0\n"
+            "; mnslice:part = 2 b.stl 1 0 0 -5 0 1 0 0 0 0 1 0\nG1 X0 Y0 F600\n")
+    prog = read_program("p.gcode", text=head.format(n=2))
+    assert [n for n, _ in prog.header.parts] == ["a.stl", "b.stl"]
+    assert prog.header.parts[1][1][0, 3] == -5.0 and "part:1" not in prog.header.extra
+    with pytest.raises(GcodeError, match="says 3 but 2 part lines follow"):
+        read_program("p.gcode", text=head.format(n=3))
