@@ -87,7 +87,8 @@ def test_four_copies_of_a_small_cube_print_in_the_time_of_one():
     mesh = MODELS / "cube_10.stl"
     cfg, res, single = _copies_and_single(mesh, "square4", 4)
     assert res.layout.u0 == 0.0 and res.layout.count == 4
-    assert _check_copies(cfg, res, single, mesh, 4, 0.27) > 0.25    # never below one copy's time
+    # about one copy's time: a little under it, since each copy's skirt is pulled in to the gap
+    assert _check_copies(cfg, res, single, mesh, 4, 0.27) > 0.24
 
 
 @pytest.mark.slow
