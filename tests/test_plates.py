@@ -177,5 +177,5 @@ def test_the_reader_checks_the_plate_lines():
     prog = read_program("p.gcode", text=head.format(n=2))
     assert [n for n, _ in prog.header.parts] == ["a.stl", "b.stl"]
     assert prog.header.parts[1][1][0, 3] == -5.0 and "part:1" not in prog.header.extra
-    with pytest.raises(GcodeError, match="says 3 but 2 part lines follow"):
+    with pytest.raises(GcodeError, match="3 parts but 2 .; mnslice:part. lines"):
         read_program("p.gcode", text=head.format(n=3))
