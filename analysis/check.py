@@ -85,10 +85,23 @@ def _bead_lines(dep, sel: np.ndarray):
 
 def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.05) -> dict:
     """Check ``sim`` (:class:`~mnslice.analysis.simulate.Simulation`) against the part."""
+    return merge_checks([chunk_check(sim, mesh_or_regions, tol, min_flow_len)],
+                        int(sim.program.header.nozzles))
+
+
+def chunk_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.05) -> dict:
+    """The check's sums and extremes for the layers of ``sim.program`` (a whole program or a
+    chunk of one, with ``sim.deposits``): combine chunks with :func:`merge_checks`. A list of
+    regions is the whole program's (a chunk takes its own layers' from it)."""
     prog = sim.program
     hdr = prog.header
     dep = sim.deposits
-    regions = layer_regions(prog, mesh_or_regions)
+    first = int(getattr(prog, "first_layer", 0))
+    if isinstance(mesh_or_regions, (list, tuple)) and (first or len(mesh_or_regions) != len(prog.layers)) \
+            and getattr(prog, "first_row", 0) + first > 0:
+        regions = list(mesh_or_regions)[first:first + len(prog.layers)]
+    else:
+        regions = layer_regions(prog, mesh_or_regions)
     names = prog.feature_names
     excl = [names.index(f) for f in _EXCLUDED if f in names]
     infill_id = names.index("Internal infill")
@@ -147,13 +160,33 @@ def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float
                 s = ok & (nz == k)
                 if s.any():
                     flow_by_nozzle[k] = float(err[s].max())
+    return {"total": total, "outside_mm": outside_total, "coverage": cov_vals,
+            "overlap": ovl_vals, "flow_error_max": flow_max, "flow_error_by_nozzle": flow_by_nozzle,
+            "per_layer": per_layer}
+
+
+def _nanmax(vals) -> float:
+    vals = [v for v in vals if not math.isnan(v)]
+    return max(vals) if vals else math.nan
+
+
+def merge_checks(parts: list[dict], nozzles: int) -> dict:
+    """The deposition check of a program from its chunks' :func:`chunk_check` results (in file
+    order): ``outside_share``, ``outside_mm``, ``coverage_min``, ``overlap_max``,
+    ``flow_error_max``, ``flow_error_by_nozzle``, ``solid_layers``, ``per_layer``."""
+    total = sum(p["total"] for p in parts)
+    outside = sum(p["outside_mm"] for p in parts)
+    cov = [v for p in parts for v in p["coverage"]]
+    ovl = [v for p in parts for v in p["overlap"]]
+    per_layer = [r for p in parts for r in p["per_layer"]]
     return {
-        "outside_share": outside_total / total if total > 0 else 0.0,
-        "outside_mm": outside_total,
-        "coverage_min": min(cov_vals) if cov_vals else math.nan,
-        "overlap_max": max(ovl_vals) if ovl_vals else math.nan,
-        "flow_error_max": flow_max,
-        "flow_error_by_nozzle": flow_by_nozzle,
+        "outside_share": outside / total if total > 0 else 0.0,
+        "outside_mm": outside,
+        "coverage_min": min(cov) if cov else math.nan,
+        "overlap_max": max(ovl) if ovl else math.nan,
+        "flow_error_max": _nanmax([p["flow_error_max"] for p in parts]),
+        "flow_error_by_nozzle": [_nanmax([p["flow_error_by_nozzle"][k] for p in parts])
+                                 for k in range(nozzles)],
         "solid_layers": int(sum(r["solid"] for r in per_layer)),
         "per_layer": per_layer,
     }

@@ -159,56 +159,95 @@ def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
                     e=np.concatenate(E)[order])
 
 
+class RetractState:
+    """The retract / prime state machine of every nozzle, fed run after run of rows
+    (:meth:`feed`; a whole program is one run) and closed by :meth:`finish`: walks the
+    retract / prime events only (few) and tests deposits against them."""
+
+    def __init__(self, n: int):
+        self.r = np.zeros(n)                 # retraction outstanding
+        self.retracted = np.zeros(n)
+        self.primed = np.zeros(n)
+        self.run_deposited = np.zeros(n, bool)   # a deposit since the last event
+        self.last_dep = np.full(n, -1)           # row of the last deposit
+        self.last_neg = np.full(n, -1)           # row of the last retraction ...
+        self.last_neg_e = np.zeros(n)            # ... and its E
+        self.viol: list = []
+        self.rows = 0
+        self.last_line = 0
+
+    def feed(self, moves, dep: np.ndarray, moves_xyu: np.ndarray, rows=None) -> None:
+        """The rows ``moves`` (``e``, ``line``; ``dep (m, n)`` deposits, ``moves_xyu (m,)``
+        moving) after those fed; ``rows (m,)`` their row numbers (default: the next ``m``)."""
+        e = moves.e
+        rows = self.rows + np.arange(len(e)) if rows is None else np.asarray(rows)
+        viol = self.viol
+        for k in range(e.shape[1]):
+            ek = e[:, k]
+            ev_rows = np.flatnonzero((ek < 0) | ((ek > 0) & ~moves_xyu))
+            r0 = r = float(self.r[k])
+            after = np.empty(len(ev_rows))
+            for idx, (row, val) in enumerate(zip(ev_rows.tolist(), ek[ev_rows].tolist())):
+                if val < 0:
+                    r -= val
+                    self.retracted[k] -= val
+                else:
+                    self.primed[k] += val
+                    r -= val
+                    if r < -E_TOL:
+                        viol.append({"kind": "over_prime", "nozzle": k,
+                                     "line": int(moves.line[row]), "amount": -r})
+                        r = 0.0
+                after[idx] = r
+            self.r[k] = r
+            drows = np.flatnonzero(dep[:, k])
+            if len(drows):
+                pos = np.searchsorted(ev_rows, drows, side="left") - 1
+                state = np.where(pos >= 0, after[np.maximum(pos, 0)], r0) if len(ev_rows) else \
+                    np.full(len(drows), r0)
+                bad = np.flatnonzero(state > E_TOL)
+                # report each retracted run once (the first deposit after an event)
+                if len(bad):
+                    keep = np.ones(len(bad), dtype=bool)
+                    keep[1:] = pos[bad[1:]] != pos[bad[:-1]]
+                    if pos[bad[0]] < 0 and self.run_deposited[k]:
+                        keep[0] = False     # the run began in rows fed before
+                    for bi in bad[keep].tolist():
+                        viol.append({"kind": "deposit_retracted", "nozzle": k,
+                                     "line": int(moves.line[drows[bi]]), "amount": float(state[bi])})
+                self.last_dep[k] = int(rows[drows[-1]])
+            if len(ev_rows):
+                self.run_deposited[k] = bool(len(drows)) and drows[-1] > ev_rows[-1]
+                neg = ev_rows[ek[ev_rows] < 0]
+                if len(neg):
+                    self.last_neg[k] = int(rows[neg[-1]])
+                    self.last_neg_e[k] = float(ek[neg[-1]])
+            elif len(drows):
+                self.run_deposited[k] = True
+        if len(e):
+            self.rows = int(rows[-1]) + 1
+            self.last_line = int(moves.line[-1])
+
+    def finish(self):
+        """``(violations sorted by line and nozzle, retracted, primed, outstanding)``."""
+        for k in range(len(self.r)):
+            r = float(self.r[k])
+            if r > E_TOL:
+                # allowed: exactly one retraction left open, made after the final deposit
+                ok = self.last_neg[k] >= 0 and self.last_neg[k] > self.last_dep[k] and \
+                    abs(r + self.last_neg_e[k]) <= E_TOL
+                if not ok:
+                    self.viol.append({"kind": "unbalanced_end", "nozzle": k,
+                                      "line": self.last_line, "amount": r})
+        self.viol.sort(key=lambda v: (v["line"], v["nozzle"]))
+        return self.viol, self.retracted, self.primed, self.r
+
+
 def _state_machine(program, dep: np.ndarray, moves_xyu: np.ndarray):
-    """Per nozzle: walk the retract / prime events only (few) and test deposits against them."""
-    mv = program.moves
-    e = mv.e
-    n = e.shape[1]
-    viol = []
-    retracted = np.zeros(n)
-    primed = np.zeros(n)
-    final = np.zeros(n)
-    for k in range(n):
-        ek = e[:, k]
-        ev_rows = np.flatnonzero((ek < 0) | ((ek > 0) & ~moves_xyu))
-        r = 0.0
-        after = np.empty(len(ev_rows))
-        ev_vals = ek[ev_rows].tolist()
-        for idx, (row, val) in enumerate(zip(ev_rows.tolist(), ev_vals)):
-            if val < 0:
-                r -= val
-                retracted[k] -= val
-            else:
-                primed[k] += val
-                r -= val
-                if r < -E_TOL:
-                    viol.append({"kind": "over_prime", "nozzle": k, "line": int(mv.line[row]),
-                                 "amount": -r})
-                    r = 0.0
-            after[idx] = r
-        final[k] = r
-        drows = np.flatnonzero(dep[:, k])
-        if len(drows) and len(ev_rows):
-            pos = np.searchsorted(ev_rows, drows, side="left") - 1
-            state = np.where(pos >= 0, after[np.maximum(pos, 0)], 0.0)
-            bad = np.flatnonzero(state > E_TOL)
-            # report each retracted run once (the first deposit after an event)
-            if len(bad):
-                keep = np.ones(len(bad), dtype=bool)
-                keep[1:] = pos[bad[1:]] != pos[bad[:-1]]
-                for bi in bad[keep].tolist():
-                    viol.append({"kind": "deposit_retracted", "nozzle": k,
-                                 "line": int(mv.line[drows[bi]]), "amount": float(state[bi])})
-        if r > E_TOL:
-            # allowed: exactly one retraction left open, made after the final deposit
-            last_dep = drows[-1] if len(drows) else -1
-            neg = ev_rows[ek[ev_rows] < 0]
-            ok = len(neg) and neg[-1] > last_dep and abs(r + ek[neg[-1]]) <= E_TOL
-            if not ok:
-                viol.append({"kind": "unbalanced_end", "nozzle": k,
-                             "line": int(mv.line[-1]) if len(mv) else 0, "amount": float(r)})
-    viol.sort(key=lambda v: (v["line"], v["nozzle"]))
-    return viol, retracted, primed, final
+    """The whole program through :class:`RetractState`."""
+    st = RetractState(program.moves.e.shape[1])
+    st.feed(program.moves, dep, moves_xyu)
+    return st.finish()
 
 
 def infill_perimeter_length(program, deposits: Deposits, layer: int | None = None) -> tuple[float, float]:

@@ -31,18 +31,9 @@ def time_and_simulate(prog, machine: MachineConfig | None = None):
         return fut.result(), sim
 
 
-def perimeter_concurrency(sim) -> float:
-    """Length laid by all nozzles on perimeter moves / length the head travels on them.
-
-    Perimeter moves are the moves of the ``External perimeter`` and ``Perimeter`` features on
-    which at least one nozzle deposits; the head's length is the machine-frame XY distance of
-    those moves, the laid length the part-frame length of their deposits (every nozzle). On a
-    move that turns the platform the head's length is taken relative to the part, as the
-    longest part-frame path of the nozzles depositing on it (at fixed U every nozzle's path
-    is the XY move).
-    A one-nozzle program gives 1.0 (its beads are laid at fixed U); ``nan`` without perimeters.
-    """
-    prog = sim.program
+def perimeter_lengths(program, sim) -> tuple[float, float]:
+    """``(laid, head)`` of :func:`perimeter_concurrency` (``sim``: ``depositing``, ``deposits``)."""
+    prog = program
     names = list(prog.feature_names)
     ids = [names.index(f) for f in _PERIM if f in names]
     mv = prog.moves
@@ -55,6 +46,21 @@ def perimeter_concurrency(sim) -> float:
     head = float(head_mm[on].sum())
     dep = sim.deposits
     laid = float(dep.length[np.isin(dep.feature, ids)].sum())
+    return laid, head
+
+
+def perimeter_concurrency(sim) -> float:
+    """Length laid by all nozzles on perimeter moves / length the head travels on them.
+
+    Perimeter moves are the moves of the ``External perimeter`` and ``Perimeter`` features on
+    which at least one nozzle deposits; the head's length is the machine-frame XY distance of
+    those moves, the laid length the part-frame length of their deposits (every nozzle). On a
+    move that turns the platform the head's length is taken relative to the part, as the
+    longest part-frame path of the nozzles depositing on it (at fixed U every nozzle's path
+    is the XY move).
+    A one-nozzle program gives 1.0 (its beads are laid at fixed U); ``nan`` without perimeters.
+    """
+    laid, head = perimeter_lengths(sim.program, sim)
     return laid / head if head > 0 else math.nan
 
 
@@ -70,36 +76,34 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     ``flow_error_max``. NaN/inf become ``None``. ``jobs``: processes for reading (see
     :func:`~mnslice.gcode.reader.read_program`).
     """
-    prog = program if program is not None else read_program(program_path, jobs=jobs)
-    tm, sim = time_and_simulate(prog, machine)
-    naive = estimate_naive(prog)
+    from .stream import stream_figures
+
+    header, _, f, chk = stream_figures(program_path, machine=machine, mesh=mesh, jobs=jobs,
+                                       program=program)
     out = {
         "program": str(program_path),
-        "nozzles": int(prog.header.nozzles),
-        "contract": prog.header.contract,
-        "moves": int(len(prog.moves)),
-        "time_s": tm.total,
-        "time_naive_s": naive.total,
-        "layers": len(prog.layers),
-        "filament_mm": [float(v) for v in sim.filament_mm],
-        "filament_total_mm": [float(v) for v in sim.filament_total_mm],
-        "deposited_mm": float(sim.deposited_mm.sum()),
-        "deposited_mm_by_nozzle": [float(v) for v in sim.deposited_mm],
-        "rip": _num(sim.rip),
-        "concurrency": _num(sim.concurrency),
-        "perimeter_concurrency": _num(perimeter_concurrency(sim)),
-        "time_by_feature_s": {str(k): float(v) for k, v in time_by_feature(prog, tm).items()},
-        "time_by_nozzle_s": [float(v) for v in time_by_nozzle(prog, tm)],
-        "time_by_layer_s": [float(v) for v in time_by_layer(prog, tm)],
-        "u_travel_deg": sim.u_travel_deg,
-        "retract_balance_ok": bool(sim.retract_balance_ok),
-        "violations": sim.violation_counts(),
-        "unknown_lines": int(prog.unknown_lines),
+        "nozzles": int(header.nozzles),
+        "contract": header.contract,
+        "moves": int(f["moves"]),
+        "time_s": f["time_s"],
+        "time_naive_s": f["time_naive_s"],
+        "layers": int(f["layers"]),
+        "filament_mm": [float(v) for v in f["filament_mm"]],
+        "filament_total_mm": [float(v) for v in f["filament_total_mm"]],
+        "deposited_mm": float(np.sum(f["deposited_mm_by_nozzle"])),
+        "deposited_mm_by_nozzle": [float(v) for v in f["deposited_mm_by_nozzle"]],
+        "rip": _num(f["rip"]),
+        "concurrency": _num(f["concurrency"]),
+        "perimeter_concurrency": _num(f["perimeter_concurrency"]),
+        "time_by_feature_s": {str(k): float(v) for k, v in f["time_by_feature_s"].items()},
+        "time_by_nozzle_s": [float(v) for v in f["time_by_nozzle_s"]],
+        "time_by_layer_s": [float(v) for v in f["time_by_layer_s"]],
+        "u_travel_deg": float(f["u_travel_deg"]),
+        "retract_balance_ok": not f["violations_list"],
+        "violations": f["violations"],
+        "unknown_lines": int(f["unknown_lines"]),
     }
-    if mesh is not None:
-        from .check import deposition_check
-
-        chk = deposition_check(sim, mesh)
+    if chk is not None:
         for k in ("outside_share", "outside_mm", "coverage_min", "overlap_max", "flow_error_max"):
             out[k] = _num(chk[k])
         out["flow_error_by_nozzle"] = [_num(v) for v in chk["flow_error_by_nozzle"]]

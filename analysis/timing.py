@@ -109,11 +109,10 @@ _CHUNK = 1 << 18
 
 
 def _block_speeds(mv, idx, d, length, is_xyz, is_u, lim, vmax, amax, jerk):
-    """Cruise speed, acceleration, safe speed ``(q,)`` of blocks ``idx`` and the junction
-    speeds ``(q-1,)`` between consecutive ones (PrusaSlicer's jerk rule)."""
+    """Cruise speed, acceleration, safe speed ``(q,)`` of blocks ``idx``, their signed axis
+    rates ``(q, A)`` and the junction speeds ``(q-1,)`` between consecutive ones."""
     D = d[idx]
     L = length[idx]
-    k = len(idx)
     extruding = (mv.e[idx] > 0).any(axis=1)
     bx, bu = is_xyz[idx], is_u[idx]
     travel = bx & ~extruding
@@ -137,9 +136,15 @@ def _block_speeds(mv, idx, d, length, is_xyz, is_u, lim, vmax, amax, jerk):
     # PrusaSlicer's "safe" speed: min(cruise, jerk of any axis whose rate exceeds its jerk)
     over = abs_v > jerk[None, :]
     safe = np.minimum(v, np.where(over, jerk[None, :], np.inf).min(axis=1))
+    return v, acc, safe, axis_v, _junctions(v, axis_v, safe, jerk)
+
+
+def _junctions(v, axis_v, safe, jerk) -> np.ndarray:
+    """Junction (entry) speed limits ``(k-1,)`` between consecutive blocks of cruise speeds
+    ``v (k,)``, axis rates ``axis_v (k, A)`` and safe speeds ``safe (k,)``: PrusaSlicer's jerk rule."""
+    k = len(v)
     if k < 2:
-        return v, acc, safe, np.zeros(0)
-    # junction (entry) limit from the previous block
+        return np.zeros(0)
     vp, vc = v[:-1], v[1:]
     prev_larger = vp > vc
     sf = np.where(prev_larger, vc / vp, vp / vc)
@@ -158,81 +163,90 @@ def _block_speeds(mv, idx, d, length, is_xyz, is_u, lim, vmax, amax, jerk):
     vj = vj * fac
     thr = vj * 0.99
     vj = np.where((safe[:-1] > thr) & (safe[1:] > thr), safe[1:], vj)
-    vj = np.where(vp > 1e-4, vj, safe[1:])
-    return v, acc, safe, vj
+    return np.where(vp > 1e-4, vj, safe[1:])
 
 
-def estimate(program, machine: MachineConfig | None = None, model: str = "trapezoid") -> Timing:
-    """Per-move times for ``program`` (a :class:`~mnslice.gcode.reader.Program`)."""
-    if model == "naive":
-        return estimate_naive(program)
-    if model != "trapezoid":
-        raise ValueError(f"unknown time model {model!r}")
-    mv = program.moves
-    n = mv.e.shape[1]
-    lim = machine_limits(program, machine)
-    d, length, is_xyz, is_u, is_e = _geometry(mv)
-    t_out = mv.dwell.astype(float).copy()
-    blk = np.flatnonzero(length > 0)
-    if len(blk) == 0:
-        return Timing(time=t_out, model="trapezoid")
-    L = length[blk]
-    k = len(blk)
+@dataclass
+class Blocks:
+    """The moves of one run of rows (a program or a chunk) that take time at a speed:
+    ``rows (k,)`` their rows, ``v``/``acc``/``safe``/``L`` ``(k,)`` cruise speed, acceleration,
+    safe speed and length, ``vmj (k,)`` the junction limit from the block before (the first
+    block's from the run before is set by :class:`TrapezoidPlanner`), ``seg_start (k,)`` a
+    stop (dwell) before the block, ``first_v``/``last_v`` ``(A,)`` the first and last
+    block's axis rates, ``dwell (m,)`` the run's dwells and whether the run ends in one."""
+
+    rows: np.ndarray
+    v: np.ndarray
+    acc: np.ndarray
+    safe: np.ndarray
+    L: np.ndarray
+    vmj: np.ndarray
+    seg_start: np.ndarray
+    first_v: np.ndarray
+    last_v: np.ndarray
+    dwell: np.ndarray
+    ends_in_dwell: bool
+
+
+def _limit_arrays(lim: dict, n: int):
     axes = _AXES + ("E",) * n
     vmax = np.array([lim["max_feedrate"].get(a, np.inf) or np.inf for a in axes])
     amax = np.array([lim["max_acceleration"].get(a, np.inf) or np.inf for a in axes])
     jerk = np.array([lim["max_jerk"].get(a, 0.0) for a in axes])
-    v = np.empty(k)
-    acc = np.empty(k)
-    safe = np.empty(k)
-    vmj = np.empty(k)
+    return vmax, amax, jerk
+
+
+def speed_bound(lim: dict, n: int) -> float:
+    """An upper bound of any block's squared cruise speed under ``lim`` (``inf`` when some axis
+    has no rate limit): on an XYZ move ``v^2 <= sum of vmax^2`` of X, Y, Z; a U-only move
+    ``vmax_U``; an extruder-only move ``n vmax_E``. A look-ahead that has this much ``2 a L``
+    ahead of a block no longer changes the block's speeds."""
+    vmax = _limit_arrays(lim, n)[0]
+    return float(max((vmax[:3] ** 2).sum(), vmax[3] ** 2, (n * vmax[4:].max()) ** 2 if n else 0.0))
+
+
+def move_blocks(moves, lim: dict) -> Blocks:
+    """The :class:`Blocks` of ``moves`` under limits ``lim`` (:func:`machine_limits`)."""
+    n = moves.e.shape[1]
+    d, length, is_xyz, is_u, is_e = _geometry(moves)
+    blk = np.flatnonzero(length > 0)
+    k = len(blk)
+    dwell = np.asarray(moves.dwell, float)
+    nA = 4 + n
+    if k == 0:
+        z = np.zeros(0)
+        return Blocks(blk, z, z, z, z, z, np.zeros(0, bool), np.zeros(nA), np.zeros(nA), dwell,
+                      bool(dwell.any()))
+    vmax, amax, jerk = _limit_arrays(lim, n)
+    v, acc, safe, vmj = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    first_v = last_v = None
     # the per-axis work in chunks (one row of overlap for the junctions): a 5-million-move
     # program never holds more than a chunk of (moves x axes) temporaries
     for c0 in range(0, k, _CHUNK):
         c1 = min(k, c0 + _CHUNK)
         lo = max(0, c0 - 1)
-        vv, aa, ss, jj = _block_speeds(mv, blk[lo:c1], d, length, is_xyz, is_u, lim, vmax, amax,
-                                       jerk)
+        vv, aa, ss, av, jj = _block_speeds(moves, blk[lo:c1], d, length, is_xyz, is_u, lim,
+                                           vmax, amax, jerk)
         v[c0:c1], acc[c0:c1], safe[c0:c1] = vv[c0 - lo:], aa[c0 - lo:], ss[c0 - lo:]
         vmj[c0:c1] = ss[c0 - lo:]
         if len(jj):
             vmj[lo + 1:c1] = jj
-    vmj[0] = safe[0]
-
-    # segments: a dwell between two blocks is a stop
+        first_v = av[0] if first_v is None else first_v
+        last_v = av[-1]
     seg_start = np.zeros(k, dtype=bool)
-    seg_start[0] = True
-    if mv.dwell.any():
-        cd = np.concatenate([[0.0], np.cumsum(mv.dwell > 0)])
-        # dwell rows strictly between block b-1 and block b
-        between = cd[blk[1:]] - cd[blk[:-1] + 1]
-        seg_start[1:] = between > 0
+    cd = np.concatenate([[0.0], np.cumsum(dwell > 0)])
+    seg_start[0] = cd[blk[0]] > 0              # a dwell before the first block
+    if k > 1 and cd[-1] > 0:
+        seg_start[1:] = (cd[blk[1:]] - cd[blk[:-1] + 1]) > 0   # dwell rows between blocks
     vmj = np.where(seg_start, safe, vmj)
+    return Blocks(blk, v, acc, safe, length[blk], vmj, seg_start, first_v, last_v, dwell,
+                  bool(cd[-1] - cd[blk[-1] + 1] > 0))
 
-    M = np.minimum(vmj, v) ** 2                        # max entry speed squared
+
+def _trapezoid(v, acc, L, entry2, exit2) -> np.ndarray:
+    """Seconds per block: accelerate from ``sqrt(entry2)``, cruise at ``v``, decelerate to
+    ``sqrt(exit2)`` (a triangle when the block is too short to reach ``v``)."""
     c = 2.0 * acc * L
-    entry2 = np.empty(k)
-    exit2 = np.empty(k)
-    starts = np.flatnonzero(seg_start)
-    stops = np.append(starts[1:], k)
-    for s0, s1 in zip(starts, stops):
-        Ms, cs = M[s0:s1], c[s0:s1]
-        # reverse pass: e_i = min(M_i, e_{i+1} + c_i), exit of the last = safe^2
-        # with candidates j = i..last (M_j + C_j - C_i) and (safe_last^2 + C_end - C_i)
-        C = np.concatenate([[0.0], np.cumsum(cs)])    # C[i] = sum c[:i]
-        cand = Ms + C[:-1]
-        cand[-1] = min(cand[-1], safe[s1 - 1] ** 2 + C[-1])
-        rev = np.minimum.accumulate(cand[::-1])[::-1] - C[:-1]
-        rev = np.maximum(rev, 0.0)
-        # forward pass: e_{i+1} = min(e_{i+1}, e_i + c_i)
-        fwd = np.minimum.accumulate(rev - C[:-1]) + C[:-1]
-        fwd = np.maximum(fwd, 0.0)
-        entry2[s0:s1] = fwd
-        ex = np.empty(s1 - s0)
-        ex[:-1] = fwd[1:]
-        ex[-1] = min(safe[s1 - 1] ** 2, fwd[-1] + cs[-1])
-        exit2[s0:s1] = ex
-
     v0 = np.sqrt(entry2)
     v1 = np.sqrt(np.minimum(exit2, entry2 + c))
     vc2 = v * v
@@ -242,9 +256,139 @@ def estimate(program, machine: MachineConfig | None = None, model: str = "trapez
     tri = cruise < 0
     peak2 = np.where(tri, (2 * acc * L + entry2 + v1 * v1) / 2.0, vc2)
     peak = np.sqrt(np.maximum(peak2, np.maximum(entry2, v1 * v1)))
-    t = (peak - v0) / acc + (peak - v1) / acc + np.where(tri, 0.0, cruise / v)
-    t_out[blk] += t
-    return Timing(time=t_out, model="trapezoid")
+    return (peak - v0) / acc + (peak - v1) / acc + np.where(tri, 0.0, cruise / v)
+
+
+def _plan(M, c, safe, seg_start, closed: bool, cap: float | None):
+    """Entry and exit ``v^2`` of blocks with entry limits ``M`` and ``c = 2 a L``: the reverse
+    and forward look-ahead passes, min-plus recurrences solved with prefix sums per stop-free
+    segment. ``closed``: the last block ends the look-ahead (it exits at its safe speed);
+    else the blocks after it are far enough not to matter. ``cap``: the entry the blocks
+    before allow the first block (None: it starts a segment)."""
+    k = len(M)
+    entry2, exit2 = np.empty(k), np.empty(k)
+    starts = np.flatnonzero(seg_start)
+    if not len(starts) or starts[0] != 0:
+        starts = np.concatenate([[0], starts])
+    stops = np.append(starts[1:], k)
+    for s0, s1 in zip(starts, stops):
+        Ms, cs = M[s0:s1], c[s0:s1]
+        end = closed or s1 < k
+        # reverse pass: e_i = min(M_i, e_{i+1} + c_i), exit of the last = safe^2
+        # with candidates j = i..last (M_j + C_j - C_i) and (safe_last^2 + C_end - C_i)
+        C = np.concatenate([[0.0], np.cumsum(cs)])    # C[i] = sum c[:i]
+        cand = Ms + C[:-1]
+        if end:
+            cand[-1] = min(cand[-1], safe[s1 - 1] ** 2 + C[-1])
+        rev = np.minimum.accumulate(cand[::-1])[::-1] - C[:-1]
+        rev = np.maximum(rev, 0.0)
+        if s0 == 0 and cap is not None and not seg_start[0]:
+            rev[0] = min(rev[0], cap)
+        # forward pass: e_{i+1} = min(e_{i+1}, e_i + c_i)
+        fwd = np.minimum.accumulate(rev - C[:-1]) + C[:-1]
+        fwd = np.maximum(fwd, 0.0)
+        entry2[s0:s1] = fwd
+        ex = np.empty(s1 - s0)
+        ex[:-1] = fwd[1:]
+        ex[-1] = min(safe[s1 - 1] ** 2, fwd[-1] + cs[-1]) if end else np.nan
+        exit2[s0:s1] = ex
+    return entry2, exit2
+
+
+class TrapezoidPlanner:
+    """The trapezoidal look-ahead over consecutive runs of rows (:class:`Blocks`), exact
+    across their boundaries: a run's times are settled once the blocks after it hold
+    :func:`speed_bound` of ``2 a L`` (or a stop, or the end), and the forward pass carries the
+    entry speed over. ``add`` returns the per-row seconds ``(m,)`` of the runs it settles,
+    in order, ``finish`` the rest."""
+
+    def __init__(self, lim: dict, n: int):
+        self.jerk = _limit_arrays(lim, n)[2]
+        self.bound = speed_bound(lim, n)
+        self.pending: list[Blocks] = []
+        self.last = None            # (v, axis rates, safe) of the last block so far
+        self.stopped = True         # a stop (start, dwell) since the last block
+        self.cap = None             # entry v^2 the blocks before allow the next block
+
+    def add(self, b: Blocks) -> list[np.ndarray]:
+        if len(b.rows):
+            if self.last is None or self.stopped or b.seg_start[0]:
+                b.seg_start[0] = True
+                b.vmj[0] = b.safe[0]
+            else:
+                v0, av0, s0 = self.last
+                b.vmj[0] = _junctions(np.array([v0, b.v[0]]), np.stack([av0, b.first_v]),
+                                      np.array([s0, b.safe[0]]), self.jerk)[0]
+            self.last = (b.v[-1], b.last_v, b.safe[-1])
+            self.stopped = b.ends_in_dwell
+        elif b.ends_in_dwell:
+            self.stopped = True
+        self.pending.append(b)
+        return self._settle(False)
+
+    def finish(self) -> list[np.ndarray]:
+        return self._settle(True)
+
+    def _settle(self, final: bool) -> list[np.ndarray]:
+        out = []
+        while self.pending:
+            head = self.pending[0]
+            if not len(head.rows):
+                out.append(head.dwell.copy())
+                self.pending.pop(0)
+                continue
+            ahead, got, closed = [], 0.0, final
+            for b in self.pending[1:]:
+                if b.ends_in_dwell and not len(b.rows):
+                    closed = True
+                    break
+                if len(b.rows) and b.seg_start[0]:
+                    closed = True
+                    break
+                cut = np.flatnonzero(b.seg_start)
+                take = int(cut[0]) if len(cut) else len(b.rows)
+                ahead.append(slice_blocks(b, take))
+                got += float((2.0 * b.acc[:take] * b.L[:take]).sum())
+                if take < len(b.rows) or b.ends_in_dwell:
+                    closed = True
+                    break
+                if got >= self.bound:
+                    break
+            if head.ends_in_dwell:
+                closed, ahead = True, []
+            if not (closed or got >= self.bound):
+                break
+            k = len(head.rows)
+            parts = [head] + ahead
+            M = np.concatenate([np.minimum(p.vmj, p.v) ** 2 for p in parts])
+            c = np.concatenate([2.0 * p.acc * p.L for p in parts])
+            safe = np.concatenate([p.safe for p in parts])
+            seg = np.concatenate([p.seg_start for p in parts])
+            entry2, exit2 = _plan(M, c, safe, seg, closed, self.cap)
+            self.cap = float(entry2[k - 1] + c[k - 1])
+            t = head.dwell.copy()
+            t[head.rows] += _trapezoid(head.v, head.acc, head.L, entry2[:k], exit2[:k])
+            out.append(t)
+            self.pending.pop(0)
+        return out
+
+
+def slice_blocks(b: Blocks, k: int) -> Blocks:
+    """The first ``k`` blocks of ``b`` (for look-ahead only: rows, dwell and ends as in ``b``)."""
+    return Blocks(b.rows[:k], b.v[:k], b.acc[:k], b.safe[:k], b.L[:k], b.vmj[:k],
+                  b.seg_start[:k], b.first_v, b.last_v, b.dwell, b.ends_in_dwell)
+
+
+def estimate(program, machine: MachineConfig | None = None, model: str = "trapezoid") -> Timing:
+    """Per-move times for ``program`` (a :class:`~mnslice.gcode.reader.Program`)."""
+    if model == "naive":
+        return estimate_naive(program)
+    if model != "trapezoid":
+        raise ValueError(f"unknown time model {model!r}")
+    lim = machine_limits(program, machine)
+    planner = TrapezoidPlanner(lim, program.moves.e.shape[1])
+    times = planner.add(move_blocks(program.moves, lim)) + planner.finish()
+    return Timing(time=times[0], model="trapezoid")
 
 
 def sum_by(values: np.ndarray, keys: np.ndarray, names=None) -> dict:

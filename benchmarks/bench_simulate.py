@@ -1,23 +1,44 @@
-"""Benchmark: read + simulate + trapezoidal estimate of a synthetic 5-million-line program.
+"""Benchmark: reading programs back at scale (issue 13), peak memory and wall time.
 
-    python benchmarks/bench_simulate.py [--lines 5000000] [--keep PATH]
+    .venv/bin/python benchmarks/bench_simulate.py [--sizes 5000000,20000000] [--keep DIR]
+        [--skip-mesh] [--skip-view] [--label after] [--out benchmarks/results/simulate.md]
 
-A 4-nozzle contract program (offsets 0,0 20,0 40,0 60,0): per layer, runs of extruding G1
-lines with 1..4 nozzles active, travel G0s with retract / prime lines, U rotations, some moves
-that turn U while extruding, ;TYPE: changes. Target: <= 30 s on a 2-core machine.
+Generates 4-nozzle contract programs of the given line counts (offsets 0,0 20,0 40,0 60,0:
+each nozzle fills a 20 mm band with a serpentine of 1 mm segments, the platform at U 0 and 90
+in turn, a run of moves that turn U while they extrude, retract / travel / prime between runs,
+``;TYPE:`` changes; the layer bodies are written once and joined, so 20 million lines take a
+few seconds). Each figure is one child process under ``/usr/bin/time -v`` (wall time and peak
+RSS of the child):
+
+- ``mnslice simulate --json`` of each size (targets: peak RSS <= 1 GiB at 5 M and 20 M lines,
+  wall <= 20 s at 5 M on 2 cores; time and memory linear in size);
+- ``mnslice simulate --mesh`` of the counter x0.6 ``square4`` program (target <= 1.5 GiB);
+- ``mnslice view --html`` of the 5 M program (target <= 1.5 GiB) and the page opened in
+  headless chromium (target <= 10 s; skipped without chromium).
+
+The machine's load (``/proc/loadavg``) is written beside each figure: it is shared. Results go
+to ``--out`` as a Markdown table (one section per ``--label``; an existing section of that
+label is replaced).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import re
+import shutil
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+GIB = 1 << 30
 
-HEADER = """; mnslice:contract = 1
+HEADER = """; mnslice:contract = 2
 ; mnslice:nozzles = 4
 ; mnslice:offsets = 0,0 20,0 40,0 60,0
 ; mnslice:nozzle_diameters = 0.4 0.4 0.4 0.4
@@ -37,90 +58,173 @@ G90
 M83
 G1 E-0.8:-0.8:-0.8:-0.8 F2100
 """
-TYPES = ("External perimeter", "Perimeter", "Internal infill", "Solid infill")
+END = "M104 S0\nM84\n; mnslice:end\n"
+W, H, FIL = 0.45, 0.2, 1.75
+E_PER_MM = W * H / (math.pi * (FIL / 2) ** 2)
 
 
-def generate(path: Path, n_lines: int, seed: int = 1) -> int:
-    rng = np.random.default_rng(seed)
-    out = [HEADER]
+def _fmt(a) -> list[str]:
+    """Numbers with three decimals (vectorised)."""
+    import numpy as np
+
+    return np.char.mod("%.3f", np.asarray(a, float)).tolist()
+
+
+def layer_body(u: float, curved: bool) -> str:
+    """One layer after its first travel (no Z in it): prime, serpentine bands, a curved run,
+    retract. Every nozzle is active (the four bands are the same shape)."""
+    import numpy as np
+
+    lines = ["G1 E0.8:0.8:0.8:0.8 F2100"]
+    seg = 1.0
+    xs = -40.0 + W / 2 + W * np.arange(int(20 / W))
+    ys = np.arange(-40.0, 40.0 + 1e-9, seg)
+    for j, x in enumerate(xs):
+        if j == 0:
+            lines.append(";TYPE:Solid infill")
+        elif j == len(xs) // 2:
+            lines.append(";TYPE:Internal infill")
+        yy = ys if j % 2 == 0 else ys[::-1]
+        if j:   # the connecting step to the next line
+            e = f"{W * E_PER_MM:.5f}"
+            lines.append(f"G1 X{x:.3f} Y{yy[0]:.3f} E{e}:{e}:{e}:{e}")
+        e = f"{seg * E_PER_MM:.5f}"
+        ev = f"E{e}:{e}:{e}:{e}"
+        lines += [f"G1 X{x:.3f} Y{y} {ev}" for y in _fmt(yy[1:])]
+        if j == 0:
+            lines[-len(yy) + 1] += " F2400"
+    if curved:   # U turns while every nozzle extrudes (curves in the part frame)
+        lines.append(";TYPE:Perimeter")
+        x0, y0 = xs[-1], ys[0] if len(xs) % 2 == 0 else ys[-1]
+        for k in range(1, 41):
+            e = f"{0.5 * E_PER_MM:.5f}"
+            lines.append(f"G1 X{x0:.3f} Y{y0 + (0.5 * k if y0 < 0 else -0.5 * k):.3f} "
+                         f"U{u + 0.25 * k:.3f} E{e}:{e}:{e}:{e}")
+    lines.append("G1 E-0.8:-0.8:-0.8:-0.8 F2100")
+    return "\n".join(lines) + "\n"
+
+
+def generate(path: Path, n_lines: int) -> int:
+    """Write a program of about ``n_lines`` lines to ``path``; returns its line count."""
+    bodies = [layer_body(0.0, True), layer_body(90.0, True)]
+    counts = [b.count("\n") for b in bodies]
     count = HEADER.count("\n")
-    layer = 0
-    u = 0.0
-    e_mm = 0.45 * 0.2 / (np.pi * 0.875**2)
-    per_layer = 50_000
-    while count < n_lines:
-        z = 0.2 * (layer + 1)
-        out.append(f";LAYER_CHANGE\n;Z:{z:.3f}\n;HEIGHT:0.2\n;LAYER:{layer}\n")
-        count += 4
-        done = 0
-        while done < per_layer and count < n_lines:
-            # a run: travel, prime, ~200 extruding moves, retract, sometimes rotate
-            t = TYPES[int(rng.integers(len(TYPES)))]
-            active = rng.random(4) < 0.7
-            active[0] = True
-            k = 200
-            xy = rng.uniform(-40, 40, size=(k + 1, 2))
-            step = rng.uniform(0.3, 8.0, size=k)
-            ang = np.cumsum(rng.normal(0, 0.6, size=k))
-            xy[1:, 0] = xy[0, 0] + np.cumsum(step * np.cos(ang))
-            xy[1:, 1] = xy[0, 1] + np.cumsum(step * np.sin(ang))
-            xy = np.clip(xy, -60, 60)
-            d = np.hypot(*np.diff(xy, axis=0).T)
-            lines = [f";TYPE:{t}", f"G0 X{xy[0, 0]:.3f} Y{xy[0, 1]:.3f} Z{z:.3f} F7200",
-                     "G1 E" + ":".join("0.8" if a else "0" for a in active) + " F2100"]
-            for j in range(k):
-                if d[j] < 0.01 and j:   # clipping repeated a point: E there would be a prime
-                    continue
-                ev = ":".join(f"{d[j] * e_mm:.5f}" if a else "0" for a in active)
-                if j % 50 == 49:      # a curved piece: U turns while extruding
-                    u += 3.0
-                    lines.append(f"G1 X{xy[j + 1, 0]:.3f} Y{xy[j + 1, 1]:.3f} U{u:.3f} E{ev}")
-                elif j == 0:
-                    lines.append(f"G1 X{xy[1, 0]:.3f} Y{xy[1, 1]:.3f} E{ev} F{2400 + 600 * (layer % 3)}")
-                else:
-                    lines.append(f"G1 X{xy[j + 1, 0]:.3f} Y{xy[j + 1, 1]:.3f} E{ev}")
-            lines.append("G1 E" + ":".join("-0.8" if a else "0" for a in active) + " F2100")
-            if rng.random() < 0.3:
-                u += float(rng.uniform(-90, 90))
-                lines.append(f"G0 U{u:.3f} F10800")
-            out.append("\n".join(lines) + "\n")
-            count += len(lines) + 1
-            done += len(lines) + 1
-        layer += 1
-    out.append("M104 S0\nM84\n")
-    path.write_text("".join(out))
-    return count + 2
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(HEADER)
+        layer = 0
+        while count < n_lines:
+            z = H * (layer + 1)
+            p = layer % 2
+            u = 90.0 * p
+            fh.write(f";LAYER_CHANGE\n;Z:{z:.3f}\n;HEIGHT:{H}\n;LAYER:{layer}\n"
+                     f"G0 X-39.775 Y-40.000 Z{z:.3f} U{u:.3f} F7200\n")
+            fh.write(bodies[p])
+            count += 5 + counts[p]
+            layer += 1
+        fh.write(END)
+    return count + END.count("\n")
+
+
+def load() -> str:
+    return Path("/proc/loadavg").read_text().split()[0] if Path("/proc/loadavg").exists() else "?"
+
+
+def timed(cmd: list[str], stdout=subprocess.DEVNULL) -> dict:
+    """Run ``cmd`` under ``/usr/bin/time -v``: wall s, peak RSS bytes, exit code, load before."""
+    before = load()
+    t0 = time.perf_counter()
+    p = subprocess.run(["/usr/bin/time", "-v", *cmd], stdout=stdout, stderr=subprocess.PIPE,
+                       text=True)
+    wall = time.perf_counter() - t0
+    m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", p.stderr)
+    rss = int(m.group(1)) * 1024 if m else -1
+    cpu = sum(float(x) for x in re.findall(r"(?:User|System) time \(seconds\): ([\d.]+)", p.stderr))
+    if p.returncode:
+        print(p.stderr[-2000:], file=sys.stderr)
+    return {"wall": wall, "cpu": cpu, "rss": rss, "rc": p.returncode, "load": before,
+            "stdout": p.stdout}
+
+
+def mnslice(*args: str) -> list[str]:
+    exe = Path(sys.executable).with_name("mnslice")
+    return [str(exe) if exe.exists() else "mnslice", *args]
+
+
+def chromium_open(page: Path, shot: Path) -> float | None:
+    """Seconds for headless chromium to load ``page`` and take a screenshot (None: no chromium)."""
+    exe = shutil.which("chromium") or shutil.which("chromium-browser")
+    if exe is None:
+        return None
+    t0 = time.perf_counter()
+    subprocess.run([exe, "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1200,800",
+                    f"--screenshot={shot}", page.as_uri()], stdout=subprocess.DEVNULL,
+                   stderr=subprocess.DEVNULL, timeout=300)
+    return time.perf_counter() - t0 if shot.exists() else math.inf
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--lines", type=int, default=5_000_000)
-    ap.add_argument("--keep", type=Path, default=None)
-    ap.add_argument("--jobs", type=int, default=0, help="processes for reading (0: one per core)")
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="5000000,20000000")
+    ap.add_argument("--keep", type=Path, default=None, help="directory for the programs (reused)")
+    ap.add_argument("--skip-mesh", action="store_true")
+    ap.add_argument("--skip-view", action="store_true")
+    ap.add_argument("--label", default="after")
+    ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "simulate.md")
     args = ap.parse_args(argv)
-    from mnslice.gcode.reader import read_program
-    from mnslice.analysis.stats import time_and_simulate
-    from mnslice.pipeline import available_cores
-
-    jobs = args.jobs or available_cores()
-
+    sizes = [int(s) for s in args.sizes.split(",") if s]
+    rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        path = args.keep or Path(tmp) / "bench.gcode"
-        if not path.exists():
-            t0 = time.perf_counter()
-            n = generate(path, args.lines)
-            print(f"generated {n} lines ({path.stat().st_size / 1e6:.0f} MB) in "
-                  f"{time.perf_counter() - t0:.1f} s")
-        t0 = time.perf_counter()
-        prog = read_program(path, jobs=jobs)
-        t1 = time.perf_counter()
-        tm, sim = time_and_simulate(prog)   # estimate and simulation side by side
-        t2 = t3 = time.perf_counter()
-        print(f"lines {prog.line_count}, moves {len(prog.moves)}, deposits {len(sim.deposits.move)}")
-        print(f"read ({jobs} processes) {t1 - t0:.2f} s, estimate + simulate {t2 - t1:.2f} s, "
-              f"total {t3 - t0:.2f} s  (print time {tm.total / 3600:.1f} h, "
-              f"concurrency {sim.concurrency:.2f}, balance ok {sim.retract_balance_ok})")
-        return 0 if t3 - t0 <= 30 else 1
+        work = args.keep or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        progs = {}
+        for n in sizes:
+            path = work / f"bench_{n // 1_000_000}M.gcode"
+            if not path.exists():
+                t0 = time.perf_counter()
+                got = generate(path, n)
+                print(f"generated {path.name}: {got} lines, {path.stat().st_size / 1e6:.0f} MB "
+                      f"in {time.perf_counter() - t0:.1f} s", flush=True)
+            progs[n] = path
+        for n, path in progs.items():
+            r = timed(mnslice("simulate", "--json", str(path)), stdout=subprocess.PIPE)
+            rows.append((f"simulate --json, {n / 1e6:g} M lines", r, "<= 1 GiB" +
+                         (", <= 20 s" if n == 5_000_000 else "")))
+            print(rows[-1][0], f"{r['wall']:.1f} s", f"{r['rss'] / GIB:.2f} GiB", flush=True)
+        if not args.skip_mesh:
+            stl = SHARED / "models" / "counter.unitsmm.STL"
+            if stl.exists():
+                prog = work / "counter_square4.gcode"
+                if not prog.exists():
+                    subprocess.run(mnslice("slice", str(stl), "--scale", "0.6", "--config",
+                                           "square4", "-o", str(prog), "-q"), check=True)
+                r = timed(mnslice("simulate", "--json", "--mesh", str(stl), str(prog)))
+                rows.append(("simulate --mesh, counter x0.6 square4", r, "<= 1.5 GiB"))
+                print(rows[-1][0], f"{r['wall']:.1f} s", f"{r['rss'] / GIB:.2f} GiB", flush=True)
+        if not args.skip_view and 5_000_000 in progs:
+            page = work / "bench_5M.html"
+            r = timed(mnslice("view", "--html", str(page), str(progs[5_000_000])))
+            opened = chromium_open(page, work / "bench_5M.png") if r["rc"] == 0 else None
+            r["extra"] = (f"page {page.stat().st_size / 1e6:.0f} MB, chromium "
+                          + ("n/a" if opened is None else f"{opened:.1f} s")) if page.exists() else ""
+            rows.append(("view --html, 5 M lines", r, "<= 1.5 GiB, opens <= 10 s"))
+            print(rows[-1][0], f"{r['wall']:.1f} s", f"{r['rss'] / GIB:.2f} GiB", r["extra"], flush=True)
+    write_results(args.out, args.label, rows)
+    return 0
+
+
+def write_results(out: Path, label: str, rows) -> None:
+    head = f"## {label}\n"
+    table = [head, f"{os.cpu_count()} cores; load is the 1-minute load average before each run "
+             "(the machine is shared); CPU s is user + system time of the child.\n", "| run | wall s | CPU s | peak RSS GiB | exit | load | target | notes |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
+    for name, r, target in rows:
+        table.append(f"| {name} | {r['wall']:.1f} | {r['cpu']:.1f} | {r['rss'] / GIB:.2f} | {r['rc']} | {r['load']} "
+                     f"| {target} | {r.get('extra', '')} |")
+    text = out.read_text() if out.exists() else "# benchmarks/bench_simulate.py\n\n"
+    parts = re.split(r"(?m)^(?=## )", text)
+    parts = [p for p in parts if not p.startswith(head)]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("".join(parts).rstrip("\n") + "\n\n" + "\n".join(table) + "\n")
 
 
 if __name__ == "__main__":

@@ -69,6 +69,8 @@ class Program:
     comments: dict = field(default_factory=dict)   # foreign "; key = value" lines
     source: str = ""
     line_count: int = 0
+    first_layer: int = 0   # a chunk (:func:`iter_chunks`): the whole program's index of layers[0]
+    first_row: int = 0     # ... and of its first move row
 
     @property
     def nozzles(self) -> int:
@@ -846,3 +848,224 @@ def _expand(marks: list[tuple[int, int]], m: int) -> np.ndarray:
     first = rows[0]
     out[first:] = np.repeat(vals[keep], counts[keep])
     return out
+
+
+# ----------------------------------------------------------------------------- chunks
+#: the longest line a program may have: a longer one is refused before it is held whole
+MAX_LINE_CHARS = 1 << 20
+#: a chunk of :func:`iter_chunks` ends at the first ``;LAYER_CHANGE`` after this many bytes
+CHUNK_BYTES = 16 << 20
+#: ... or at the first line end after this many (the layer goes on in the next chunk)
+CHUNK_MAX_BYTES = 64 << 20
+_LAYER_MARK = b"\n;LAYER_CHANGE"
+
+
+def _too_long(line: int) -> GcodeError:
+    return GcodeError(f"line longer than {MAX_LINE_CHARS} characters (not a G-code program?)", line)
+
+
+def chunk_ranges(path: Path, chunk_bytes: int):
+    """Byte ranges ``(start, end, first line)`` of a program file, each ending at a line end:
+    cut at the first ``;LAYER_CHANGE`` after ``chunk_bytes`` bytes (at any line end after
+    ``CHUNK_MAX_BYTES``). Reads the file once; a line longer than ``MAX_LINE_CHARS`` is
+    refused (naming it) before more than ``CHUNK_MAX_BYTES + MAX_LINE_CHARS`` is held."""
+    hard = max(CHUNK_MAX_BYTES, chunk_bytes)
+    need = hard + MAX_LINE_CHARS + 1
+    with open(path, "rb") as fh:
+        start, line, buf, eof = 0, 1, b"", False     # buf: the file from byte `start` on
+        while True:
+            while not eof and len(buf) < need:
+                got = fh.read(need - len(buf))
+                eof = not got
+                buf += got
+            if not buf:
+                return
+            cut = None
+            k = buf.find(_LAYER_MARK, max(chunk_bytes - 1, 0))
+            if 0 <= k < hard:
+                cut = k + 1
+            elif eof and len(buf) <= hard:
+                cut = len(buf)
+            else:
+                nl = buf.find(b"\n", hard - 1, hard + MAX_LINE_CHARS + 1)
+                if nl >= 0:
+                    cut = nl + 1
+                elif eof and len(buf) <= hard + MAX_LINE_CHARS:
+                    cut = len(buf)
+            piece = buf if cut is None else buf[:cut]
+            _check_line_lengths(piece, line)
+            if cut is None:     # no line end within MAX_LINE_CHARS past the hard limit
+                raise _too_long(line + piece.count(b"\n"))
+            yield start, start + cut, line
+            line += piece.count(b"\n")
+            start, buf = start + cut, buf[cut:]
+
+
+def _check_line_lengths(piece: bytes, line: int) -> None:
+    """Refuse ``piece`` (bytes from line ``line`` on) when one of its lines is too long."""
+    if len(piece) <= MAX_LINE_CHARS:
+        return
+    ends = np.flatnonzero(np.frombuffer(piece, np.uint8) == 10)
+    tail = [] if piece.endswith(b"\n") else [len(piece)]
+    long_ = np.flatnonzero(np.diff(np.concatenate([[-1], ends, tail])) - 1 > MAX_LINE_CHARS)
+    if len(long_):
+        raise _too_long(line + int(long_[0]))
+
+
+def _scan_chunk(path: Path, start: int, end: int, line: int, n: int, state) -> _Raw | None:
+    """Scan the lines of one byte range of ``path`` (its first is line ``line``) from
+    ``state``. From ``_UNKNOWN`` (position and feed not known yet) it returns None when the
+    chunk needs the true state: a line that changes a mode (``G91``, ``M82``, ``G20``), a
+    G92/G28 that leaves an axis unknown, or a malformed line (the scan from the true state
+    then names it). Line numbers in the result count from the chunk's first line."""
+    gc_was = gc.isenabled()
+    gc.disable()
+    try:
+        with open(path, "rb") as fh:
+            fh.seek(start)
+            text = fh.read(end - start).decode("utf-8", errors="replace")
+        if text.endswith("\n"):
+            text = text[:-1]
+        unknown = state is _UNKNOWN
+        if unknown and _STATEFUL.search("\n" + text):
+            return None
+        try:
+            raw = _scan(iter(text.split("\n")), n, state)
+        except GcodeError as err:
+            if unknown:
+                return None
+            msg = str(err)
+            if err.line is None:
+                raise
+            raise GcodeError(msg.partition(": ")[2], err.line + line - 1) from None
+        if unknown and any(any(math.isnan(v) for v in pos) for pos in raw.resets.values()):
+            return None
+        return raw
+    finally:
+        if gc_was:
+            gc.enable()
+
+
+def _scan_job(args) -> _Raw | None:
+    """:func:`_scan_chunk` of ``(path, start, end, line, n)`` from an unknown state (a worker)."""
+    path, start, end, line, n = args
+    return _scan_chunk(path, start, end, line, n, _UNKNOWN)
+
+
+def _end_state(before: _State, raw: _Raw) -> _State:
+    """The state a chunk scanned from ``_UNKNOWN`` ended in, its unknowns taken from ``before``."""
+    st = raw.state
+    known = np.array(st[:5], float)
+    vals = np.where(_is_unset(known), np.array(before[:5], float), known).tolist()
+    return _State(*vals, *st[5:])
+
+
+def _scanned_ahead(ranges, path: str, n: int, pool, window: int):
+    """``((start, end, line), raw)`` per range in order, each scanned by :func:`_scan_job` in
+    ``pool``, at most ``window`` ranges ahead of the one handed on."""
+    pending: list = []
+    for r in ranges:
+        pending.append((r, pool.apply_async(_scan_job, ((path, *r, n),))))
+        if len(pending) > window:
+            r0, res = pending.pop(0)
+            yield r0, res.get()
+    for r0, res in pending:
+        yield r0, res.get()
+
+
+@dataclass
+class _Carry:
+    """What passes from one chunk to the next besides the reader's state."""
+
+    rows: int = 0                # move rows before
+    layers: int = 0              # layers before
+    last_layer: list | None = None
+    feature: int = -1            # the ;TYPE: in force
+    position: tuple = (0.0, 0.0, 0.0, 0.0)
+    mcodes: list = field(default_factory=list)
+
+    def program(self, rd: "ChunkReader", raw: _Raw, line: int) -> Program:
+        """The chunk ``raw`` (line numbers from its first line ``line``) as a :class:`Program`."""
+        cont = self.last_layer is not None and not (raw.layer_marks and raw.layer_marks[0][0] == 0)
+        if cont:   # rows before the chunk's first layer mark belong to the layer still open
+            raw.layers.insert(0, list(self.last_layer))
+            raw.layer_marks = [(0, 0)] + [(r, li + 1) for r, li in raw.layer_marks]
+        if self.feature >= 0:
+            raw.feat_marks = [(0, self.feature)] + list(raw.feat_marks)
+        self.mcodes += raw.mcodes
+        raw.mcodes, raw.comments = list(self.mcodes), rd.comments
+        prog = _assemble(rd.name, rd.keys, [raw])
+        mv = prog.moves
+        mv.line[:] += line - 1
+        if len(mv) and 0 not in raw.resets:
+            mv.start[0] = self.position
+        first = self.layers - 1 if cont else self.layers
+        prog = replace(prog, first_layer=first, first_row=self.rows)
+        self.rows += len(mv)
+        self.layers = first + len(prog.layers)
+        if prog.layers:
+            self.last_layer = list(prog.layers[-1])
+        if raw.feat_marks:
+            self.feature = raw.feat_marks[-1][1]
+        self.position = tuple(raw.state[:4])
+        return prog
+
+
+class ChunkReader:
+    """A program file as consecutive :class:`Program` chunks (runs of layers, see
+    :func:`chunk_ranges`), each holding its own rows only: the chunked form of
+    :func:`read_program`, with the same rows, lines, layers and features. A chunk's layers are
+    its own (``Moves.layer`` indexes them); ``first_layer``/``first_row`` place them in the
+    whole program (a layer cut by ``CHUNK_MAX_BYTES`` appears in both chunks).
+
+    ``header`` and ``comments`` come from the file's first and last 64 KiB (a foreign
+    slicer's ``; key = value`` block is at its end); a chunk's ``machine_limits`` are those the
+    M-codes up to its end set. With a ``multiprocessing`` pool, :meth:`chunks` has the chunks
+    scanned in its processes from an unknown position (:func:`_scan_job`), filled in here from
+    where the chunk before ended; a chunk that needs the true state is scanned here.
+    """
+
+    def __init__(self, source: str | Path, chunk_bytes: int | None = None):
+        p = Path(source)
+        self.path, self.name, self.chunk_bytes = p, str(p), chunk_bytes or CHUNK_BYTES
+        try:
+            size = p.stat().st_size
+            with open(p, "rb") as fh:
+                head = fh.read(1 << 16).decode("utf-8", errors="replace")
+                fh.seek(max(size - (1 << 16), 0))
+                tail = fh.read(1 << 16).decode("utf-8", errors="replace")
+        except OSError as err:
+            raise GcodeError(f"cannot read program {p}: {err.strerror or err}") from None
+        self.keys, self.n = _header(self.name, head)
+        comments: dict = {}
+        for part in (head, tail):
+            for raw in part.split("\n"):
+                if raw.startswith("; ") and " = " in raw and not raw.startswith(HEADER_PREFIX):
+                    k, _, v = raw[2:].partition(" = ")
+                    comments[k.strip()] = v.strip()
+        self.comments = comments
+        self.header = _make_header(self.keys, comments)
+
+    def chunks(self, pool=None, window: int = 2):
+        """Yield the chunks (:class:`Program`) in file order."""
+        ranges = chunk_ranges(self.path, self.chunk_bytes)
+        pairs = ((r, None) for r in ranges) if pool is None else \
+            _scanned_ahead(ranges, str(self.path), self.n, pool, window)
+        state, carry = _START, _Carry()
+        gc_was = gc.isenabled()
+        for (s, e, ln), raw in pairs:
+            usable = raw is not None and state[5] and not state[6] and not state[8]
+            if not usable:
+                raw = _scan_chunk(self.path, s, e, ln, self.n, state)
+            else:
+                end = _end_state(state, raw)
+                raw = _join([_Raw(state=state), raw])
+                raw.state = end
+            gc.disable()
+            try:
+                prog = carry.program(self, raw, ln)
+            finally:
+                if gc_was:
+                    gc.enable()
+            state = raw.state
+            yield prog
