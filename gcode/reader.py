@@ -282,6 +282,8 @@ def read_program(source: str | Path, *, text: str | None = None, jobs: int = 1) 
     it (the same :class:`Program` as one process gives; see :func:`_read_parallel`).
     Raises :class:`GcodeError` (with the 1-based line) for a malformed word or header.
     """
+    if text is None and Path(source).is_file():
+        _check_file(Path(source))
     gc_was = gc.isenabled()
     gc.disable()        # millions of small objects: the cyclic GC would rescan them over and over
     try:
@@ -899,6 +901,19 @@ def chunk_ranges(path: Path, chunk_bytes: int):
             yield start, start + cut, line
             line += piece.count(b"\n")
             start, buf = start + cut, buf[cut:]
+
+
+def _check_file(path: Path) -> None:
+    """Refuse a file that is no G-code (its first 64 KiB) or has a line longer than
+    ``MAX_LINE_CHARS``, before any of it is held whole."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(1 << 16).decode("utf-8", errors="replace")
+    except OSError as err:
+        raise GcodeError(f"cannot read program {path}: {err.strerror or err}") from None
+    _header(str(path), head)
+    for _ in chunk_ranges(path, CHUNK_BYTES):
+        pass
 
 
 def _check_line_lengths(piece: bytes, line: int) -> None:
