@@ -52,6 +52,7 @@ class ChunkFigures:
     lay_fil: np.ndarray          # (L, n)
     retract: SimpleNamespace     # the rows the state machine needs
     check: dict | None = None
+    view: dict | None = None     # per layer deposit / move counts, extent, features (the page)
 
 
 def _ids(names, wanted) -> list[int]:
@@ -121,7 +122,14 @@ def analyse_chunk(prog, lim: dict, step_deg: float = 1.0, mesh=None) -> ChunkFig
         from .check import chunk_check
 
         check = chunk_check(SimpleNamespace(program=prog, deposits=deposits), mesh)
-    return ChunkFigures(rows=len(mv), first_layer=prog.first_layer, layer_count=nl,
+    pts = np.concatenate([deposits.a, deposits.b])
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    view = {"deposits": np.bincount(deposits.layer[ok], minlength=nl)[:nl],
+            "moves": np.bincount(mv.layer[mv.layer >= 0], minlength=nl)[:nl],
+            "lo": pts.min(axis=0) if len(pts) else None, "hi": pts.max(axis=0) if len(pts) else None,
+            "r2": float(np.einsum("ij,ij->i", pts, pts).max()) if len(pts) else None,
+            "features": np.unique(deposits.feature).tolist()}
+    return ChunkFigures(rows=len(mv), first_layer=prog.first_layer, layer_count=nl, view=view,
                         blocks=move_blocks(mv, lim),
                         layer=layer, feature=mv.feature.astype(np.int16), dep=dep, sums=sums,
                         lay_dep=lay_dep, lay_fil=lay_fil, retract=retract, check=check)
@@ -153,6 +161,9 @@ class Accumulator:
     lay_fil: dict = field(default_factory=dict)
     checks: list = field(default_factory=list)
     time_s: float = 0.0
+    layer_counts: dict = field(default_factory=dict)  # layer -> [deposits, moves]
+    extent: list = field(default_factory=lambda: [None, None, None])  # lo, hi, r^2
+    features: set = field(default_factory=set)
 
     def __post_init__(self):
         n = int(self.header.nozzles)
@@ -177,8 +188,22 @@ class Accumulator:
         self.retract.feed(r.moves, r.dep, r.moving, rows=r.rows)
         if f.check is not None:
             self.checks.append(f.check)
+        self._view(f)
         self.waiting.append(f)
         self._times(self.planner.add(f.blocks))
+
+    def _view(self, f: ChunkFigures) -> None:
+        v = f.view
+        for i in range(f.layer_count):
+            c = self.layer_counts.setdefault(f.first_layer + i, [0, 0])
+            c[0] += int(v["deposits"][i])
+            c[1] += int(v["moves"][i])
+        if v["lo"] is not None:
+            lo, hi, r2 = self.extent
+            self.extent = [v["lo"] if lo is None else np.minimum(lo, v["lo"]),
+                           v["hi"] if hi is None else np.maximum(hi, v["hi"]),
+                           v["r2"] if r2 is None else max(r2, v["r2"])]
+        self.features.update(v["features"])
 
     def _times(self, settled: list) -> None:
         for t in settled:
@@ -226,6 +251,8 @@ class Accumulator:
             "layer_deposited_mm": [self.lay_dep.get(L, zeros) for L in range(self.layers)],
             "layer_filament_mm": [self.lay_fil.get(L, zeros) for L in range(self.layers)],
             "retracted_mm": retracted, "primed_mm": primed, "final_retraction_mm": final,
+            "layer_counts": self.layer_counts, "extent": self.extent,
+            "features_present": sorted(self.features),
         }
 
 

@@ -242,3 +242,30 @@ def test_simulate_cli_jobs_identical(programs):
     path = programs[0]
     outs = {j: _run(["simulate", "--json", "--jobs", str(j), str(path)]).stdout for j in (1, 2)}
     assert outs[1] == outs[2] and json.loads(outs[1])["time_s"] > 0
+
+
+def test_streamed_page_equals_the_whole_programs(programs, monkeypatch):
+    from mnslice.view.data import build_view_data, stream_view_data, view_times
+    from mnslice.analysis.timing import naive_move_times, time_by_feature, time_by_layer
+    monkeypatch.setattr(reader, "CHUNK_BYTES", 20_000)
+    for path in programs[:2]:
+        prog = read_program(path)
+        sim = simulate(prog)
+        tm = estimate(prog)
+        layer_t = {i: float(t) for i, t in enumerate(time_by_layer(prog, tm))}
+        times = view_times(prog.moves, prog.feature_names, layer_t, time_by_feature(prog, tm),
+                           naive_move_times(prog.moves))
+        whole = build_view_data(prog.header, prog.moves, sim.deposits, times=times,
+                                feature_names=prog.feature_names)
+        for jobs in (1, 2):
+            data, count = stream_view_data(path, jobs=jobs)
+            assert count == whole["program_layers"] and len(data["layers"]) == len(whole["layers"])
+            _same(json.loads(json.dumps(data)), json.loads(json.dumps(whole)))
+
+
+def test_view_html_cli_streams(programs, tmp_path):
+    out = tmp_path / "p.html"
+    res = _run(["view", "--html", str(out), str(programs[2])])
+    assert res.returncode == 0, res.stderr
+    text = out.read_text()
+    assert '"program_layers":' in text and text.count('"i":') >= 10

@@ -255,7 +255,13 @@ def embedded_layers(index: LayerIndex, max_vertices: int) -> tuple[list[int], st
     """The layers a page embeds (every k-th when they hold more than ``max_vertices``) and a
     note saying so."""
     layers = [int(x) for x in index.layers]
-    total = sum(2 * len(index.deposit_rows(L)) + len(index.move_rows(L)) for L in layers)
+    return layer_stride(layers, sum(2 * len(index.deposit_rows(L)) + len(index.move_rows(L))
+                                    for L in layers), max_vertices)
+
+
+def layer_stride(layers: list[int], total: int, max_vertices: int) -> tuple[list[int], str]:
+    """Every k-th of ``layers`` (the last always) when their ``total`` vertices exceed
+    ``max_vertices``, and the page's note saying so."""
     if total <= max_vertices or len(layers) < 2:
         return layers, ""
     stride = int(math.ceil(total / max_vertices))
@@ -355,10 +361,19 @@ def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
     box, rmax = _extent(deposits, R)
     lengths = np.bincount(np.asarray(deposits.nozzle, dtype=np.int64), weights=deposits.length,
                           minlength=n)[:n]
-    ft = times.feature
-    present = sorted(set(np.unique(feat_of).tolist()) | {names.index(f) for f in ft if f in names})
-    labels = list(names) + [NO_FEATURE]
     total_time = float(sum(times.layer.values())) if times.layer else float(np.sum(times.move))
+    return page_data(header, names, times, np.unique(feat_of).tolist(), box, rmax, lengths,
+                     total_time, len(index), note, out_layers)
+
+
+def page_data(header, names, times: ViewTimes, deposit_features: list[int], box, rmax: float,
+              lengths, total_time: float, program_layers: int, note: str, out_layers: list) -> dict:
+    """The page's payload around its layers (:func:`build_view_data`; the streamed page)."""
+    n = int(header.nozzles)
+    R = float(header.platform_radius or 0.0)
+    ft = times.feature
+    present = sorted(set(deposit_features) | {names.index(f) for f in ft if f in names})
+    labels = list(names) + [NO_FEATURE]
     return {
         "version": 1,
         "source": str(header.source or ""),
@@ -374,10 +389,77 @@ def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
         "feature_times": [round(float(ft[f]), 3) if f in ft else None for f in labels],
         "nozzle_length_mm": np.round(lengths, 1).tolist(),
         "total_time": round(total_time, 3),
-        "program_layers": len(index),
+        "program_layers": program_layers,
         "bbox": [round(x, 3) for x in box],
         "rmax": round(rmax, 3),
         "note": note,
         "times_note": times.note,
         "layers": out_layers,
     }
+
+
+def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000) -> tuple[dict, int]:
+    """The page's payload of a program file read chunk by chunk (:mod:`mnslice.analysis.stream`):
+    a first pass for the times and what each layer holds, a second for the embedded layers'
+    drawing; no pass holds more than a few chunks. The animation moves at each move's naive
+    time, scaled to its layer's trapezoidal time. Returns ``(payload, layers with content)``."""
+    import multiprocessing
+
+    from mnslice.analysis.simulate import _deposits
+    from mnslice.analysis.stream import stream_figures
+    from mnslice.gcode.reader import ChunkReader
+
+    header, first, figs, _ = stream_figures(path, jobs=jobs)
+    if first is None or not figs["moves"]:
+        raise MnsliceError("program has no moves")
+    names = tuple(first.feature_names)
+    other = len(names)
+    counts = figs["layer_counts"]
+    layers = sorted(L for L, (d, m) in counts.items() if d or m)
+    if not layers:
+        return {"layers": []}, 0
+    total = sum(2 * counts[L][0] + counts[L][1] for L in layers)
+    keep, note = layer_stride(layers, total, max_vertices)
+    want = set(keep)
+    layer_t = {L: float(t) for L, t in enumerate(figs["time_by_layer_s"])}
+    out: dict = {}
+    pool = None
+    try:
+        if jobs > 1 and "fork" in multiprocessing.get_all_start_methods():
+            pool = multiprocessing.get_context("fork").Pool(jobs)
+        for prog in ChunkReader(path).chunks(pool, window=jobs):
+            mine = [L for L in range(prog.first_layer, prog.first_layer + len(prog.layers))
+                    if L in want and L not in out]
+            if not mine:
+                continue
+            mv = prog.moves
+            dep = (mv.e > 0) & moving_mask(mv)[:, None]
+            deposits = _deposits(prog, dep, 1.0)
+            shift = prog.first_layer
+            moves = Moves(**{**mv.__dict__, "layer": np.where(mv.layer >= 0, mv.layer + shift, -1)})
+            deposits = Deposits(**{**deposits.__dict__,
+                                   "layer": np.where(deposits.layer >= 0, deposits.layer + shift, -1)})
+            index = LayerIndex(moves, deposits)
+            times = ViewTimes(naive_move_times(moves), layer_t, figs["time_by_feature_s"], "")
+            feat_of = np.asarray(deposits.feature, dtype=np.int64)
+            feat_of = np.where((feat_of >= 0) & (feat_of < other), feat_of, other)
+            travel = travel_mask(moves)
+            for L in mine:
+                out[L] = _layer_payload(header, index, L, times, feat_of, travel)
+    finally:
+        if pool is not None:
+            pool.terminate()
+            pool.join()
+    R = float(header.platform_radius or 0.0)
+    lo, hi, r2 = figs["extent"]
+    if lo is None:
+        r = R if R > 0 else 100.0
+        box, rmax = [-r, -r, r, r], r
+    else:
+        box, rmax = [float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])], math.sqrt(r2)
+    present = [f if 0 <= f < other else other for f in figs["features_present"]]
+    times = ViewTimes(np.zeros(0), layer_t, figs["time_by_feature_s"], "")
+    data = page_data(header, names, times, sorted(set(present)), box, rmax,
+                     np.asarray(figs["deposited_mm_by_nozzle"], float), float(sum(layer_t.values())),
+                     len(layers), note, [out[L] for L in keep])
+    return data, len(layers)

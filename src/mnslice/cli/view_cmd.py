@@ -75,6 +75,25 @@ def _move_at_line(moves, line: int) -> int:
     return i
 
 
+def _stream_html(program: Path, html: Path, jobs: int) -> None:
+    """``view [--html F]`` alone: the page from the program read chunk by chunk
+    (:func:`mnslice.view.data.stream_view_data`), never the whole program at once."""
+    from mnslice.analysis.moves import no_layers_message
+    from mnslice.files import write_text_atomically
+    from mnslice.gcode.model import Deposits
+    from mnslice.view.data import stream_view_data
+    from mnslice.view.html import render_html
+
+    check_outputs([("--html output", html)], [("program", program)])
+    data, count = stream_view_data(program, jobs=jobs)
+    if not count or not data["layers"]:
+        import numpy as np
+        z = np.zeros((0, 2))
+        raise MnsliceError(f"{program}: {no_layers_message(Deposits(z, z, *(np.zeros(0),) * 6))}")
+    write_text_atomically(html, render_html(data), make_parents=True)
+    typer.echo(f"wrote {html}")
+
+
 @app.command("view")
 def view_command(
     program: Path = typer.Argument(..., help="G-code program (contract or 3-axis)"),
@@ -105,6 +124,9 @@ def view_command(
     from mnslice.analysis.simulate import simulate
     from mnslice.pipeline import available_cores
 
+    if png is None and out_dir is None and layer is None and layers is None and head_at is None:
+        _stream_html(program, html or program.with_suffix(".html"), available_cores())
+        return
     prog = read_program(program, jobs=available_cores())
     times, model = vd.program_times(prog)
     sim = simulate(prog, times=times)
