@@ -10,9 +10,8 @@ import numpy as np
 
 from mnslice.config import MachineConfig
 
-from mnslice.gcode.reader import read_program
 from .simulate import _PERIM, curve_pieces, simulate
-from .timing import estimate, estimate_naive, time_by_feature, time_by_layer, time_by_nozzle
+from .timing import estimate
 
 
 def _num(v):
@@ -73,8 +72,9 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     ``concurrency``, ``perimeter_concurrency`` (:func:`perimeter_concurrency`), ``time_by_feature_s``, ``time_by_nozzle_s``, ``time_by_layer_s``,
     ``u_travel_deg``, ``retract_balance_ok``, ``violations`` (counts), ``nozzles``; with
     ``mesh``: ``outside_share``, ``outside_mm``, ``coverage_min``, ``overlap_max``,
-    ``flow_error_max``. NaN/inf become ``None``. ``jobs``: processes for reading (see
-    :func:`~mnslice.gcode.reader.read_program`).
+    ``flow_error_max``. NaN/inf become ``None``. The file is read and analysed chunk by chunk
+    (:func:`mnslice.analysis.stream.stream_figures`, in ``jobs`` processes); a given ``program``
+    is one chunk.
     """
     from .stream import stream_figures
 

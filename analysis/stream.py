@@ -24,7 +24,6 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from mnslice.gcode.model import Moves
 from mnslice.gcode.reader import ChunkReader
 
 from .moves import moving_mask

@@ -129,19 +129,55 @@ def load() -> str:
     return Path("/proc/loadavg").read_text().split()[0] if Path("/proc/loadavg").exists() else "?"
 
 
+def _tree_rss(root: int) -> int:
+    """Bytes resident in process ``root`` and all its descendants (from ``/proc``)."""
+    parent, rss = {}, {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            st = (d / "stat").read_text()
+            fields = st[st.rindex(")") + 2:].split()
+            parent[int(d.name)] = int(fields[1])
+            rss[int(d.name)] = int(fields[21]) * os.sysconf("SC_PAGE_SIZE")
+        except (OSError, ValueError, IndexError):
+            continue
+    total, todo = 0, [root]
+    while todo:
+        p = todo.pop()
+        total += rss.get(p, 0)
+        todo += [c for c, pp in parent.items() if pp == p]
+    return total
+
+
 def timed(cmd: list[str], stdout=subprocess.DEVNULL) -> dict:
-    """Run ``cmd`` under ``/usr/bin/time -v``: wall s, peak RSS bytes, exit code, load before."""
+    """Run ``cmd`` under ``/usr/bin/time -v``: wall s, CPU s, peak RSS bytes (the largest
+    process, and ``tree``: all its processes together, sampled every 0.2 s), exit code, load."""
+    import threading
+
     before = load()
     t0 = time.perf_counter()
-    p = subprocess.run(["/usr/bin/time", "-v", *cmd], stdout=stdout, stderr=subprocess.PIPE,
-                       text=True)
+    proc = subprocess.Popen(["/usr/bin/time", "-v", *cmd], stdout=stdout, stderr=subprocess.PIPE,
+                            text=True)
+    peak = [0]
+
+    def sample():
+        while proc.poll() is None:
+            peak[0] = max(peak[0], _tree_rss(proc.pid))
+            time.sleep(0.2)
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    out, err = proc.communicate()
+    th.join()
+    p = subprocess.CompletedProcess(cmd, proc.returncode, out, err)
     wall = time.perf_counter() - t0
     m = re.search(r"Maximum resident set size \(kbytes\): (\d+)", p.stderr)
     rss = int(m.group(1)) * 1024 if m else -1
     cpu = sum(float(x) for x in re.findall(r"(?:User|System) time \(seconds\): ([\d.]+)", p.stderr))
     if p.returncode:
         print(p.stderr[-2000:], file=sys.stderr)
-    return {"wall": wall, "cpu": cpu, "rss": rss, "rc": p.returncode, "load": before,
+    return {"wall": wall, "cpu": cpu, "rss": rss, "tree": peak[0], "rc": p.returncode, "load": before,
             "stdout": p.stdout}
 
 
@@ -168,6 +204,7 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, default=None, help="directory for the programs (reused)")
     ap.add_argument("--skip-mesh", action="store_true")
     ap.add_argument("--skip-view", action="store_true")
+    ap.add_argument("--skip-simulate", action="store_true")
     ap.add_argument("--label", default="after")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "simulate.md")
     args = ap.parse_args(argv)
@@ -185,11 +222,12 @@ def main(argv=None) -> int:
                 print(f"generated {path.name}: {got} lines, {path.stat().st_size / 1e6:.0f} MB "
                       f"in {time.perf_counter() - t0:.1f} s", flush=True)
             progs[n] = path
-        for n, path in progs.items():
+        for n, path in ({} if args.skip_simulate else progs).items():
             r = timed(mnslice("simulate", "--json", str(path)), stdout=subprocess.PIPE)
             rows.append((f"simulate --json, {n / 1e6:g} M lines", r, "<= 1 GiB" +
                          (", <= 20 s" if n == 5_000_000 else "")))
-            print(rows[-1][0], f"{r['wall']:.1f} s", f"{r['rss'] / GIB:.2f} GiB", flush=True)
+            print(rows[-1][0], f"{r['wall']:.1f} s", f"cpu {r['cpu']:.1f} s", f"{r['rss'] / GIB:.2f} GiB",
+                  f"all {r['tree'] / GIB:.2f} GiB", flush=True)
         if not args.skip_mesh:
             stl = SHARED / "models" / "counter.unitsmm.STL"
             if stl.exists():
@@ -199,7 +237,8 @@ def main(argv=None) -> int:
                                            "square4", "-o", str(prog), "-q"), check=True)
                 r = timed(mnslice("simulate", "--json", "--mesh", str(stl), str(prog)))
                 rows.append(("simulate --mesh, counter x0.6 square4", r, "<= 1.5 GiB"))
-                print(rows[-1][0], f"{r['wall']:.1f} s", f"{r['rss'] / GIB:.2f} GiB", flush=True)
+                print(rows[-1][0], f"{r['wall']:.1f} s", f"cpu {r['cpu']:.1f} s", f"{r['rss'] / GIB:.2f} GiB",
+                  f"all {r['tree'] / GIB:.2f} GiB", flush=True)
         if not args.skip_view and 5_000_000 in progs:
             page = work / "bench_5M.html"
             r = timed(mnslice("view", "--html", str(page), str(progs[5_000_000])))
@@ -215,10 +254,10 @@ def main(argv=None) -> int:
 def write_results(out: Path, label: str, rows) -> None:
     head = f"## {label}\n"
     table = [head, f"{os.cpu_count()} cores; load is the 1-minute load average before each run "
-             "(the machine is shared); CPU s is user + system time of the child.\n", "| run | wall s | CPU s | peak RSS GiB | exit | load | target | notes |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
+             "(the machine is shared); CPU s is user + system time of the child.\n", "| run | wall s | CPU s | peak RSS GiB (largest process) | peak RSS GiB (all processes) | exit | load | target | notes |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
     for name, r, target in rows:
-        table.append(f"| {name} | {r['wall']:.1f} | {r['cpu']:.1f} | {r['rss'] / GIB:.2f} | {r['rc']} | {r['load']} "
+        table.append(f"| {name} | {r['wall']:.1f} | {r['cpu']:.1f} | {r['rss'] / GIB:.2f} | {r.get('tree', 0) / GIB:.2f} | {r['rc']} | {r['load']} "
                      f"| {target} | {r.get('extra', '')} |")
     text = out.read_text() if out.exists() else "# benchmarks/bench_simulate.py\n\n"
     parts = re.split(r"(?m)^(?=## )", text)

@@ -856,7 +856,7 @@ def _expand(marks: list[tuple[int, int]], m: int) -> np.ndarray:
 #: the longest line a program may have: a longer one is refused before it is held whole
 MAX_LINE_CHARS = 1 << 20
 #: a chunk of :func:`iter_chunks` ends at the first ``;LAYER_CHANGE`` after this many bytes
-CHUNK_BYTES = 16 << 20
+CHUNK_BYTES = 8 << 20
 #: ... or at the first line end after this many (the layer goes on in the next chunk)
 CHUNK_MAX_BYTES = 64 << 20
 _LAYER_MARK = b"\n;LAYER_CHANGE"

@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from _paths import CONFIGS, MNSLICE, MODELS, shared_model
+from _paths import CONFIGS, MNSLICE, MODELS
 
 from mnslice.analysis.simulate import simulate
 from mnslice.analysis.stats import summarize
