@@ -858,7 +858,7 @@ MAX_LINE_CHARS = 1 << 20
 #: a chunk of :func:`iter_chunks` ends at the first ``;LAYER_CHANGE`` after this many bytes
 CHUNK_BYTES = 8 << 20
 #: ... or at the first line end after this many (the layer goes on in the next chunk)
-CHUNK_MAX_BYTES = 64 << 20
+CHUNK_MAX_BYTES = 32 << 20
 _LAYER_MARK = b"\n;LAYER_CHANGE"
 
 
@@ -869,31 +869,36 @@ def _too_long(line: int) -> GcodeError:
 def chunk_ranges(path: Path, chunk_bytes: int):
     """Byte ranges ``(start, end, first line)`` of a program file, each ending at a line end:
     cut at the first ``;LAYER_CHANGE`` after ``chunk_bytes`` bytes (at any line end after
-    ``CHUNK_MAX_BYTES``). Reads the file once; a line longer than ``MAX_LINE_CHARS`` is
-    refused (naming it) before more than ``CHUNK_MAX_BYTES + MAX_LINE_CHARS`` is held."""
+    ``CHUNK_MAX_BYTES``). Reads the file once, a chunk at a time; a line longer than
+    ``MAX_LINE_CHARS`` is refused (naming it) before more than ``CHUNK_MAX_BYTES +
+    MAX_LINE_CHARS`` is held."""
     hard = max(CHUNK_MAX_BYTES, chunk_bytes)
     need = hard + MAX_LINE_CHARS + 1
+    step = max(chunk_bytes, 1 << 16)
     with open(path, "rb") as fh:
         start, line, buf, eof = 0, 1, b"", False     # buf: the file from byte `start` on
         while True:
-            while not eof and len(buf) < need:
-                got = fh.read(need - len(buf))
+            while True:
+                k = buf.find(_LAYER_MARK, max(chunk_bytes - 1, 0), hard + len(_LAYER_MARK))
+                if k >= 0:
+                    cut = k + 1
+                    break
+                if eof or len(buf) >= need:
+                    cut = None
+                    if eof and len(buf) <= hard:
+                        cut = len(buf)
+                    else:
+                        nl = buf.find(b"\n", hard - 1, need)
+                        if nl >= 0:
+                            cut = nl + 1
+                        elif eof and len(buf) < need:
+                            cut = len(buf)
+                    break
+                got = fh.read(min(step, need - len(buf)))
                 eof = not got
                 buf += got
-            if not buf:
+            if cut == 0:
                 return
-            cut = None
-            k = buf.find(_LAYER_MARK, max(chunk_bytes - 1, 0))
-            if 0 <= k < hard:
-                cut = k + 1
-            elif eof and len(buf) <= hard:
-                cut = len(buf)
-            else:
-                nl = buf.find(b"\n", hard - 1, hard + MAX_LINE_CHARS + 1)
-                if nl >= 0:
-                    cut = nl + 1
-                elif eof and len(buf) <= hard + MAX_LINE_CHARS:
-                    cut = len(buf)
             piece = buf if cut is None else buf[:cut]
             _check_line_lengths(piece, line)
             if cut is None:     # no line end within MAX_LINE_CHARS past the hard limit
