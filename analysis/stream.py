@@ -110,6 +110,7 @@ def analyse_chunk(prog, lim: dict, step_deg: float = 1.0, mesh=None) -> ChunkFig
         "unknown": int(prog.unknown_lines),
         "last_line": int(mv.line[-1]) if len(mv) else 0,
         "naive": float(naive_move_times(mv).sum()),
+        "deposit_count": len(deposits.move),
     }
     rr = retract_rows(mv.e, dep, moving)
     sub = SimpleNamespace(e=mv.e[rr], line=mv.line[rr])
@@ -252,6 +253,7 @@ class Accumulator:
             "retracted_mm": retracted, "primed_mm": primed, "final_retraction_mm": final,
             "layer_counts": self.layer_counts, "extent": self.extent,
             "features_present": sorted(self.features),
+            "deposit_count": int(tt.get("deposit_count", 0)),
         }
 
 

@@ -410,14 +410,16 @@ def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000) -> t
     from mnslice.gcode.reader import ChunkReader
 
     header, first, figs, _ = stream_figures(path, jobs=jobs)
-    if first is None or not figs["moves"]:
-        raise MnsliceError("program has no moves")
-    names = tuple(first.feature_names)
+    names = tuple(first.feature_names) if first is not None else default_feature_names()
     other = len(names)
     counts = figs["layer_counts"]
     layers = sorted(L for L, (d, m) in counts.items() if d or m)
     if not layers:
-        return {"layers": []}, 0
+        from types import SimpleNamespace
+
+        from mnslice.analysis.moves import no_layers_message
+        raise MnsliceError(f"{path}: "
+                           f"{no_layers_message(SimpleNamespace(move=range(figs['deposit_count'])))}")
     total = sum(2 * counts[L][0] + counts[L][1] for L in layers)
     keep, note = layer_stride(layers, total, max_vertices)
     want = set(keep)

@@ -78,18 +78,12 @@ def _move_at_line(moves, line: int) -> int:
 def _stream_html(program: Path, html: Path, jobs: int) -> None:
     """``view [--html F]`` alone: the page from the program read chunk by chunk
     (:func:`mnslice.view.data.stream_view_data`), never the whole program at once."""
-    from mnslice.analysis.moves import no_layers_message
     from mnslice.files import write_text_atomically
-    from mnslice.gcode.model import Deposits
     from mnslice.view.data import stream_view_data
     from mnslice.view.html import render_html
 
     check_outputs([("--html output", html)], [("program", program)])
-    data, count = stream_view_data(program, jobs=jobs)
-    if not count or not data["layers"]:
-        import numpy as np
-        z = np.zeros((0, 2))
-        raise MnsliceError(f"{program}: {no_layers_message(Deposits(z, z, *(np.zeros(0),) * 6))}")
+    data, _ = stream_view_data(program, jobs=jobs)
     write_text_atomically(html, render_html(data), make_parents=True)
     typer.echo(f"wrote {html}")
 
