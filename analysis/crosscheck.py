@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from mnslice.planner.toolpath import MoveKind
 
 POS_TOL = 1.5e-3   # mm / degrees: written to 1e-3 (a turn on the spot may leave the head < 5e-4 off)
 E_TOL = 6e-6       # mm of filament: written to 1e-5
@@ -40,7 +39,7 @@ def _row_mismatches(mv, rows: np.ndarray, tp, simulation):
     """``(row of tp, what)`` for every disagreeing row, row by row."""
     end = mv.end[rows]
     checks = [
-        ("G0 / G1", mv.rapid[rows] != (tp.kind == MoveKind.TRAVEL)),
+        ("G0 / G1", mv.rapid[rows] != tp.rapid()),
         ("X, Y", _off(end[:, :2], tp.xy, POS_TOL).any(axis=1)),
         ("Z", _off(end[:, 2], tp.z, POS_TOL)),
         ("U", _off(end[:, 3], tp.written_u(), POS_TOL)),

@@ -59,7 +59,7 @@ def perimeter_concurrency(sim) -> float:
 
 
 def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None = None,
-              *, program=None, jobs: int = 1) -> dict:
+              *, program=None, jobs: int = 1, time_model: str = "trapezoid") -> dict:
     """Read, simulate, time (and with ``mesh`` check) a program: a JSON-ready dict.
 
     Keys: ``time_s`` (trapezoidal), ``time_naive_s``, ``layers``, ``filament_mm`` (per nozzle),
@@ -68,7 +68,9 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     ``u_travel_deg``, ``retract_balance_ok``, ``violations`` (counts), ``nozzles``; with
     ``mesh``: ``outside_share``, ``outside_mm``, ``coverage_min``, ``overlap_max``,
     ``flow_error_max``. NaN/inf become ``None``. ``jobs``: processes for reading (see
-    :func:`~mnslice.gcode.reader.read_program`).
+    :func:`~mnslice.gcode.reader.read_program`). ``time_model`` ``naive`` adds
+    ``time_naive_by_layer_s``; ``matlab`` adds ``time_matlab_s`` and ``time_matlab_by_layer_s``
+    (the thesis' simulator, :mod:`.matlab_time`, on the program's text).
     """
     prog = program if program is not None else read_program(program_path, jobs=jobs)
     tm, sim = time_and_simulate(prog, machine)
@@ -96,6 +98,15 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
         "violations": sim.violation_counts(),
         "unknown_lines": int(prog.unknown_lines),
     }
+    out["time_model"] = time_model
+    if time_model == "naive":
+        out["time_naive_by_layer_s"] = [float(v) for v in time_by_layer(prog, naive)]
+    elif time_model == "matlab":
+        from .matlab_time import matlab_time_file
+
+        mt = matlab_time_file(program_path)
+        out["time_matlab_s"] = mt.total
+        out["time_matlab_by_layer_s"] = [float(v) for v in mt.by_layer_s]
     if mesh is not None:
         from .check import deposition_check
 

@@ -16,7 +16,7 @@ import numpy as np
 from mnslice.config import Config
 from mnslice.features import FEATURE_NAMES
 from mnslice.files import write_text_atomically
-from mnslice.planner.toolpath import WORD_E, WORD_F, WORD_U, WORD_XY, WORD_Z, MoveKind, Toolpath
+from mnslice.planner.toolpath import WORD_E, WORD_F, WORD_G1, WORD_U, WORD_XY, WORD_Z, MoveKind, Toolpath
 
 
 def _num(v: float, digits: int = 3) -> str:
@@ -144,7 +144,7 @@ def program_text(cfg: Config, info: ProgramInfo, body: list[str], last_z: float)
 
 
 # ----------------------------------------------------------------------------- layers
-_G1 = 32  # template code bit: a G1 line (else G0)
+_G1 = WORD_G1  # template code bit: a G1 line (else G0; a travel row may carry it)
 _COLUMNS = (WORD_Z, WORD_U, WORD_XY, WORD_XY, WORD_E, WORD_F)   # the words' order on a line
 
 

@@ -19,7 +19,7 @@ from mnslice.features import NO_FEATURE
 from mnslice.frames import part_to_machine
 
 from .model import CoupledPass, LayerPlan, Pass
-from .toolpath import WORD_E, WORD_F, WORD_U, WORD_XY, WORD_Z, MoveKind, Toolpath
+from .toolpath import WORD_E, WORD_F, WORD_G1, WORD_U, WORD_XY, WORD_Z, MoveKind, Toolpath
 
 EPS = 5e-4  # mm: events closer than this merge (positions are written to 1e-3)
 
@@ -171,6 +171,10 @@ class _Emitter:
             return
         self.u = u
         self.pos = tuple(np.round(xy, 3).tolist())
+        if self.thesis:  # as the thesis' post-processor: G1 U.. X.. Y.. (Appendix II)
+            self._row(_TRAVEL, WORD_G1 | WORD_U | WORD_XY | WORD_F, x, y,
+                      self.f_travel if moved else self.f_rotate)
+            return
         words = (WORD_U if turned else 0) | WORD_F
         if moved:
             self._row(_TRAVEL, words | WORD_XY, x, y, self.f_travel)
@@ -221,6 +225,7 @@ class _Emitter:
         xs, ys = pts[:, 0].tolist(), pts[:, 1].tolist()
         any_dep = dep.any(axis=1).tolist()
         f, f_travel, u, feature = p.speed * 60.0, self.f_travel, self.u, self.feature
+        w_gap = _W_GAP | (WORD_G1 if self.thesis else 0)   # thesis: every in-pass move G1 X Y
         r = self.r
         kinds, words, x_col, y_col, u_col, feed, feat = (self.kind, self.words, self.x, self.y,
                                                          self.u_col, self.feed, self.feat)
@@ -247,7 +252,7 @@ class _Emitter:
                 self.prime(d_row)
             at = len(kinds)
             kinds.append(_DEPOSIT if any_dep[row] or retracting else _TRAVEL)
-            words.append(_W_MOVE if any_dep[row] or retracting else _W_GAP)
+            words.append(_W_MOVE if any_dep[row] or retracting else w_gap)
             x_col.append(xs[row + 1])
             y_col.append(ys[row + 1])
             u_col.append(u)
@@ -306,7 +311,8 @@ class _Emitter:
             xs, ys = starts[:, 0].tolist(), starts[:, 1].tolist()
             for q, ch in enumerate(chained.tolist()):
                 if not ch:
-                    self._row(_TRAVEL, _W_GAP, xs[q], ys[q], self.f_travel)
+                    self._row(_TRAVEL, _W_GAP | (WORD_G1 if self.thesis else 0), xs[q], ys[q],
+                              self.f_travel)
                 row = self._row(_DEPOSIT, _W_MOVE, xe[q], ye[q], feeds[q])
                 self.e_row.append(row)
                 self.e_col.append(k)

@@ -19,7 +19,7 @@ from mnslice.config import Config
 from mnslice.gcode.model import Moves
 from mnslice.analysis.timing import estimate
 
-from .toolpath import WORD_E, WORD_F, WORD_U, WORD_XY, WORD_Z, MoveKind, Toolpath
+from .toolpath import WORD_E, WORD_F, WORD_U, WORD_XY, WORD_Z, MoveKind, Toolpath, written_rapid
 
 # a dwell this short between two layers makes each its own look-ahead segment (a stop): a
 # layer's time then depends on nothing but its rows and the position it starts from
@@ -107,7 +107,7 @@ def toolpath_moves(toolpaths: list[Toolpath], start: np.ndarray, feed: float = 0
     feed_now = _carried(np.nan_to_num(f), ((words & WORD_F) != 0) & ~stop, feed)
     return Moves(start=begin, end=end, e=e, feed=feed_now, dwell=dwell, layer=layer,
                  feature=np.full(m, -1), line=np.full(m, -1),
-                 rapid=kind == MoveKind.TRAVEL)
+                 rapid=written_rapid(kind, words))
 
 
 def moves_time(moves: Moves, limits: dict) -> np.ndarray:

@@ -24,6 +24,9 @@ class MoveKind(IntEnum):
 
 # bits of ``Toolpath.words``: the words a row writes (in this order: Z U X Y E F)
 WORD_Z, WORD_U, WORD_XY, WORD_E, WORD_F = 1, 2, 4, 8, 16
+#: a ``TRAVEL`` row written ``G1`` (else ``G0``): the ``thesis`` strategy writes its travels as
+#: the thesis' post-processor did (``G1 U.. X.. Y..``, Appendix II), which its simulator times
+WORD_G1 = 32
 
 
 @dataclass(frozen=True, eq=False)
@@ -96,6 +99,10 @@ class Toolpath:
         digits = self.feed_digits()
         return np.where(digits == 3, np.round(self.feed, 3), np.round(self.feed, 0))
 
+    def rapid(self) -> np.ndarray:
+        """``(m,)`` bool: the row is written ``G0`` (a travel without :data:`WORD_G1`)."""
+        return written_rapid(self.kind, self.words)
+
     def moving(self) -> np.ndarray:
         """``(m,)`` bool: the row moves the head or turns the platform."""
         return (self.words & (WORD_XY | WORD_U)) != 0
@@ -112,3 +119,8 @@ class Toolpath:
         last = np.maximum.accumulate(rows, axis=0)
         state = np.take_along_axis(ev, np.maximum(last, 0), axis=0)
         return (last >= 0) & (state > 0)
+
+
+def written_rapid(kind: np.ndarray, words: np.ndarray) -> np.ndarray:
+    """``(m,)`` bool: rows of ``kind`` / ``words`` written ``G0`` (travels not marked ``WORD_G1``)."""
+    return (kind == MoveKind.TRAVEL) & ((words & WORD_G1) == 0)

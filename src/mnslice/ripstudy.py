@@ -12,8 +12,10 @@ first layer (the same layer-0 G-code, as the study configs have no top skin).
 ``rip`` = the part's Rip, i.e. ``rip_head`` of the 1-nozzle program (same size, scope and
 strategy): the thesis takes Rip from the 3-axis toolpath of the first layer, a property of the
 part. Multi-nozzle heads lay the infill on a grid compatible with their pitch, so their
-``rip_head`` differs by a few percent. Times: ``time_naive_s`` (distance / feed, the thesis' simulator)
-and ``time_s`` (trapezoidal, look-ahead). ``speedup`` = t(1 nozzle) / t(n nozzles) for the
+``rip_head`` differs by a few percent. Times: ``time_naive_s`` (distance / feed),
+``time_s`` (trapezoidal, look-ahead) and ``time_matlab_s`` (the rules of the thesis' own MATLAB
+simulator, Appendix III: :mod:`mnslice.analysis.matlab_time`), which Table 6's minutes come
+from; ``thesis_diff`` = ``time_matlab_s`` / Table 6 - 1. ``speedup`` = t(1 nozzle) / t(n nozzles) for the
 same size, scope, strategy and time model; ``ideal_ratio`` = t(n) / (t(1) / n) (1 = ideal,
 larger = further from ideal; trapezoidal; ``ideal_ratio_naive`` for the naive model).
 """
@@ -46,7 +48,10 @@ THESIS = {
 
 COLUMNS = ("size_mm", "nozzles", "scope", "strategy", "rip", "rip_thesis", "rip_error", "rip_head",
            "layers", "time_naive_s", "time_s", "speedup", "speedup_naive", "ideal_ratio",
-           "ideal_ratio_naive", "thesis_min", "infill_mm", "perimeter_mm", "slice_s")
+           "ideal_ratio_naive", "thesis_min", "time_matlab_s", "thesis_diff", "infill_mm",
+           "perimeter_mm", "slice_s")
+#: ``--time-model`` of ``bench rip``: the time column its console lines and plot use
+TIME_MODELS = {"trapezoid": "time_s", "naive": "time_naive_s", "matlab": "time_matlab_s"}
 OUTPUTS = ("rip.csv", "rip.md", "rip.png")
 
 
@@ -70,6 +75,7 @@ def run_rip_job(job: RipJob) -> list[dict]:
     from mnslice.gcode.reader import read_program
     from mnslice.analysis.simulate import infill_perimeter_length
     from mnslice.analysis.stats import time_and_simulate
+    from mnslice.analysis.matlab_time import matlab_time
     from mnslice.analysis.timing import estimate_naive, time_by_layer
     from mnslice.pipeline import slice_to_text
 
@@ -80,24 +86,13 @@ def run_rip_job(job: RipJob) -> list[dict]:
     cfg = load_config(job.config, over)
     t0 = time.perf_counter()
     if tuple(job.scopes) == ("first_layer",) and cfg.print.top_solid_layers == 0:
-        # only layer 0 is wanted: slice the part cut at 1.5 first-layer heights. Layer 0 is the
-        # same G-code (no top skin in the study configs; checked), 10-25x faster.
-        import tempfile
-
-        import trimesh
-
-        mesh = trimesh.load(job.model, force="mesh")
-        z_cut = float(mesh.bounds[0][2]) + 1.5 * cfg.print.first_layer_height
-        cut = trimesh.intersections.slice_mesh_plane(mesh, [0.0, 0.0, -1.0], [0.0, 0.0, z_cut], cap=True)
-        with tempfile.TemporaryDirectory() as tmp:
-            model = Path(tmp) / Path(job.model).name
-            cut.export(model)
-            text, n_layers, _ = slice_to_text(model, cfg)
+        text, n_layers = first_layer_text(job.model, cfg), 1
     else:
         text, n_layers, _ = slice_to_text(job.model, cfg)
     prog = read_program(f"square_{job.size}.gcode", text=text)
     tm, sim = time_and_simulate(prog, cfg.machine)
     tn = estimate_naive(prog)
+    tmat = matlab_time(text)
     slice_s = time.perf_counter() - t0
     rows = []
     for scope in job.scopes:
@@ -105,10 +100,11 @@ def run_rip_job(job: RipJob) -> list[dict]:
             inf, per = infill_perimeter_length(prog, sim.deposits, 0)
             t_s = float(time_by_layer(prog, tm)[0])
             t_n = float(time_by_layer(prog, tn)[0])
+            t_m = float(tmat.by_layer_s[0])
             layers = 1
         else:
             inf, per = infill_perimeter_length(prog, sim.deposits)
-            t_s, t_n, layers = float(tm.total), float(tn.total), n_layers
+            t_s, t_n, t_m, layers = float(tm.total), float(tn.total), tmat.total, n_layers
         rip = inf / per if per > 0 else math.nan
         rip_t = THESIS.get(job.size, (math.nan, {}))[0]
         rows.append({
@@ -116,9 +112,28 @@ def run_rip_job(job: RipJob) -> list[dict]:
             "rip_head": round(rip, 4), "rip_thesis": rip_t if scope == "first_layer" else None,
             "layers": layers, "time_naive_s": round(t_n, 3), "time_s": round(t_s, 3),
             "thesis_min": THESIS.get(job.size, (0, {}))[1].get(job.nozzles) if scope == "first_layer" else None,
+            "time_matlab_s": round(t_m, 3),
             "infill_mm": round(inf, 2), "perimeter_mm": round(per, 2), "slice_s": round(slice_s, 2),
         })
     return rows
+
+
+def first_layer_text(model: str | Path, cfg) -> str:
+    """The program of ``model`` cut at 1.5 first-layer heights: its layer 0 is the whole part's
+    layer 0 where there is no top skin (the study configs; checked), 10-25x faster."""
+    import tempfile
+
+    import trimesh
+
+    from mnslice.pipeline import slice_to_text
+
+    mesh = trimesh.load(model, force="mesh")
+    z_cut = float(mesh.bounds[0][2]) + 1.5 * cfg.print.first_layer_height
+    cut = trimesh.intersections.slice_mesh_plane(mesh, [0.0, 0.0, -1.0], [0.0, 0.0, z_cut], cap=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / Path(model).name
+        cut.export(path)
+        return slice_to_text(path, cfg)[0]
 
 
 def plan_study(sizes: Sequence[int] = SIZES, scopes: Sequence[str] = SCOPES,
@@ -156,6 +171,8 @@ def finish(rows: list[dict]) -> list[dict]:
         r["rip"] = b["rip_head"] if b is not None else None
         r["rip_error"] = (round(r["rip"] / r["rip_thesis"] - 1.0, 4)
                           if r["rip"] is not None and r.get("rip_thesis") else None)
+        r["thesis_diff"] = (round(r["time_matlab_s"] / 60.0 / r["thesis_min"] - 1.0, 4)
+                            if r.get("thesis_min") else None)
         for key, sp, ir in (("time_s", "speedup", "ideal_ratio"),
                             ("time_naive_s", "speedup_naive", "ideal_ratio_naive")):
             if b is None or not r[key]:
@@ -170,8 +187,10 @@ def run_study(out_dir: str | Path, *, sizes: Sequence[int] = SIZES, scopes: Sequ
               strategies: Sequence[str] = STRATEGIES, jobs: int | None = None,
               config_dir: Path = CONFIGS, models_dir: Path = MODELS, overrides: dict | None = None,
               on_start: Callable[[int], None] | None = None,
-              on_done: Callable[[object], None] | None = None) -> list[dict]:
-    """Run the study in worker processes; writes ``rip.csv``, ``rip.md``, ``rip.png`` in ``out_dir``."""
+              on_done: Callable[[object], None] | None = None,
+              time_model: str = "trapezoid") -> list[dict]:
+    """Run the study in worker processes; writes ``rip.csv``, ``rip.md``, ``rip.png`` in ``out_dir``
+    (the plot in ``time_model``, a key of :data:`TIME_MODELS`)."""
     from .batch import run_local
 
     plan = plan_study(sizes, scopes, strategies, config_dir=config_dir, models_dir=models_dir,
@@ -190,7 +209,7 @@ def run_study(out_dir: str | Path, *, sizes: Sequence[int] = SIZES, scopes: Sequ
     with all_or_nothing():
         write_csv(csv_path, rows)
         write_markdown(md_path, rows)
-        write_plot(png_path, rows)
+        write_plot(png_path, rows, time_model)
     return rows
 
 
@@ -214,6 +233,7 @@ def markdown(rows: list[dict]) -> str:
              "(4 perimeters-count x spacing)). Times in minutes: naive = distance / feed (the thesis' "
              "simulator), trap. = trapezoidal with acceleration. Speed-up = t(1) / t(n); "
              "ideal ratio = t(n) / (t(1) / n), 1 = ideal.", ""]
+    lines += matlab_table(rows)
     groups = {}
     for r in rows:
         groups.setdefault((r["scope"], r["strategy"]), []).append(r)
@@ -259,14 +279,53 @@ def markdown(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _pct(v) -> str:
+    return "" if v is None else f"{v * 100:+.1f} %"
+
+
+def matlab_table(rows: list[dict]) -> list[str]:
+    """Table 6 beside ours, both under the thesis' own time model (first layer): per size and
+    nozzle count the thesis' minutes, the ``thesis`` plan's, their difference and the ``fast``
+    plan's; then :data:`MATLAB_NOTES` (why cells still differ)."""
+    first = [r for r in rows if r["scope"] == "first_layer" and r["nozzles"] > 1]
+    if not first:
+        return []
+    by = {(r["strategy"], r["size_mm"], r["nozzles"]): r for r in first}
+    lines = ["## Table 6 under the thesis' time model (first layer)", "",
+             "Minutes by the rules of the thesis' MATLAB simulator (Appendix III, "
+             "`mnslice.analysis.matlab_time`): `G1 U` lines at 2400 mm/min and `G1 X` lines at "
+             "1000 mm/min over their X/Y distance, `G1 Z` at 600 mm/min, nothing else timed. "
+             "diff = thesis plan / Table 6 - 1.", ""]
+    head, sep = "| size (mm) |", "|---:|"
+    for n in (2, 3, 4):
+        head += f" {n} noz. Table 6 | {n} thesis plan | {n} diff | {n} fast plan |"
+        sep += "---:|---:|---:|---:|"
+    lines += [head, sep]
+    for size in sorted({r["size_mm"] for r in first}):
+        cells = [str(size)]
+        for n in (2, 3, 4):
+            t6 = THESIS.get(size, (0, {}))[1].get(n)
+            th, fa = by.get(("thesis", size, n)), by.get(("fast", size, n))
+            cells += ["" if t6 is None else f"{t6:.2f}",
+                      _m(th["time_matlab_s"]) if th else "", _pct(th["thesis_diff"]) if th else "",
+                      _m(fa["time_matlab_s"]) if fa else ""]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines + ["", MATLAB_NOTES, ""]
+
+
+#: why cells of the MATLAB table still differ from Table 6 (see ``benchmarks/results/rip/rip.md``)
+MATLAB_NOTES = ""
+
+
 def write_markdown(path: Path, rows: list[dict]) -> Path:
     from mnslice.files import write_text_atomically as write_atomically
 
     return write_atomically(path, markdown(rows))
 
 
-def write_plot(path: Path, rows: list[dict]) -> Path:
-    """Print time (min) against Rip, one line per nozzle count and strategy (Fig. 41)."""
+def write_plot(path: Path, rows: list[dict], time_model: str = "trapezoid") -> Path:
+    """Print time (min, ``time_model``) against Rip, one line per nozzle count and strategy (Fig. 41)."""
+    key = TIME_MODELS[time_model]
     from .studyio import new_figure, write_png
 
     scopes = [s for s in SCOPES if any(r["scope"] == s for r in rows)]
@@ -280,7 +339,7 @@ def write_plot(path: Path, rows: list[dict]) -> Path:
                 rs = sorted((r for r in rows if r["scope"] == scope and r["strategy"] == strat
                              and r["nozzles"] == n), key=lambda r: r["size_mm"])
                 if rs:
-                    ax.plot([r["rip_head"] for r in rs], [r["time_naive_s"] / 60 for r in rs],
+                    ax.plot([r["rip_head"] for r in rs], [r[key] / 60 for r in rs],
                             styles[strat], marker="o", ms=3, color=colors[n],
                             label=f"{n} nozzle{'s' if n > 1 else ''}, {strat}")
         if scope == "first_layer":
@@ -293,7 +352,7 @@ def write_plot(path: Path, rows: list[dict]) -> Path:
                     ax.plot(*zip(*pts), ":", marker=mk, ms=4, color=colors[n], alpha=0.7,
                             label=f"{n} nozzles, thesis Table 6")
         ax.set_xlabel("Rip (infill / perimeter length)")
-        ax.set_ylabel("print time, naive model (min)")
+        ax.set_ylabel(f"print time, {time_model} model (min)")
         ax.set_title(f"Rip vs print time ({scope.replace('_', ' ')})")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)

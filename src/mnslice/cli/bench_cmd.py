@@ -64,11 +64,16 @@ def rip_command(
     layer_height: Optional[float] = typer.Option(None, "--layer-height",
                                                  help="override the study configs' layer height"),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="worker processes"),
+    time_model: str = typer.Option("trapezoid", "--time-model",
+                                   help="trapezoid | naive | matlab (thesis App. III): the plot's and lines' time"),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
     """Slice 25-200 mm squares with 1-4 nozzles; writes OUT/rip.csv, rip.md and rip.png."""
-    from ..ripstudy import SCOPES, STRATEGIES, run_study
+    from ..ripstudy import SCOPES, STRATEGIES, TIME_MODELS, run_study
 
+    if time_model not in TIME_MODELS:
+        raise ConfigError(f"--time-model: {time_model!r} is not one of {', '.join(TIME_MODELS)}")
+    key = TIME_MODELS[time_model]
     scopes = _choices(scope, SCOPES, "--scope")
     strategies = _choices(strategy, STRATEGIES, "--strategy")
     overrides = None
@@ -76,7 +81,8 @@ def rip_command(
         overrides = {"print": {"layer_height": layer_height}}
     with progress_bar("rip study", quiet) as (on_start, on_done):
         rows = run_study(out, sizes=_sizes(sizes), scopes=scopes, strategies=strategies, jobs=jobs,
-                         overrides=overrides, on_start=on_start, on_done=on_done)
+                         overrides=overrides, on_start=on_start, on_done=on_done,
+                         time_model=time_model)
     if not quiet:
         from rich.console import Console
 
@@ -84,8 +90,10 @@ def rip_command(
         for r in rows:
             if r["nozzles"] == 4:
                 con.print(f"{r['scope']:>11} {r['strategy']:>6} {r['size_mm']:>4} mm  Rip {r['rip']:6.2f}  "
-                          f"4 nozzles: {r['time_naive_s'] / 60:7.2f} min naive, speed-up "
-                          f"{r['speedup_naive']:.2f} (trap. {r['speedup']:.2f})", highlight=False)
+                          f"4 nozzles: {r[key] / 60:7.2f} min {time_model}"
+                          + (f" (Table 6 {r['thesis_min']:.2f})" if r["thesis_min"] else "")
+                          + f", speed-up naive {r['speedup_naive']:.2f} (trap. {r['speedup']:.2f})",
+                          highlight=False)
         con.print(f"wrote {out / 'rip.csv'}, {out / 'rip.md'}, {out / 'rip.png'}", highlight=False)
 
 

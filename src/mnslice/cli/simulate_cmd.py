@@ -25,6 +25,8 @@ def simulate_command(
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
     config: Optional[Path] = typer.Option(None, "--config", help="TOML config or preset name ([machine] limits)."),
     jobs: int = typer.Option(0, "--jobs", "-j", help="processes for reading (0: one per core)"),
+    time_model: str = typer.Option("trapezoid", "--time-model",
+                                   help="trapezoid | naive | matlab (the thesis' simulator, App. III)"),
 ) -> None:
     """Simulate a program: time, filament, deposits per nozzle, Rip, concurrency, checks."""
     from mnslice.config import load_config
@@ -34,10 +36,13 @@ def simulate_command(
 
     if jobs < 0:
         raise GcodeError("--jobs: must be >= 0")
+    if time_model not in ("trapezoid", "naive", "matlab"):
+        raise GcodeError(f"--time-model: {time_model!r} is not one of trapezoid, naive, matlab")
     machine = load_config(config).machine if config is not None else None
     if not program.is_file():
         raise GcodeError(f"program not found: {program}")
-    res = summarize(program, mesh=mesh, machine=machine, jobs=jobs or available_cores())
+    res = summarize(program, mesh=mesh, machine=machine, jobs=jobs or available_cores(),
+                    time_model=time_model)
     if as_json:
         typer.echo(json.dumps(res, allow_nan=False))
         return
@@ -50,6 +55,8 @@ def simulate_command(
     t.add_row("moves / layers", f"{res['moves']} / {res['layers']}")
     t.add_row("time (trapezoid)", f"{_fmt_time(res['time_s'])} ({res['time_s']:.1f} s)")
     t.add_row("time (naive)", f"{_fmt_time(res['time_naive_s'])} ({res['time_naive_s']:.1f} s)")
+    if "time_matlab_s" in res:
+        t.add_row("time (thesis MATLAB)", f"{_fmt_time(res['time_matlab_s'])} ({res['time_matlab_s']:.1f} s)")
     t.add_row("deposited", f"{res['deposited_mm'] / 1000:.2f} m")
     t.add_row("filament per nozzle", " ".join(f"{v:.1f}" for v in res["filament_mm"]) + " mm")
     t.add_row("Rip (infill/perimeter)", "-" if res["rip"] is None else f"{res['rip']:.3f}")
@@ -81,8 +88,8 @@ def simulate_command(
         nt.add_row(str(k + 1), _fmt_time(res["time_by_nozzle_s"][k]),
                    f"{res['deposited_mm_by_nozzle'][k]:.1f}", f"{res['filament_mm'][k]:.1f}")
     con.print(nt)
-    lt = res["time_by_layer_s"]
+    lt = res.get(f"time_{time_model}_by_layer_s", res["time_by_layer_s"])
     if lt:
         arr = sorted(lt)
-        con.print(f"per layer: {len(lt)} layers, min {arr[0]:.1f} s, median "
+        con.print(f"per layer ({time_model}): {len(lt)} layers, min {arr[0]:.1f} s, median "
                   f"{arr[len(arr) // 2]:.1f} s, max {arr[-1]:.1f} s")
