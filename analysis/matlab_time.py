@@ -134,3 +134,29 @@ def matlab_time(text: str) -> MatlabTime:
 
 def matlab_time_file(path: str | Path) -> MatlabTime:
     return matlab_time(Path(path).read_text(encoding="utf-8", errors="replace"))
+
+
+def layer_breakdown(text: str, layer: int = 0) -> dict:
+    """Seconds of one layer (its ``layer``-th ``;LAYER_CHANGE`` block) by the script's rules,
+    per ``;TYPE:`` name of the lines (``"none"`` before the layer's first); a ``G1 U`` line (the
+    travel to a pass) under ``"travel to <name>"``, the name of the next timed line after it."""
+    lines = text.split("\n")
+    t, mark = line_times(lines)
+    starts = np.r_[np.flatnonzero(mark), len(lines)]
+    out: dict = {}
+    feature, travel = "none", 0.0
+    for j in range(starts[layer], starts[layer + 1]):
+        line = lines[j]
+        if line.startswith(";TYPE:"):
+            feature = line[6:].strip()
+        elif line.startswith("G1 U"):
+            travel += float(t[j])
+        elif t[j]:
+            out[feature] = out.get(feature, 0.0) + float(t[j])
+            if travel:
+                key = f"travel to {feature}"
+                out[key] = out.get(key, 0.0) + travel
+                travel = 0.0
+    if travel:
+        out["travel to none"] = out.get("travel to none", 0.0) + travel
+    return out

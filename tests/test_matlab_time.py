@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from mnslice.analysis.matlab_time import line_times, matlab_time, scan_fields
+from mnslice.analysis.matlab_time import layer_breakdown, line_times, matlab_time, scan_fields
 from mnslice.cli import typer_command
 from mnslice.config import load_config
 from mnslice.gcode.reader import read_program
@@ -93,3 +93,12 @@ def test_simulate_time_model_matlab_json(tmp_path, square_programs, capsys):
     res = json.loads(capsys.readouterr().out)
     assert res["time_matlab_s"] == pytest.approx(matlab_time(square_programs["thesis"]).total)
     assert len(res["time_matlab_by_layer_s"]) == res["layers"]
+
+
+def test_layer_breakdown_sums_to_the_layer(square_programs):
+    text = square_programs["thesis"]
+    parts = layer_breakdown(text, 0)
+    assert sum(parts.values()) == pytest.approx(float(matlab_time(text).by_layer_s[0]))
+    # travels are charged to the pass they lead to; the infill's travels are most of them
+    assert parts["travel to Internal infill"] > parts.get("travel to External perimeter", 0.0) > 0
+    assert parts["Internal infill"] > parts["External perimeter"] > 0

@@ -48,8 +48,11 @@ THESIS = {
 
 COLUMNS = ("size_mm", "nozzles", "scope", "strategy", "rip", "rip_thesis", "rip_error", "rip_head",
            "layers", "time_naive_s", "time_s", "speedup", "speedup_naive", "ideal_ratio",
-           "ideal_ratio_naive", "thesis_min", "time_matlab_s", "thesis_diff", "infill_mm",
+           "ideal_ratio_naive", "thesis_min", "time_matlab_s", "thesis_diff", "matlab_infill_s",
+           "matlab_rest_s", "infill_factor", "infill_mm",
            "perimeter_mm", "slice_s")
+#: the :func:`~mnslice.analysis.matlab_time.layer_breakdown` keys whose time is ``matlab_infill_s``
+INFILL_TIME = ("Internal infill", "Solid infill", "travel to Internal infill", "travel to Solid infill")
 #: ``--time-model`` of ``bench rip``: the time column its console lines and plot use
 TIME_MODELS = {"trapezoid": "time_s", "naive": "time_naive_s", "matlab": "time_matlab_s"}
 OUTPUTS = ("rip.csv", "rip.md", "rip.png")
@@ -75,7 +78,7 @@ def run_rip_job(job: RipJob) -> list[dict]:
     from mnslice.gcode.reader import read_program
     from mnslice.analysis.simulate import infill_perimeter_length
     from mnslice.analysis.stats import time_and_simulate
-    from mnslice.analysis.matlab_time import matlab_time
+    from mnslice.analysis.matlab_time import layer_breakdown, matlab_time
     from mnslice.analysis.timing import estimate_naive, time_by_layer
     from mnslice.pipeline import slice_to_text
 
@@ -101,10 +104,13 @@ def run_rip_job(job: RipJob) -> list[dict]:
             t_s = float(time_by_layer(prog, tm)[0])
             t_n = float(time_by_layer(prog, tn)[0])
             t_m = float(tmat.by_layer_s[0])
+            parts = layer_breakdown(text, 0)
+            t_fill = sum(v for k, v in parts.items() if k in INFILL_TIME)
             layers = 1
         else:
             inf, per = infill_perimeter_length(prog, sim.deposits)
             t_s, t_n, t_m, layers = float(tm.total), float(tn.total), tmat.total, n_layers
+            t_fill = None
         rip = inf / per if per > 0 else math.nan
         rip_t = THESIS.get(job.size, (math.nan, {}))[0]
         rows.append({
@@ -113,6 +119,8 @@ def run_rip_job(job: RipJob) -> list[dict]:
             "layers": layers, "time_naive_s": round(t_n, 3), "time_s": round(t_s, 3),
             "thesis_min": THESIS.get(job.size, (0, {}))[1].get(job.nozzles) if scope == "first_layer" else None,
             "time_matlab_s": round(t_m, 3),
+            "matlab_infill_s": None if t_fill is None else round(t_fill, 3),
+            "matlab_rest_s": None if t_fill is None else round(t_m - t_fill, 3),
             "infill_mm": round(inf, 2), "perimeter_mm": round(per, 2), "slice_s": round(slice_s, 2),
         })
     return rows
@@ -173,6 +181,8 @@ def finish(rows: list[dict]) -> list[dict]:
                           if r["rip"] is not None and r.get("rip_thesis") else None)
         r["thesis_diff"] = (round(r["time_matlab_s"] / 60.0 / r["thesis_min"] - 1.0, 4)
                             if r.get("thesis_min") else None)
+        r["infill_factor"] = (round((r["thesis_min"] * 60.0 - r["matlab_rest_s"]) / r["matlab_infill_s"], 3)
+                              if r.get("thesis_min") and r.get("matlab_infill_s") else None)
         for key, sp, ir in (("time_s", "speedup", "ideal_ratio"),
                             ("time_naive_s", "speedup_naive", "ideal_ratio_naive")):
             if b is None or not r[key]:
@@ -295,11 +305,13 @@ def matlab_table(rows: list[dict]) -> list[str]:
              "Minutes by the rules of the thesis' MATLAB simulator (Appendix III, "
              "`mnslice.analysis.matlab_time`): `G1 U` lines at 2400 mm/min and `G1 X` lines at "
              "1000 mm/min over their X/Y distance, `G1 Z` at 600 mm/min, nothing else timed. "
-             "diff = thesis plan / Table 6 - 1.", ""]
+             "diff = thesis plan / Table 6 - 1. infill factor = (Table 6 - our time outside the "
+             "infill) / our infill time (its lines and the `G1 U` travels between its passes): the "
+             "multiple of our infill that Table 6 implies.", ""]
     head, sep = "| size (mm) |", "|---:|"
     for n in (2, 3, 4):
-        head += f" {n} noz. Table 6 | {n} thesis plan | {n} diff | {n} fast plan |"
-        sep += "---:|---:|---:|---:|"
+        head += f" {n} noz. Table 6 | {n} thesis plan | {n} diff | {n} infill factor | {n} fast plan |"
+        sep += "---:|---:|---:|---:|---:|"
     lines += [head, sep]
     for size in sorted({r["size_mm"] for r in first}):
         cells = [str(size)]
@@ -308,13 +320,50 @@ def matlab_table(rows: list[dict]) -> list[str]:
             th, fa = by.get(("thesis", size, n)), by.get(("fast", size, n))
             cells += ["" if t6 is None else f"{t6:.2f}",
                       _m(th["time_matlab_s"]) if th else "", _pct(th["thesis_diff"]) if th else "",
+                      f"{th['infill_factor']:.2f}" if th and th["infill_factor"] else "",
                       _m(fa["time_matlab_s"]) if fa else ""]
         lines.append("| " + " | ".join(cells) + " |")
     return lines + ["", MATLAB_NOTES, ""]
 
 
 #: why cells of the MATLAB table still differ from Table 6 (see ``benchmarks/results/rip/rip.md``)
-MATLAB_NOTES = ""
+MATLAB_NOTES = """\
+Why the cells differ (read against Appendix II, the Perl post-processor; no constant tuned):
+
+- Where our `thesis` plan is the script's: every pass starts with one `G1 U.. X.. Y..` line (the
+  script's `"\\nG1 U%.2f X%.2f Y%.2f F%.2f ;"` before each perimeter edge and each infill group,
+  2400 mm/min in the simulator); the pass is `G1 X.. Y.. E..` lines between the sorted actuation
+  points (`for(my $k=0; $k<(2*$act_nozzles-1); $k++)`, 1000 mm/min whether a nozzle extrudes or
+  not); a perimeter edge is laid by nozzle 1 and one pair nozzle (`$act_nozzles = 2`) with the
+  over-travel of eq. 23 (`$current_three = $Projected4 + (($k+1)*$o/tan(asin($o/$d)))*...`;
+  per 25 mm edge the head runs 19.54 mm past the edge, as the script for rings 0.45 mm apart);
+  the platform turns at every vertex; primes and retractions stand still (`G1 E.. F6000`, which
+  the simulator does not time). Our travels were `G0` lines, which the simulator skips; as it
+  moves `xp, yp` on `G1` lines only, each skipped travel's distance was timed at 1000 mm/min in
+  the next `G1 X` line (before: -19 % .. -68 %, an accident of the parser). They are now
+  written as the script wrote them, `G1 U X Y`, and timed at 2400 mm/min as in the thesis.
+- What is left is in the infill, not in the per-vertex steps: the gap grows with the square of
+  the size (an area), while rotations and eq. 23's over-travel grow with the perimeter; Table 6
+  implies an about constant multiple of our infill time per head (`infill factor`: 1.55-1.56
+  for the linear pair at every size, 1.73-2.07 for the polygon heads).
+- The script does not lay Slic3r's infill. It drops it (`if($configuration =~ /polygon/ and
+  $coords[1][0] =~ /infill/){ return; }elsif($parameters{"fill_pattern "} =~ /rectilinear/ and
+  $coords[1][0] =~ /infill/){ return; }`) and makes its own inside *every* perimeter loop it
+  processes (the `rectilinear ... perimeter` branch of `process_printing_move`: `my @infill` per
+  call, `$layer++` per call), at `$o = $i_offset/$density - $i_offset*$i_overlap` with
+  `$i_offset = 0.72;` fixed in `init` (polygon heads: `$o_d = $o_infill/round($o_infill/$o)`).
+  Its infill time therefore depends on Slic3r's perimeter count, `fill_density` and
+  `infill_overlap`, which the thesis does not state, and Rip (taken from Slic3r's own toolpath at
+  Slic3r's width) does not fix them: 2 loops lay the infill twice (factor 2 at equal spacing),
+  and 0.72 mm against Slic3r's width changes the spacing. The linear pair's 1.56 fits e.g. 2
+  loops at 1.23 mm (`$density` 0.44 with 55 % overlap: 0.72 / 0.44 - 0.72 x 0.55), but the same
+  `$o` gives the polygon heads about 1.6 (square: `$par = round(8.944 / 1.23) = 7`, 2 x 0.994 /
+  1.278), short of their 1.73-2.07. This is an ambiguity of the thesis we cannot resolve from
+  its text: our `thesis` plan keeps one infill per layer at the spacing that reproduces Rip
+  (0.957 mm; polygon heads at pitch / m nearest to it, the script's `$o_d` rule).
+- The `fast` plan under the same model: its travels are `G0` (untimed by the simulator, as they
+  would be in any program the script did not write), so its figures are a lower bound; the
+  trapezoidal times in the tables below compare the plans like for like."""
 
 
 def write_markdown(path: Path, rows: list[dict]) -> Path:
