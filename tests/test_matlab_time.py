@@ -102,3 +102,16 @@ def test_layer_breakdown_sums_to_the_layer(square_programs):
     # travels are charged to the pass they lead to; the infill's travels are most of them
     assert parts["travel to Internal infill"] > parts.get("travel to External perimeter", 0.0) > 0
     assert parts["Internal infill"] > parts["External perimeter"] > 0
+
+
+@pytest.mark.parametrize("args", [["simulate", "{p}", "--time-model", "fortran"],
+                                  ["bench", "rip", "--out", "{d}", "--time-model", "x", "-q"]])
+def test_bad_time_model_one_line_exit_2(args, tmp_path, capsys):
+    from mnslice.cli import main
+
+    p = tmp_path / "p.gcode"
+    p.write_text("G1 X1 Y1 F1000\n")
+    rc = main([a.format(p=p, d=tmp_path / "out") for a in args])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "\n" not in err and err.startswith("error: --time-model")
+    assert not (tmp_path / "out").exists()
