@@ -361,8 +361,9 @@ Why the cells differ (read against Appendix II, the Perl post-processor; no cons
   1.278), short of their 1.73-2.07. This is an ambiguity of the thesis we cannot resolve from
   its text: our `thesis` plan keeps one infill per layer at the spacing that reproduces Rip
   (0.957 mm; polygon heads at pitch / m nearest to it, the script's `$o_d` rule).
-- The `fast` plan under the same model: its travels are `G0` (untimed by the simulator, as they
-  would be in any program the script did not write), so its figures are a lower bound; the
+- The `fast` plan under the same model: its travels are `G0` lines, which the simulator skips,
+  so their distance lands in the next `G1 X` line at 1000 mm/min instead of 2400: its figures
+  overstate its travel time (they are an upper bound beside the `thesis` plan's); the
   trapezoidal times in the tables below compare the plans like for like."""
 
 
