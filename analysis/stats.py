@@ -13,7 +13,7 @@ from mnslice.config import MachineConfig
 from mnslice.errors import GcodeError
 from mnslice.gcode.reader import ChunkReader, cut_short_text, read_program
 from .simulate import _PERIM, curve_pieces, simulate
-from .timing import estimate
+from .timing import estimate, estimate_naive, time_by_layer
 
 
 def _num(v):
@@ -66,7 +66,8 @@ def perimeter_concurrency(sim) -> float:
 
 
 def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None = None,
-              *, program=None, jobs: int = 1, allow_partial: bool = False) -> dict:
+              *, program=None, jobs: int = 1, allow_partial: bool = False,
+              time_model: str = "trapezoid") -> dict:
     """Read, simulate, time (and with ``mesh`` check) a program: a JSON-ready dict.
 
     Keys: ``time_s`` (trapezoidal), ``time_naive_s``, ``layers``, ``filament_mm`` (per nozzle),
@@ -79,7 +80,10 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     is one chunk. A plate (``; mnslice:parts``) checked against ``mesh`` (one mesh per distinct
     source) is read whole (:mod:`mnslice.analysis.platecheck`). A contract-2 program without its
     end line is refused as cut short (:class:`GcodeError`) unless ``allow_partial``: then
-    ``partial`` says what it is.
+    ``partial`` says what it is. ``time_model``
+    ``naive`` adds ``time_naive_by_layer_s`` (the program read whole); ``matlab`` adds
+    ``time_matlab_s`` and ``time_matlab_by_layer_s`` (the thesis' simulator,
+    :mod:`.matlab_time`, on the program's text).
     """
     from .stream import stream_figures
 
@@ -119,6 +123,16 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     }
     if partial:
         out["partial"] = f"{partial}: read as far as it goes"
+    out["time_model"] = time_model
+    if time_model == "naive":
+        prog = program if program is not None else read_program(program_path, jobs=jobs)
+        out["time_naive_by_layer_s"] = [float(v) for v in time_by_layer(prog, estimate_naive(prog))]
+    elif time_model == "matlab":
+        from .matlab_time import matlab_time_file
+
+        mt = matlab_time_file(program_path)
+        out["time_matlab_s"] = mt.total
+        out["time_matlab_by_layer_s"] = [float(v) for v in mt.by_layer_s]
     if plate:  # a plate: each part's mesh (analysis.platecheck), the program read whole
         chk = _plate_figures(out, program_path, program, meshes, jobs)
     if chk is not None:
