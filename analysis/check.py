@@ -8,15 +8,17 @@ and ``Wipe tower`` are outside the part by design and are left out of every figu
 - ``outside_share``: deposited centreline length farther than ``tol`` (0.1 mm) outside the
   region, over all centreline length. ``outside_mm`` is that length.
 - Beads: each nozzle's consecutive touching pieces are joined into polylines and buffered by
-  ``w / 2`` (flat caps, mitre joins).
+  ``w / 2`` (flat caps, mitre joins); ``Gap fill`` / ``Thin wall`` pieces each by their own
+  width's half (``simulate.bead_widths``: from E, contract 2).
 - A **solid layer** is one that has deposits but no ``Internal infill`` deposit (so its fill is
   ``Solid infill`` / ``Top solid infill`` only). On solid layers:
   ``coverage`` = area(union of beads ∩ region) / area(region);
   ``overlap`` = (sum of bead areas − area of their union) / area(region).
   ``coverage_min`` / ``overlap_max`` are the extremes over solid layers (``nan`` if none).
 - ``flow_error_max``: max over depositing (move, nozzle) of |E/L / (w h / A_f) − 1|
-  (``h`` the layer's height, ``A_f`` the filament cross-section). Moves shorter than 0.05 mm
-  are skipped (rounding of written E dominates them).
+  (``h`` the layer's height, ``A_f`` the filament cross-section; for ``Gap fill`` / ``Thin
+  wall`` ``w`` is their own width held to ``[w / 4, 2 w]``: only a width outside counts).
+  Moves shorter than 0.05 mm are skipped (rounding of written E dominates them).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from mnslice.slicer.layers import section_polygons
 from mnslice.slicer.mesh import read_closed_mesh
 
 from .polylines import join_pieces, polyline_ids
+from .simulate import bead_widths, variable_width_mask
 
 _EXCLUDED = ("Skirt/Brim", "Support material", "Support material interface", "Wipe tower")
 
@@ -83,6 +86,18 @@ def _bead_lines(dep, sel: np.ndarray):
     return shapely.linestrings(vertices, indices=polyline_ids(first, len(vertices)))
 
 
+def _beads(dep, sel: np.ndarray, variable: np.ndarray, widths: np.ndarray, w: float):
+    """The bead polygons of the deposits ``sel``: joined lines ``w`` wide, and every
+    variable-width piece on its own with its width."""
+    lines = _bead_lines(dep, sel & ~variable)
+    beads = shapely.buffer(lines, w / 2.0, cap_style="flat", join_style="mitre")
+    var = np.flatnonzero(sel & variable)
+    if len(var):
+        pieces = shapely.linestrings(np.stack([dep.a[var], dep.b[var]], axis=1))
+        beads = np.concatenate([beads, shapely.buffer(pieces, widths[var] / 2.0, cap_style="flat")])
+    return beads
+
+
 def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.05) -> dict:
     """Check ``sim`` (:class:`~mnslice.analysis.simulate.Simulation`) against the part."""
     prog = sim.program
@@ -94,6 +109,8 @@ def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float
     infill_id = names.index("Internal infill")
     w = float(hdr.line_width)
     keep = ~np.isin(dep.feature, excl)
+    variable = variable_width_mask(prog, dep.feature)
+    widths = bead_widths(prog, dep)
     length = dep.length
     per_layer = []
     total = float(length[keep].sum())
@@ -115,8 +132,7 @@ def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float
             rec["solid"] = bool(solid)
             area = float(region.area)
             if solid and area > 0:
-                lines = _bead_lines(dep, sel)
-                beads = shapely.buffer(lines, w / 2.0, cap_style="flat", join_style="mitre")
+                beads = _beads(dep, sel, variable, widths, w)
                 union = shapely.union_all(beads)
                 rec["coverage"] = float(shapely.intersection(union, region).area / area)
                 rec["overlap"] = float(max(shapely.area(beads).sum() - union.area, 0.0) / area)
@@ -138,7 +154,11 @@ def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float
         lay = prog.moves.layer[mv]
         hh = heights[np.where(lay >= 0, lay, len(heights) - 1)]
         ok = L >= min_flow_len
-        expect = w * hh / area_f
+        bead_w = np.full(len(uk), w)
+        var_key = np.isin(uk, key[keep & variable])
+        bead_w[var_key] = np.clip(E[var_key] * area_f / (np.where(ok, L, 1.0)[var_key] * hh[var_key]),
+                                  w / 4.0, 2.0 * w)
+        expect = bead_w * hh / area_f
         err = np.abs(E / np.where(ok, L, 1.0) / expect - 1.0)
         err = np.where(ok, err, 0.0)
         if ok.any():

@@ -28,6 +28,8 @@ from .moves import moving_mask, turning_mask
 
 _INFILL = ("Internal infill", "Solid infill", "Top solid infill")
 _PERIM = ("External perimeter", "Perimeter")
+#: the features whose beads may be other than the line width (contract 2: ``w / 4`` to ``2 w``)
+VARIABLE_WIDTH = ("Gap fill", "Thin wall")
 
 
 @dataclass(frozen=True)
@@ -223,6 +225,27 @@ def infill_perimeter_length(program, deposits: Deposits, layer: int | None = Non
             float(length[mask & np.isin(deposits.feature, perim_ids)].sum()))
 
 
+def variable_width_mask(program, feature: np.ndarray) -> np.ndarray:
+    """``feature (d,)`` -> bool: the rows of a :data:`VARIABLE_WIDTH` feature."""
+    names = list(program.feature_names)
+    return np.isin(feature, [names.index(f) for f in VARIABLE_WIDTH if f in names])
+
+
+def bead_widths(program, deposits: Deposits) -> np.ndarray:
+    """``(d,)`` bead width of each deposit: the header's line width, except ``Gap fill`` /
+    ``Thin wall`` beads, whose width is ``E * A_f / (L * h)`` (contract 2)."""
+    hdr = program.header
+    w = np.full(len(deposits.e), float(hdr.line_width))
+    var = variable_width_mask(program, deposits.feature)
+    if var.any():
+        heights = np.array([h for _, _, h in program.layers] + [hdr.layer_height], float)
+        lay = deposits.layer[var]
+        h = heights[np.where(lay >= 0, lay, len(heights) - 1)]
+        area_f = math.pi * (hdr.filament_diameter / 2.0) ** 2
+        w[var] = deposits.e[var] * area_f / (np.maximum(deposits.length[var], 1e-12) * h)
+    return w
+
+
 def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) -> Simulation:
     """Simulate ``program`` (a :class:`~mnslice.gcode.reader.Program`).
 
@@ -267,4 +290,4 @@ def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) ->
                       layer_deposited_mm=lay_dep, layer_filament_mm=lay_fil, depositing=dep)
 
 
-__all__ = ["Simulation", "simulate"]
+__all__ = ["Simulation", "simulate", "bead_widths", "variable_width_mask"]

@@ -38,7 +38,8 @@ class _LayerPasses:
     ended (chained) or at its own start (``nominal_start``; a run fixes its first).
     """
 
-    def __init__(self, passes: tuple[Pass, ...], min_hop: float, hops_allowed: bool, e_per_mm: float):
+    def __init__(self, passes: tuple[Pass, ...], min_hop: float, hops_allowed: bool, e_per_mm: float,
+                 line_width: float):
         P = len(passes)
         self.passes = passes
         origin = np.array([p.origin for p in passes], dtype=float).reshape(P, 2)
@@ -48,6 +49,8 @@ class _LayerPasses:
         self.chain = np.array([p.chain for p in passes], dtype=bool)
         self.feature = np.array([int(p.feature) for p in passes], dtype=int)
         self.speed = np.array([p.speed for p in passes], dtype=float)
+        width = np.array([p.width for p in passes], dtype=float)
+        self.scale = np.where(width > 0, width / line_width, 1.0)   # bead width / line width
         n_spans = np.array([len(p.spans) for p in passes])
         first = np.array([p.spans[0] for p in passes], dtype=float).reshape(P, 3)
         self.nozzle = first[:, 0].astype(int)
@@ -72,7 +75,7 @@ class _LayerPasses:
         chained[0] = False
         nominal[1:][chained[1:]] = self.end[:-1][chained[1:]]
         self.nominal_start = nominal
-        self.e = np.hypot(*(self.end - nominal).T) * e_per_mm
+        self.e = np.hypot(*(self.end - nominal).T) * e_per_mm * self.scale
 
     def groups(self) -> list[tuple[int, int]]:
         """``[i, j)`` ranges: runs of simple passes (same U, feature and nozzle, each chained
@@ -115,6 +118,8 @@ class _Emitter:
         self.e_row: list[int] = []    # the nonzero E values: row, nozzle, value
         self.e_col: list[int] = []
         self.e_val: list[float] = []
+        self.w_rows: list[int] = []   # deposit rows whose bead is not the line width, and
+        self.w_scale: list[float] = []   # their width over the line width
         self.pos = (float("nan"), float("nan"))
         self.u = float("nan")
         self.primed = [False] * n
@@ -217,7 +222,8 @@ class _Emitter:
         pts = np.round(part_to_machine(p.origin + events[:, None] * p.direction, p.u), 3)
         pts[0] = self.pos  # the head stands at the written start
         run = np.hypot(*np.diff(pts, axis=0).T)   # E from the written geometry
-        e_dep = (run * self.e_per_mm).tolist()
+        scale = float(lp.scale[i])
+        e_dep = (run * self.e_per_mm * scale).tolist()
         xs, ys = pts[:, 0].tolist(), pts[:, 1].tolist()
         any_dep = dep.any(axis=1).tolist()
         f, f_travel, u, feature = p.speed * 60.0, self.f_travel, self.u, self.feature
@@ -255,6 +261,9 @@ class _Emitter:
             feat.append(feature)
             if any_dep[row] or retracting:
                 e = e_dep[row]
+                if scale != 1.0 and any_dep[row]:
+                    self.w_rows.append(at)
+                    self.w_scale.append(scale)
                 for kc in nozzles:
                     if d_row[kc]:
                         e_row.append(at)
@@ -285,13 +294,17 @@ class _Emitter:
         starts[1:][chained[1:]] = ends[:-1][chained[1:]]   # a chained edge starts where the last ended
         es = lp.e[i:j].copy()
         if starts[0, 0] != lp.nominal_start[i, 0] or starts[0, 1] != lp.nominal_start[i, 1]:
-            es[0] = float(np.hypot(*(ends[0] - starts[0]))) * self.e_per_mm
+            es[0] = float(np.hypot(*(ends[0] - starts[0]))) * self.e_per_mm * float(lp.scale[i])
         feeds = (lp.speed[i:j] * 60.0).tolist()
         es = es.tolist()
         xe, ye = ends[:, 0].tolist(), ends[:, 1].tolist()
         u, feature = self.u, self.feature
+        scale = lp.scale[i:j]
+        odd = np.flatnonzero(scale != 1.0)
         if chained[1:].all():   # a loop or polyline: one row per edge
             base = len(self.kind)
+            self.w_rows += (base + odd).tolist()
+            self.w_scale += scale[odd].tolist()
             self.kind += [_DEPOSIT] * m
             self.words += [_W_MOVE] * m
             self.x += xe
@@ -308,6 +321,9 @@ class _Emitter:
                 if not ch:
                     self._row(_TRAVEL, _W_GAP, xs[q], ys[q], self.f_travel)
                 row = self._row(_DEPOSIT, _W_MOVE, xe[q], ye[q], feeds[q])
+                if scale[q] != 1.0:
+                    self.w_rows.append(row)
+                    self.w_scale.append(float(scale[q]))
                 self.e_row.append(row)
                 self.e_col.append(k)
                 self.e_val.append(es[q])
@@ -367,7 +383,8 @@ class _Emitter:
     def emit_passes(self, passes: tuple[Pass, ...], cfg: Config) -> None:
         """Straight passes (between coordinated ones): grouped into runs and written."""
         hops_allowed = not (self.n > 1 and self.thesis)
-        lp = _LayerPasses(passes, cfg.machine.retract_min_travel, hops_allowed, self.e_per_mm)
+        lp = _LayerPasses(passes, cfg.machine.retract_min_travel, hops_allowed, self.e_per_mm,
+                          cfg.print.line_width)
         for i, j in lp.groups():
             short_hop = bool(lp.hop[i] and not lp.chain[i])
             keep = self._keep_at_end(lp, j - 1)
@@ -385,12 +402,14 @@ class _Emitter:
         moving = (np.array(self.words, np.uint8) & (WORD_XY | WORD_U)) != 0
         feature = np.repeat(np.array(self.feat, np.int16)[:, None], n, axis=1)
         layer = self.layer
+        width = np.where((e > 0) & moving[:, None], line_width, 0.0)
+        width[self.w_rows] *= np.asarray(self.w_scale)[:, None]
         return Toolpath(index=layer.index, print_z=layer.z, height=layer.height, kind=kind,
                         words=np.array(self.words, np.uint8),
                         xy=np.column_stack([self.x, self.y]).reshape(m, 2),
                         u=np.array(self.u_col, float), z=np.full(m, layer.z),
                         feed=np.array(self.feed, float), e=e, feature=feature,
-                        width=np.where((e > 0) & moving[:, None], line_width, 0.0))
+                        width=width)
 
 
 def emit_layer(plan: LayerPlan, cfg: Config) -> Toolpath:

@@ -34,15 +34,19 @@ def rotate_to_start(points: np.ndarray, near: np.ndarray | None) -> np.ndarray:
 
 
 def polyline_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,
-                    feature: Feature, speed: float, closed: bool = True) -> list[Pass]:
+                    feature: Feature, speed: float, closed: bool = True,
+                    widths: np.ndarray | None = None) -> list[Pass]:
     """Nozzle ``nozzle`` prints the polyline ``points (m, 2)`` (a ring when ``closed``) at a
-    fixed ``u``: one chained pass per edge. Nozzle 1 runs ``r_k = R(-u) o_k`` behind it."""
+    fixed ``u``: one chained pass per edge. Nozzle 1 runs ``r_k = R(-u) o_k`` behind it.
+    ``widths`` (one per edge) gives each edge's bead width (``Pass.width``; default the line's)."""
     pts = np.asarray(points, dtype=float)
     a, b = (_edges(pts) if closed else (pts[:-1], pts[1:]))
     d = b - a
     length = np.hypot(d[:, 0], d[:, 1])
     keep = length > 1e-6
     a, d, length = a[keep], d[keep], length[keep]
+    bead = np.zeros(len(keep)) if widths is None else np.asarray(widths, float)
+    bead = bead[keep].tolist()
     if len(a) == 0:
         return []
     t = d / length[:, None]
@@ -52,8 +56,8 @@ def polyline_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarr
     spans[:, 0, 0] = nozzle
     spans[:, 0, 2] = length
     u, speed = float(u), float(speed)
-    return [Pass(feature, u, o, tt, L, sp, speed, chain=i > 0)
-            for i, (o, tt, L, sp) in enumerate(zip(origins, t, length.tolist(), spans))]
+    return [Pass(feature, u, o, tt, L, sp, speed, chain=i > 0, width=wd)
+            for i, (o, tt, L, sp, wd) in enumerate(zip(origins, t, length.tolist(), spans, bead))]
 
 
 def single_loop_passes(points: np.ndarray, nozzle: int, u: float, offsets: np.ndarray,

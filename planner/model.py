@@ -22,6 +22,8 @@ class Pass:
     ``[s_on, s_off]``. A nozzle may have several spans (a line crossing a hole).
     ``chain`` marks a pass that continues the previous one (same ``u``, ends meet, the same
     nozzle depositing on both sides): its nozzles stay primed across the joint.
+    ``width`` is the bead width where it is not the line width (0: the line width), for
+    ``Gap fill`` and ``Thin wall`` (contract 2: E from that width).
     """
 
     feature: Feature
@@ -32,6 +34,7 @@ class Pass:
     spans: np.ndarray
     speed: float  # mm/s of the reference nozzle
     chain: bool = False
+    width: float = 0.0
 
     def point(self, s: float | np.ndarray) -> np.ndarray:
         """Nozzle-1 part-frame point(s) at track position(s) ``s``: ``(2,)`` or ``(m, 2)``."""

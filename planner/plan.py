@@ -21,6 +21,7 @@ from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
+from .gapfill import thick_line_passes
 from .head import Band, Head
 from .infill import Raster, band_passes, flatten_segments, line_segments
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
@@ -380,6 +381,19 @@ class LayerPlanner:
                     out += single_loop_passes(ring.points, 0, self.u, head.offsets, feature, speed)
         return out
 
+    # ---------------------------------------------------------------- gaps
+    def _gap_passes(self, reg: LayerRegions, idx: int) -> list[Pass]:
+        """Thin walls (at the external perimeter's speed), then gap fill: nozzle 1."""
+        out: list[Pass] = []
+        for lines, feature, speed in ((reg.thin_walls, Feature.THIN_WALL, "external_perimeter_speed"),
+                                      (reg.gap_fill, Feature.GAP_FILL, "gap_fill_speed")):
+            passes = thick_line_passes(lines, feature, self.u, self.head.offsets,
+                                       self._speed(speed, idx), self.cursor)
+            if passes:
+                self.cursor = passes[-1].end
+            out += passes
+        return out
+
     # ---------------------------------------------------------------- layer
     def plan(self, reg: LayerRegions) -> LayerPlan:
         idx = reg.layer.index
@@ -391,7 +405,13 @@ class LayerPlanner:
                                          self._speed("skirt_speed", idx))
             if passes:
                 self.cursor = passes[-1].end
+        for ring in reg.brim:
+            ring = rotate_to_start(np.asarray(ring, float), self.cursor)
+            passes += single_loop_passes(ring, 0, self.u, self.head.offsets, Feature.SKIRT_BRIM,
+                                         self._speed("skirt_speed", idx))
+            self.cursor = passes[-1].end if passes else self.cursor
         passes += self._loop_passes(reg.loops, idx)
+        passes += self._gap_passes(reg, idx)
         passes += self._infill_passes(reg)
         return LayerPlan(reg.layer, tuple(passes))
 

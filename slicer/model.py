@@ -74,7 +74,10 @@ class LayerRegions:
     ``solid``/``sparse`` are the bead areas to fill (inside the innermost perimeter bead):
     infill centrelines are clipped to them directly, beads (width w, flat ends) tile them.
     ``top`` is the part of ``solid`` that is top skin (``;TYPE:Top solid infill``).
-    ``skirt`` holds closed centrelines ``(m, 2)`` (first layer only).
+    ``skirt`` holds closed centrelines ``(m, 2)`` (first layer only), ``brim`` likewise.
+    ``thin_walls`` / ``gap_fill``: open centre lines with their bead width per segment
+    (:class:`~mnslice.slicer.medial.ThickLine`) where the region is narrower than the
+    external perimeter / between and inside the loops where no loop fits.
     """
 
     layer: Layer
@@ -83,3 +86,6 @@ class LayerRegions:
     top: shapely.MultiPolygon
     sparse: shapely.MultiPolygon
     skirt: tuple[np.ndarray, ...] = field(default=())
+    thin_walls: tuple = field(default=())
+    gap_fill: tuple = field(default=())
+    brim: tuple[np.ndarray, ...] = field(default=())

@@ -6,6 +6,8 @@ perimeter depth on the whole island array); offsets use mitre joins so corners s
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import shapely
 
@@ -13,6 +15,7 @@ from mnslice.config import PrintConfig
 
 from .layers import _as_multipolygon
 from .model import Layer, LayerRegions, Loop
+from .walls import WallGaps, gap_area, gap_beads, next_loop_polygons
 
 MITRE_LIMIT = 3.0      # as PrusaSlicer: corners sharper than ~39 deg get bevelled (GEOS is ~1.5x faster than at 5)
 SIMPLIFY_TOL = 0.01    # mm: loop vertices closer than this to a straight line are dropped
@@ -59,52 +62,75 @@ def perimeter_loops(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[Loo
     return _perimeters(region, cfg)[0]
 
 
-def _perimeters(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[tuple[Loop, ...], shapely.MultiPolygon]:
-    """The perimeter loops and the fill area inside them (the innermost loop's polygons
-    inset by w/2: one small offset of a simplified outline, not a deep one of the section)."""
+def _perimeters(region: shapely.MultiPolygon, cfg: PrintConfig
+                ) -> tuple[tuple[Loop, ...], shapely.MultiPolygon, WallGaps]:
+    """The perimeter loops, the fill area inside them and the gaps they leave.
+
+    The region is offset as a whole (outer boundary and holes together, each loop polygon
+    from the previous one, :mod:`.walls`): loops that do not fit end, and what they leave
+    becomes thin walls (depth 0) and gap fill (between the loops, and the fill area's parts
+    narrower than two beads)."""
     if region.is_empty or cfg.perimeters == 0:
-        return (), region
+        return (), region, WallGaps()
     w = cfg.line_width
     islands = np.asarray(region.geoms)
     loops: list[tuple] = []
     fill = shapely.MultiPolygon()
-    for d in range(cfg.perimeters):
-        off = _inset(islands, (d + 0.5) * w if d == 0 else w)
-        off = shapely.simplify(off, SIMPLIFY_TOL)
-        off = shapely.orient_polygons(off)
-        islands = off
-        if d == cfg.perimeters - 1:
-            fill = _clean(_inset(shapely.union_all(off) if len(off) > 1 else off[0], w / 2.0))
-        polys, isl = shapely.get_parts(off, return_index=True)
-        if len(polys) == 0:
+    thin = gap = shapely.MultiPolygon()
+    prev = islands
+    for d in range(cfg.perimeters + 1):
+        off = next_loop_polygons(prev, w / 2.0 if d == 0 else w, w, MITRE_LIMIT)
+        off = shapely.orient_polygons(shapely.simplify(off, SIMPLIFY_TOL))
+        outer = prev if d == 0 else _inset(prev, w / 2.0)
+        between = gap_area(outer, off, w, w / 4.0, MITRE_LIMIT)
+        if d == 0:
+            thin = between
+        else:
+            gap = shapely.union(gap, between)
+        if d == cfg.perimeters:
+            covered = shapely.union_all(shapely.buffer(off, w / 2.0, join_style="mitre",
+                                                       mitre_limit=MITRE_LIMIT))
+            fill = _clean(shapely.intersection(shapely.union_all(outer), covered))
             break
-        polys = np.asarray(polys)
-        keep = shapely.get_type_id(polys) == 3  # Polygon
-        polys, isl = polys[keep], isl[keep]
-        rings, poly_idx = shapely.get_rings(polys, return_index=True)
-        if len(rings) == 0:
+        if shapely.is_empty(off).all():
             break
-        n_int = shapely.get_num_interior_rings(polys)
-        # position of a ring within its polygon: 0 = exterior
-        starts = np.r_[0, np.cumsum(n_int + 1)[:-1]]
-        pos = np.arange(len(rings)) - starts[poly_idx]
-        ring_area = shapely.area(shapely.polygons(rings))
-        coords, ring_of = shapely.get_coordinates(rings, return_index=True)
-        split = np.flatnonzero(np.diff(ring_of)) + 1
-        for k, pts in enumerate(np.split(coords, split)):
-            if ring_area[k] < MIN_RING_AREA:
-                continue
-            pts = pts[:-1]  # drop the closing repeat
-            if len(pts) < 3:
-                continue
-            is_hole = bool(pos[k] > 0)
-            j = int(np.lexsort((pts[:, 0], pts[:, 1]))[0])
-            loops.append((int(isl[poly_idx[k]]), d, int(is_hole),
-                          round(float(pts[j, 1]), 6), round(float(pts[j, 0]), 6),
-                          Loop(points=np.ascontiguousarray(pts), depth=d, is_hole=is_hole,
-                               island=int(isl[poly_idx[k]]))))
+        _append_rings(off, d, loops)
+        prev = off
     loops.sort(key=lambda t: t[:5])
-    return tuple(t[5] for t in loops), fill
+    return tuple(t[5] for t in loops), fill, WallGaps(gap_beads(thin, w), gap_beads(gap, w))
+
+
+def _append_rings(off: np.ndarray, d: int, loops: list[tuple]) -> None:
+    """Each ring of the depth-``d`` loop polygons ``off`` (one array entry per island) as a
+    sortable ``(island, depth, is_hole, y, x, Loop)`` row of ``loops``."""
+    polys, isl = shapely.get_parts(off, return_index=True)
+    if len(polys) == 0:
+        return
+    polys = np.asarray(polys)
+    keep = shapely.get_type_id(polys) == 3  # Polygon
+    polys, isl = polys[keep], isl[keep]
+    rings, poly_idx = shapely.get_rings(polys, return_index=True)
+    if len(rings) == 0:
+        return
+    n_int = shapely.get_num_interior_rings(polys)
+    # position of a ring within its polygon: 0 = exterior
+    starts = np.r_[0, np.cumsum(n_int + 1)[:-1]]
+    pos = np.arange(len(rings)) - starts[poly_idx]
+    ring_area = shapely.area(shapely.polygons(rings))
+    coords, ring_of = shapely.get_coordinates(rings, return_index=True)
+    split = np.flatnonzero(np.diff(ring_of)) + 1
+    for k, pts in enumerate(np.split(coords, split)):
+        if ring_area[k] < MIN_RING_AREA:
+            continue
+        pts = pts[:-1]  # drop the closing repeat
+        if len(pts) < 3:
+            continue
+        is_hole = bool(pos[k] > 0)
+        j = int(np.lexsort((pts[:, 0], pts[:, 1]))[0])
+        loops.append((int(isl[poly_idx[k]]), d, int(is_hole),
+                      round(float(pts[j, 1]), 6), round(float(pts[j, 0]), 6),
+                      Loop(points=np.ascontiguousarray(pts), depth=d, is_hole=is_hole,
+                           island=int(isl[poly_idx[k]]))))
 
 
 class _Coverage:
@@ -169,6 +195,24 @@ def skirt_loops(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[np.ndar
     return tuple(out)
 
 
+def brim_loops(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[np.ndarray, ...]:
+    """Closed brim centrelines ``(m, 2)`` (no closing repeat) around the region's outline (its
+    islands' outer boundaries, holes filled): ``ceil(brim_width / w)`` loops, the first
+    touching the part (``w / 2`` out), ordered outermost first. Outer rings CCW."""
+    if region.is_empty or cfg.brim_width <= 0:
+        return ()
+    w = cfg.line_width
+    islands = np.asarray(region.geoms)
+    outline = shapely.union_all(shapely.polygons(shapely.get_exterior_ring(islands)))
+    out = []
+    for j in range(int(math.ceil(cfg.brim_width / w - 1e-9))):
+        g = _clean(shapely.simplify(shapely.buffer(outline, w / 2.0 + j * w, join_style="mitre",
+                                                   mitre_limit=MITRE_LIMIT), SIMPLIFY_TOL))
+        for poly in g.geoms:
+            out += [np.asarray(r.coords)[:-1] for r in (poly.exterior, *poly.interiors)]
+    return tuple(out[::-1])
+
+
 def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
                  hi: int | None = None) -> list[LayerRegions]:
     """Perimeters, solid/top/sparse fill areas and (layer 0) the skirt for ``layers[lo:hi]``
@@ -191,7 +235,7 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
         layer = layers[i]
         region = layer.region
         work = _simplified(region)
-        loops, fill = _perimeters(work, cfg)
+        loops, fill, gaps = _perimeters(work, cfg)
         empty = shapely.MultiPolygon()
         if fill.is_empty:
             solid = top = sparse = empty
@@ -225,9 +269,11 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
                 if sparse.is_empty:  # solid == fill up to rounding: use fill exactly
                     top = fill if abs(top.area - solid.area) < 1e-6 else top
                     solid = fill
-        skirt = skirt_loops(region, cfg) if i == 0 else ()
+        brim = brim_loops(region, cfg) if i == 0 else ()
+        skirt = () if i else skirt_loops(shapely.buffer(region, cfg.brim_width) if brim else region, cfg)
         out.append(LayerRegions(layer=layer, loops=loops, solid=_clean(solid), top=_clean(top),
-                                sparse=_clean(sparse), skirt=skirt))
+                                sparse=_clean(sparse), skirt=skirt, brim=brim, thin_walls=gaps.thin,
+                                gap_fill=gaps.gap))
     return out
 
 

@@ -164,12 +164,14 @@ class PrintConfig(_Section):
     external_perimeter_first: bool = False
     skirt_loops: Annotated[int, Field(ge=0, le=20)] = 1
     skirt_distance: Distance = 3.0
+    brim_width: Distance = 0.0     # mm of brim around the first layer's outline (Skirt/Brim)
     perimeter_speed: Speed = 40.0
     external_perimeter_speed: Speed = 30.0
     infill_speed: Speed = 60.0
     solid_infill_speed: Speed = 40.0
     top_solid_infill_speed: Speed = 30.0
     skirt_speed: Speed = 30.0
+    gap_fill_speed: Speed = 20.0   # thin walls go at external_perimeter_speed
     first_layer_speed: Speed = 20.0
     # planner: "thesis" = Mhatre 2019 as published (uni-directional passes, perimeter pairs
     # turning at every vertex); "fast" = bi-directional serpentine bands, one-nozzle perimeters
