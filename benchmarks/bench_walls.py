@@ -1,7 +1,7 @@
 """Thin walls, gap fill and walls of varying thickness (issue 14): coverage and overlap per
 shape and preset, read back from the written programs.
 
-    .venv/bin/python benchmarks/bench_walls.py [--bolt]
+    .venv/bin/python benchmarks/bench_walls.py [--bolt] [--only NAME]
 
 Shapes (made with manifold3d): 1.2 mm and 0.7 mm strips (20 mm long, 2 mm high), a 6 mm tube
 with a 3.2 mm hole 0.8 mm off centre and a 24 mm tube with a 20 mm hole 1.2 mm off (2 mm high).
@@ -69,6 +69,9 @@ def main() -> None:
         items = [(name, write_stl(make(), Path(tmp) / f"{name}.stl")) for name, make in SHAPES.items()]
         if "--bolt" in sys.argv:
             items.append(("bolt", ROOT.parent / "shared" / "models" / "bolt_25x8_socket.stl"))
+        if "--only" in sys.argv:
+            only = sys.argv[sys.argv.index("--only") + 1]
+            items = [it for it in items if it[0] == only]
         print(f"{'shape':10} {'preset':8} {'cov_min':>8} {'ovl_max':>8} {'outside':>8} {'solid':>5}")
         for name, stl in items:
             for preset in ("single", "square4"):

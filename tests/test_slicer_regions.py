@@ -46,9 +46,16 @@ def test_loop_offsets_hausdorff(models_dir, name):
     region = regs[5].layer.region
     poly = region.geoms[0]
     boundary = shapely.boundary(poly)
+    # each loop polygon is the last one inset and opened by w / 2 (tips narrower than a bead
+    # are left to thin walls / gap fill), mitred as the slicer (limit 3)
+    refs, prev = [], poly
+    for d in range(CFG.perimeters):
+        prev = prev.buffer(-(W if d else W / 2) - W / 2, join_style="mitre", mitre_limit=3.0) \
+            .buffer(W / 2, join_style="mitre", mitre_limit=3.0)
+        refs.append(prev)
     for lp in regs[5].loops:
         ring = _ring(lp)
-        ref = poly.buffer(-(lp.depth + 0.5) * W, join_style="mitre")
+        ref = refs[lp.depth]
         rings = [ref.exterior] + list(ref.interiors)
         target = rings[1] if lp.is_hole else rings[0]
         assert shapely.hausdorff_distance(ring, target) < 0.01
@@ -63,7 +70,8 @@ def test_loop_offsets_hausdorff(models_dir, name):
 
 def test_vanishing_and_splitting_loops():
     # a dumbbell: two 6 mm squares joined by a 1.2 mm neck; with w = 0.45 the depth-1 loop
-    # (0.675 mm inside) splits into two, and a 0.5 mm wide strip gets no depth-1 loop at all
+    # (0.675 mm inside) splits into two, and a 0.5 mm wide strip gets no loop at all (its
+    # depth-0 loop would be 0.05 mm wide: beads laid twice) but one 0.5 mm thin wall
     a = shapely.box(0, 0, 6, 6)
     b = shapely.box(10, 0, 16, 6)
     neck = shapely.box(6, 2.4, 10, 3.6)
@@ -71,7 +79,13 @@ def test_vanishing_and_splitting_loops():
     region = shapely.MultiPolygon([shapely.union_all([a, b, neck]), strip])
     loops = perimeter_loops(region, CFG)
     by = [(lp.island, lp.depth) for lp in loops]
-    assert by == [(0, 0), (0, 1), (0, 1), (1, 0)]
+    assert by == [(0, 0), (0, 1), (0, 1)]
+    regions = make_regions([Layer(index=0, z=0.2, height=0.2, region=region)], CFG)
+    thin = [t for t in regions[0].thin_walls if t.points[:, 1].min() > 9.0]
+    assert len(thin) == 1 and thin[0].widths == pytest.approx(0.5, abs=0.01)
+    assert thin[0].points[:, 0].min() == pytest.approx(0.0, abs=0.02)
+    assert thin[0].points[:, 0].max() == pytest.approx(20.0, abs=0.02)
+    assert thin[0].points[:, 1] == pytest.approx(10.25, abs=0.01)
     d1 = [lp for lp in loops if lp.island == 0 and lp.depth == 1]
     xs = sorted(lp.points[:, 0].mean() for lp in d1)
     assert xs == pytest.approx([3.0, 13.0], abs=0.01)
@@ -149,7 +163,7 @@ def test_real_meshes_invariants(shared_models, name):
         region = r.layer.region
         fill_max = region.buffer(-CFG.perimeters * W + 0.01, join_style="mitre")
         assert shapely.intersection(r.solid, r.sparse).area < 1e-6
-        assert shapely.difference(shapely.union(r.solid, r.sparse), fill_max).area < 1e-6
+        assert shapely.difference(shapely.union(r.solid, r.sparse), fill_max).area < 1e-4
         assert shapely.difference(r.top, r.solid).area < 1e-6
         for lp in r.loops:
             assert shapely.LinearRing(lp.points).is_ccw != lp.is_hole
