@@ -64,11 +64,12 @@ FEATURE_NAMES = (
 PLANNED_FEATURES = FEATURE_NAMES[:6]
 
 UNKNOWN_COLOR = "#808080"
+THIN_WALL_COLOR = "#c8a060"   # PrusaSlicer has no such role: a tan between its perimeters' colours
 #: PrusaSlicer's G-code viewer colours, by value (grey where it has none).
 FEATURE_COLORS = (
     "#ff7d38", "#ffe64d", "#b03029", "#9654cc", "#f04040", "#00876e", "#0000ff", "#4d80ba",
     "#aaaaaa", "#00c000", "#008000", "#b3e3ab", "#ff8c69", "#5ed194", UNKNOWN_COLOR,
-    UNKNOWN_COLOR, UNKNOWN_COLOR,
+    UNKNOWN_COLOR, THIN_WALL_COLOR,
 )
 INFILL_FEATURES = (Feature.INTERNAL_INFILL, Feature.SOLID_INFILL, Feature.TOP_SOLID_INFILL)
 PERIMETER_FEATURES = (Feature.EXTERNAL_PERIMETER, Feature.PERIMETER)
