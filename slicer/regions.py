@@ -278,25 +278,26 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
 
 
 def thin_feature_warning(layers: list[Layer], cfg: PrintConfig, name: str) -> str | None:
-    """One line naming the heights where whole islands are narrower than a line width
-    (their external perimeter, ``w / 2`` inside, vanishes: they print nothing), else None.
+    """One line naming the heights where whole islands are narrower than a quarter of a line
+    width (the narrowest thin wall, :mod:`.walls`: they print nothing), else None.
 
     An island's inradius is at least area / boundary length, so only islands with
-    ``2 area / length < w`` are offset to check.
+    ``2 area / length < w / 4`` are offset to check.
     """
     w = cfg.line_width
+    thinnest = w / 4.0
     thin_z = []
     for layer in layers:
         islands = np.asarray(layer.region.geoms)
         if len(islands) == 0:
             continue
-        narrow = islands[2.0 * shapely.area(islands) < w * shapely.length(islands)]
-        if len(narrow) and shapely.is_empty(_inset(narrow, w / 2.0)).any():
+        narrow = islands[2.0 * shapely.area(islands) < thinnest * shapely.length(islands)]
+        if len(narrow) and shapely.is_empty(_inset(narrow, thinnest / 2.0)).any():
             thin_z.append(layer.z)
     if not thin_z:
         return None
-    return (f"{name}: features thinner than the {w:g} mm line width print nothing at "
-            f"z = {_ranges(thin_z, cfg.layer_height)} mm ({len(thin_z)} layers)")
+    return (f"{name}: features thinner than {thinnest:g} mm (a quarter of the {w:g} mm line "
+            f"width) print nothing at z = {_ranges(thin_z, cfg.layer_height)} mm ({len(thin_z)} layers)")
 
 
 def _ranges(zs: list[float], step: float) -> str:

@@ -158,7 +158,7 @@ def test_nothing_is_laid_in_the_void(tmp_path, preset, ship):
 # ------------------------------------------------------------------ thin walls
 def test_thin_walls_warn_once_with_their_heights(tmp_path, capsys):
     walls = []
-    for thickness, x in ((0.1, 10.0), (0.3, -10.0)):
+    for thickness, x in ((0.1, 10.0), (0.05, -10.0)):   # below w / 4: no thin wall either
         wall = trimesh.creation.box((thickness, 15, 5))
         wall.apply_translation((x, 0, 2.5))
         walls.append(wall)
@@ -166,8 +166,8 @@ def test_thin_walls_warn_once_with_their_heights(tmp_path, capsys):
     rc, out, err = _run(capsys, path, "--config", CONFIGS / "single.toml", "-o", tmp_path / "w.gcode")
     assert rc == 0, err
     warnings = [line for line in err.splitlines() if line.startswith("warning:")]
-    assert warnings == ["warning: walls.stl: features thinner than the 0.45 mm line width print "
-                        "nothing at z = 0.2-5 mm (25 layers)"]
+    assert warnings == ["warning: walls.stl: features thinner than 0.1125 mm (a quarter of the "
+                        "0.45 mm line width) print nothing at z = 0.2-5 mm (25 layers)"]
     assert "nan" not in out.lower() and "Rip: -" in out
 
 
