@@ -127,8 +127,9 @@ def _append_rings(off: np.ndarray, d: int, loops: list[tuple]) -> None:
             continue
         is_hole = bool(pos[k] > 0)
         j = int(np.lexsort((pts[:, 0], pts[:, 1]))[0])
+        pts = np.concatenate([pts[j:], pts[:j]])   # from its lowest vertex: seam ties resolve alike
         loops.append((int(isl[poly_idx[k]]), d, int(is_hole),
-                      round(float(pts[j, 1]), 6), round(float(pts[j, 0]), 6),
+                      round(float(pts[0, 1]), 6), round(float(pts[0, 0]), 6),
                       Loop(points=np.ascontiguousarray(pts), depth=d, is_hole=is_hole,
                            island=int(isl[poly_idx[k]]))))
 
