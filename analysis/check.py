@@ -8,15 +8,17 @@ and ``Wipe tower`` are outside the part by design and are left out of every figu
 - ``outside_share``: deposited centreline length farther than ``tol`` (0.1 mm) outside the
   region, over all centreline length. ``outside_mm`` is that length.
 - Beads: each nozzle's consecutive touching pieces are joined into polylines and buffered by
-  ``w / 2`` (flat caps, mitre joins).
+  ``w / 2`` (flat caps, mitre joins); ``Gap fill`` / ``Thin wall`` pieces each by their own
+  width's half (``simulate.bead_widths``: from E, contract 2).
 - A **solid layer** is one that has deposits but no ``Internal infill`` deposit (so its fill is
   ``Solid infill`` / ``Top solid infill`` only). On solid layers:
   ``coverage`` = area(union of beads ∩ region) / area(region);
   ``overlap`` = (sum of bead areas − area of their union) / area(region).
   ``coverage_min`` / ``overlap_max`` are the extremes over solid layers (``nan`` if none).
 - ``flow_error_max``: max over depositing (move, nozzle) of |E/L / (w h / A_f) − 1|
-  (``h`` the layer's height, ``A_f`` the filament cross-section). Moves shorter than 0.05 mm
-  are skipped (rounding of written E dominates them).
+  (``h`` the layer's height, ``A_f`` the filament cross-section; for ``Gap fill`` / ``Thin
+  wall`` ``w`` is their own width held to ``[w / 4, 2 w]``: only a width outside counts).
+  Moves shorter than 0.05 mm are skipped (rounding of written E dominates them).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from mnslice.slicer.layers import section_polygons
 from mnslice.slicer.mesh import read_closed_mesh
 
 from .polylines import join_pieces, polyline_ids
+from .simulate import bead_widths, variable_width_mask
 
 _EXCLUDED = ("Skirt/Brim", "Support material", "Support material interface", "Wipe tower")
 
@@ -86,6 +89,21 @@ def _bead_lines(dep, sel: np.ndarray, with_nozzles: bool = False):
     return (lines, dep.nozzle[order][brk]) if with_nozzles else lines
 
 
+def _beads(dep, sel: np.ndarray, variable: np.ndarray, widths: np.ndarray,
+           nozzle_widths: np.ndarray):
+    """The bead polygons of the deposits ``sel``: joined lines as wide as their nozzle's
+    beads (``nozzle_widths (n,)``), and every variable-width piece on its own with its width
+    (``widths (d,)``)."""
+    lines, line_nozzle = _bead_lines(dep, sel & ~variable, with_nozzles=True)
+    beads = shapely.buffer(lines, nozzle_widths[line_nozzle] / 2.0, cap_style="flat",
+                           join_style="mitre")
+    var = np.flatnonzero(sel & variable)
+    if len(var):
+        pieces = shapely.linestrings(np.stack([dep.a[var], dep.b[var]], axis=1))
+        beads = np.concatenate([beads, shapely.buffer(pieces, widths[var] / 2.0, cap_style="flat")])
+    return beads
+
+
 def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.05) -> dict:
     """Check ``sim`` (:class:`~mnslice.analysis.simulate.Simulation`) against the part."""
     return merge_checks([chunk_check(sim, mesh_or_regions, tol, min_flow_len)],
@@ -108,8 +126,10 @@ def chunk_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.
     names = prog.feature_names
     excl = [names.index(f) for f in _EXCLUDED if f in names]
     infill_id = names.index("Internal infill")
-    widths = hdr.nozzle_widths   # (n,) each nozzle's bead width (contract 2: line_widths)
+    nozzle_widths = hdr.nozzle_widths   # (n,) each nozzle's bead width (contract 2: line_widths)
     keep = ~np.isin(dep.feature, excl)
+    variable = variable_width_mask(prog, dep.feature)
+    widths = bead_widths(prog, dep)
     length = dep.length
     per_layer = []
     total = float(length[keep].sum())
@@ -131,9 +151,7 @@ def chunk_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.
             rec["solid"] = bool(solid)
             area = float(region.area)
             if solid and area > 0:
-                lines, line_nozzle = _bead_lines(dep, sel, with_nozzles=True)
-                beads = shapely.buffer(lines, widths[line_nozzle] / 2.0, cap_style="flat",
-                                       join_style="mitre")
+                beads = _beads(dep, sel, variable, widths, nozzle_widths)
                 union = shapely.union_all(beads)
                 rec["coverage"] = float(shapely.intersection(union, region).area / area)
                 rec["overlap"] = float(max(shapely.area(beads).sum() - union.area, 0.0) / area)
@@ -155,7 +173,11 @@ def chunk_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.
         lay = prog.moves.layer[mv]
         hh = heights[np.where(lay >= 0, lay, len(heights) - 1)]
         ok = L >= min_flow_len
-        expect = widths[nz] * hh / area_f
+        bead_w = nozzle_widths[nz].astype(float)
+        var_key = np.isin(uk, key[keep & variable])
+        bead_w[var_key] = np.clip(E[var_key] * area_f / (np.where(ok, L, 1.0)[var_key] * hh[var_key]),
+                                  bead_w[var_key] / 4.0, 2.0 * bead_w[var_key])
+        expect = bead_w * hh / area_f
         err = np.abs(E / np.where(ok, L, 1.0) / expect - 1.0)
         err = np.where(ok, err, 0.0)
         if ok.any():

@@ -24,6 +24,8 @@ class Pass:
     nozzle depositing on both sides): its nozzles stay primed across the joint.
     ``nozzle_features`` ``((nozzle, Feature), ...)``: nozzles that lay another feature than
     ``feature`` (a group pass's inner rings; the writer's ``;TYPES:`` line).
+    ``width`` is the bead width where it is not the line width (0: the line width), for
+    ``Gap fill`` and ``Thin wall`` (contract 2: E from that width).
     """
 
     feature: Feature
@@ -35,6 +37,7 @@ class Pass:
     speed: float  # mm/s of the reference nozzle
     chain: bool = False
     nozzle_features: tuple = ()
+    width: float = 0.0
 
     def point(self, s: float | np.ndarray) -> np.ndarray:
         """Nozzle-1 part-frame point(s) at track position(s) ``s``: ``(2,)`` or ``(m, 2)``."""
