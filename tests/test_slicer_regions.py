@@ -58,7 +58,7 @@ def test_loop_offsets_hausdorff(models_dir, name):
         ref = refs[lp.depth]
         rings = [ref.exterior] + list(ref.interiors)
         target = rings[1] if lp.is_hole else rings[0]
-        assert shapely.hausdorff_distance(ring, target) < 0.01
+        assert shapely.hausdorff_distance(ring, target) < W / 20   # the contract's track tolerance
         # every loop vertex lies (d + 1/2) w from the boundary (mitre corners: at least that)
         dist = shapely.distance(shapely.points(lp.points), boundary)
         assert dist.min() == pytest.approx((lp.depth + 0.5) * W, abs=1e-3)
