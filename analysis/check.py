@@ -14,6 +14,7 @@ and ``Wipe tower`` are outside the part by design and are left out of every figu
   ``coverage`` = area(union of beads ∩ region) / area(region);
   ``overlap`` = (sum of bead areas − area of their union) / area(region).
   ``coverage_min`` / ``overlap_max`` are the extremes over solid layers (``nan`` if none).
+- ``air_share`` / ``air_mm``: length laid over nothing (:mod:`.air`), every feature.
 - ``flow_error_max``: max over depositing (move, nozzle) of |E/L / (w h / A_f) − 1|
   (``h`` the layer's height, ``A_f`` the filament cross-section). Moves shorter than 0.05 mm
   are skipped (rounding of written E dominates them).
@@ -147,7 +148,14 @@ def deposition_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float
                 s = ok & (nz == k)
                 if s.any():
                     flow_by_nozzle[k] = float(err[s].max())
+    from .air import air_share
+
+    air = air_share(sim)
+    for rec, mm in zip(per_layer, air["air_mm_per_layer"]):
+        rec["air_mm"] = mm
     return {
+        "air_share": air["air_share"],
+        "air_mm": air["air_mm"],
         "outside_share": outside_total / total if total > 0 else 0.0,
         "outside_mm": outside_total,
         "coverage_min": min(cov_vals) if cov_vals else math.nan,

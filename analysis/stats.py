@@ -67,7 +67,7 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     ``concurrency``, ``perimeter_concurrency`` (:func:`perimeter_concurrency`), ``time_by_feature_s``, ``time_by_nozzle_s``, ``time_by_layer_s``,
     ``u_travel_deg``, ``retract_balance_ok``, ``violations`` (counts), ``nozzles``; with
     ``mesh``: ``outside_share``, ``outside_mm``, ``coverage_min``, ``overlap_max``,
-    ``flow_error_max``. NaN/inf become ``None``. ``jobs``: processes for reading (see
+    ``flow_error_max``, ``air_share``, ``air_mm``. NaN/inf become ``None``. ``jobs``: processes for reading (see
     :func:`~mnslice.gcode.reader.read_program`).
     """
     prog = program if program is not None else read_program(program_path, jobs=jobs)
@@ -100,7 +100,8 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
         from .check import deposition_check
 
         chk = deposition_check(sim, mesh)
-        for k in ("outside_share", "outside_mm", "coverage_min", "overlap_max", "flow_error_max"):
+        for k in ("outside_share", "outside_mm", "coverage_min", "overlap_max", "flow_error_max",
+                  "air_share", "air_mm"):
             out[k] = _num(chk[k])
         out["flow_error_by_nozzle"] = [_num(v) for v in chk["flow_error_by_nozzle"]]
         out["solid_layers"] = chk["solid_layers"]

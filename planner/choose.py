@@ -40,7 +40,8 @@ from .rowtime import joined_moves, moves_time, toolpath_moves, written_limits
 from .toolpath import WORD_XY, MoveKind, Toolpath
 
 INFILL_FEATURES = [int(f) for f in (Feature.INTERNAL_INFILL, Feature.SOLID_INFILL,
-                                     Feature.TOP_SOLID_INFILL, Feature.BRIDGE_INFILL)]
+                                     Feature.TOP_SOLID_INFILL, Feature.BRIDGE_INFILL,
+                                     Feature.SUPPORT_MATERIAL, Feature.SUPPORT_MATERIAL_INTERFACE)]
 MARGIN = 0.15  # a multi-nozzle layer saving more than this share is not compared
 
 

@@ -21,6 +21,7 @@ from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
+from .bridges import air_fill_jobs, overhang_perimeters
 from .head import Band, Head
 from .infill import Raster, band_passes, flatten_segments, line_segments
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
@@ -391,9 +392,24 @@ class LayerPlanner:
                                          self._speed("skirt_speed", idx))
             if passes:
                 self.cursor = passes[-1].end
-        passes += self._loop_passes(reg.loops, idx)
+        passes += overhang_perimeters(self._loop_passes(reg.loops, idx), reg.air,
+                                      self._speed("overhang_speed", idx))
         passes += self._infill_passes(reg)
+        passes += self._air_fill_passes(reg)
         return LayerPlan(reg.layer, tuple(passes))
+
+    def _air_fill_passes(self, reg: LayerRegions) -> list[Pass]:
+        """Bridges and supports (:func:`.bridges.air_fill_jobs`), laid as infill."""
+        out: list[Pass] = []
+        for area, feature, angle, spacing, solid, speed_name in air_fill_jobs(reg, self.cfg):
+            passes = _fill_area_passes(area, feature, angle, spacing, solid, self.head, self.cfg,
+                                       reg.layer.index, self._speed(speed_name, reg.layer.index),
+                                       self.u)
+            if passes:
+                self.u = passes[-1].u
+                self.cursor = passes[-1].end
+            out += passes
+        return out
 
 
 def plan_layers(regions: list[LayerRegions], cfg: Config, progress=None) -> list[LayerPlan]:

@@ -187,5 +187,8 @@ def slice_part(part: Part, cfg: PrintConfig) -> list[Layer]:
         raise MeshError(f"{name}: no printable layer: the part is {ext[0]:.3g} x {ext[1]:.3g} x "
                         f"{ext[2]:.3g} mm and the first layer is {cfg.first_layer_height:g} mm thick")
     lo, hi = nonempty[0], nonempty[-1]
-    return [Layer(index=i - lo, z=float(z[i]), height=float(h[i]), region=regions[i])
-            for i in range(lo, hi + 1)]
+    layers = [Layer(index=i - lo, z=float(z[i]), height=float(h[i]), region=regions[i])
+              for i in range(lo, hi + 1)]
+    from .support import with_supports  # the support areas (support != none)
+
+    return with_supports(layers, cfg)

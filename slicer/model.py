@@ -50,6 +50,9 @@ class Layer:
     z: float
     height: float
     region: shapely.MultiPolygon
+    # support areas to fill (slicer.support; None = no support on this layer)
+    support: shapely.MultiPolygon | None = None
+    support_interface: shapely.MultiPolygon | None = None
 
 
 @dataclass(frozen=True)
@@ -83,3 +86,10 @@ class LayerRegions:
     top: shapely.MultiPolygon
     sparse: shapely.MultiPolygon
     skirt: tuple[np.ndarray, ...] = field(default=())
+    # over air (slicer.overhang): ``air`` the region beyond the layer below by more than w/2
+    # (perimeters there are overhang perimeters), ``bridges`` (area, angle) cut out of the fill;
+    # the layer's support areas (slicer.support)
+    air: shapely.MultiPolygon | None = None
+    bridges: tuple = field(default=())
+    support: shapely.MultiPolygon | None = None
+    support_interface: shapely.MultiPolygon | None = None

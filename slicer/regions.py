@@ -226,9 +226,17 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
                     top = fill if abs(top.area - solid.area) < 1e-6 else top
                     solid = fill
         skirt = skirt_loops(region, cfg) if i == 0 else ()
-        out.append(LayerRegions(layer=layer, loops=loops, solid=_clean(solid), top=_clean(top),
-                                sparse=_clean(sparse), skirt=skirt))
+        reg = LayerRegions(layer=layer, loops=loops, solid=_clean(solid), top=_clean(top),
+                           sparse=_clean(sparse), skirt=skirt)
+        out.append(with_air(reg, layers[i - 1] if i > 0 else None, cfg))
     return out
+
+
+def with_air(reg: LayerRegions, below: Layer | None, cfg: PrintConfig) -> LayerRegions:
+    """Air, bridges and support of a layer (:func:`.overhang.with_air`)."""
+    from .overhang import with_air as over_air
+
+    return over_air(reg, below, cfg)
 
 
 def thin_feature_warning(layers: list[Layer], cfg: PrintConfig, name: str) -> str | None:

@@ -174,6 +174,17 @@ class PrintConfig(_Section):
     # planner: "thesis" = Mhatre 2019 as published (uni-directional passes, perimeter pairs
     # turning at every vertex); "fast" = bi-directional serpentine bands, one-nozzle perimeters
     strategy: Literal["thesis", "fast"] = "fast"
+    # overhangs (slicer.overhang, slicer.support; PrusaSlicer's names and behaviour)
+    overhang_speed: Speed = 15.0
+    bridge_speed: Speed = 25.0
+    bridge_angle: Angle | None = None        # None: the direction that anchors both ends best
+    support: Literal["none", "buildplate", "everywhere"] = "none"
+    support_angle: bounded(0.0, 90.0, "deg", above=True) = 45.0  # faces flatter than this need support
+    support_z_gap: Annotated[int, Field(ge=0, le=10)] = 1        # layers between support and part
+    support_xy_gap: Distance = 0.6
+    support_density: bounded(0.0, 1.0, "", above=True) = 0.2
+    support_interface_layers: Annotated[int, Field(ge=0, le=20)] = 2
+    support_speed: Speed = 50.0
 
 
 class Config(_Section):

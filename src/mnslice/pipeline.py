@@ -282,12 +282,16 @@ def slice_to_text(mesh_path: str | Path, cfg: Config, *, units: str = "mm", scal
     part = load_part(mesh_path, units=units, scale=scale, rotate_deg=rotate_deg, machine=cfg.machine)
     layers = slice_part(part, cfg.print)
     thin = thin_feature_warning(layers, cfg.print, Path(mesh_path).name)
+    from mnslice.slicer.support import support_warning
+
+    unsupported = support_warning(layers, cfg.print, Path(mesh_path).name)
     if progress:
         progress("sliced", len(layers), len(layers))
     body = plan_and_write(layers, cfg, jobs, progress)
     info = program_info(mesh_path, part, units, scale, rotate_deg)
     text = program_text(cfg, info, body, layers[-1].z if layers else 0.0)
-    return text, len(layers), list(part.warnings) + ([thin] if thin else [])
+    return text, len(layers), (list(part.warnings) + ([thin] if thin else [])
+                               + ([unsupported] if unsupported else []))
 
 
 def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, units: str = "mm",

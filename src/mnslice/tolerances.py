@@ -11,3 +11,7 @@ JOIN_TOL = 1e-6
 E_TOL = 1e-4
 #: mm: a depositing move that turns U is sampled within this of its curve (below w / 20)
 CURVE_TOL = 0.01
+#: mm: gaps up to this wide between the beads of a layer still hold the layer above (air share)
+AIR_GAP = 3.0
+#: mm: support this far below a layer's bottom still holds it (the support's contact gap)
+SUPPORT_CONTACT = 0.5

@@ -65,6 +65,7 @@ def simulate_command(
         t.add_row("coverage min (solid)", pct(res["coverage_min"]))
         t.add_row("overlap max (solid)", pct(res["overlap_max"]))
         t.add_row("flow error max", pct(res["flow_error_max"]))
+        t.add_row("air share", f"{pct(res['air_share'])} ({res['air_mm']:.1f} mm)")
     con.print(t)
     ft = Table(title="time per feature")
     ft.add_column("feature")

@@ -68,6 +68,7 @@ def slice_command(
     infill_pattern: Optional[str] = typer.Option(None, "--infill-pattern", help="rectilinear | concentric"),
     perimeters: Optional[int] = typer.Option(None, "--perimeters"),
     strategy: Optional[str] = typer.Option(None, "--strategy", help="thesis | fast"),
+    support: Optional[str] = typer.Option(None, "--support", help="none | buildplate | everywhere"),
     preview: bool = typer.Option(False, "--preview", help="also write PART.png of one layer"),
     preview_layer: Optional[int] = typer.Option(None, "--preview-layer"),
     jobs: int = typer.Option(0, "--jobs", "-j", help="processes for planning and writing (0: one per core)"),
@@ -86,7 +87,7 @@ def slice_command(
     jobs = jobs or available_cores()
     overrides = {"print": {"layer_height": layer_height, "infill_density": parse_density(infill_density),
                            "infill_pattern": infill_pattern, "perimeters": perimeters,
-                           "strategy": strategy}}
+                           "strategy": strategy, "support": support}}
     cfg = load_config(config, overrides)
     out = output if output is not None else part.with_suffix(".gcode")
     png = out.with_suffix(".png") if preview else None
