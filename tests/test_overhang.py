@@ -169,7 +169,7 @@ def test_the_bridge_is_laid_across_at_bridge_speed(tmp_path_factory):
     on = dep.layer == 50
     beads = shapely.union_all(shapely.buffer(shapely.linestrings(
         np.stack([dep.a[on], dep.b[on]], axis=1)), W / 2, cap_style="flat"))
-    span = shapely.box(-10, 0, 10, 10)
+    span = shapely.box(-10, -5, 10, 5)                       # the part is centred on the axis
     assert shapely.intersection(beads, span).area / span.area > 0.97
 
 
