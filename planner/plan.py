@@ -203,6 +203,7 @@ class LayerPlanner:
         self.u = 0.0
         self.cursor: np.ndarray | None = SEAM_HINT
         self.pair_cache: dict = {}   # coupled-pair choices by loop group (planner.pairs)
+        self.air_cache: dict = {}    # support / bridge passes by area (support repeats up a column)
 
     # ---------------------------------------------------------------- speeds
     def _speed(self, name: str, layer_index: int) -> float:
@@ -399,12 +400,21 @@ class LayerPlanner:
         return LayerPlan(reg.layer, tuple(passes))
 
     def _air_fill_passes(self, reg: LayerRegions) -> list[Pass]:
-        """Bridges and supports (:func:`.bridges.air_fill_jobs`), laid as infill."""
+        """Bridges and supports (:func:`.bridges.air_fill_jobs`), laid as infill. The same
+        area from the same platform angle is planned once (a support column's layers)."""
         out: list[Pass] = []
+        idx = reg.layer.index
         for area, feature, angle, spacing, solid, speed_name in air_fill_jobs(reg, self.cfg):
-            passes = _fill_area_passes(area, feature, angle, spacing, solid, self.head, self.cfg,
-                                       reg.layer.index, self._speed(speed_name, reg.layer.index),
-                                       self.u)
+            speed = self._speed(speed_name, idx)
+            key = (int(feature), angle, spacing, solid, speed, self.u, shapely.to_wkb(area),
+                   idx if self.cfg.print.strategy == "thesis" else 0)
+            passes = self.air_cache.get(key)
+            if passes is None:
+                passes = _fill_area_passes(area, feature, angle, spacing, solid, self.head,
+                                           self.cfg, idx, speed, self.u)
+                if len(self.air_cache) > 64:
+                    self.air_cache.clear()
+                self.air_cache[key] = passes
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
