@@ -254,8 +254,9 @@ def test_featuretype_in_inches(units, tmp_path, capsys):
     assert out.is_file()
     if units == "mm":
         assert "--units inch" in " ".join(se.split())
-    else:
-        assert "warning" not in se
+    else:   # no warning but the one naming the overhangs that need support
+        flat = " ".join(se.split())
+        assert flat.count("warning") == flat.count("use --support buildplate"), se
 
 
 def test_line_segments_empty_piece():

@@ -85,6 +85,30 @@ def test_support_areas_stand_clear_of_the_part_and_reach_the_platform():
     assert shapely.union(base0, top0).area > 0.9 * (20 * 20 - (6 + 2 * (0.6 + W / 2)) ** 2)
 
 
+def test_everywhere_stands_on_the_part_and_buildplate_does_not():
+    """A C lying open to the side: the upper arm over the lower one."""
+    slab, wall = _square(0, 0, 10, 10), _square(0, 0, 2, 10)
+    layers = [Layer(i, 0.2 * (i + 1), 0.2, slab if i < 5 or i >= 10 else wall) for i in range(12)]
+    areas = {mode: support_areas(layers, load_config("single", {"print": {"support": mode}}).print)
+             for mode in ("buildplate", "everywhere")}
+    assert all(a.is_empty and b.is_empty for a, b in areas["buildplate"])
+    every = areas["everywhere"]
+    assert all(every[k][0].is_empty and every[k][1].is_empty for k in (*range(5), 9, 10, 11))
+    for k in (5, 6, 7, 8):                                   # on the lower arm, under the upper
+        area = shapely.union(*every[k])
+        assert area.area > 0.8 * (10 - 2 - 0.6 - W / 2) * 10 - 1e-6
+        assert shapely.distance(area, wall) >= 0.6 + W / 2 - 1e-6
+    assert not every[8][1].is_empty and every[6][1].is_empty     # the interface on top
+
+
+def test_supports_do_not_depend_on_jobs(tmp_path):
+    stl = write_stl(SHAPES["t"](), tmp_path / "t.stl")
+    cfg = load_config("single", {"print": {"support": "buildplate"}})
+    texts = [slice_file(stl, cfg, tmp_path / f"t{j}.gcode", with_stats=False, jobs=j).output.read_bytes()
+             for j in (1, 2)]
+    assert texts[0] == texts[1]
+
+
 # ------------------------------------------------------------------ programs
 def _support_checks(prog, sim, stl):
     """Support beads: none inside the part, none within support_xy_gap - 0.1 of its outline,
