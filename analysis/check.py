@@ -15,6 +15,9 @@ and ``Wipe tower`` are outside the part by design and are left out of every figu
   ``coverage`` = area(union of beads ∩ region) / area(region);
   ``overlap`` = (sum of bead areas − area of their union) / area(region).
   ``coverage_min`` / ``overlap_max`` are the extremes over solid layers (``nan`` if none).
+- ``air_share`` / ``air_mm``: length laid over nothing (:mod:`.air`), every feature. A program
+  read in chunks judges each chunk's first layer as held (its layer below is in the chunk
+  before): programs over one chunk (``CHUNK_BYTES``) under-report by those layers.
 - ``flow_error_max``: max over depositing (move, nozzle) of |E/L / (w h / A_f) − 1|
   (``h`` the layer's height, ``A_f`` the filament cross-section; for ``Gap fill`` / ``Thin
   wall`` ``w`` is their own width held to ``[w / 4, 2 w]``: only a width outside counts).
@@ -186,9 +189,15 @@ def chunk_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.
                 s = ok & (nz == k)
                 if s.any():
                     flow_by_nozzle[k] = float(err[s].max())
+    from .air import air_share
+
+    air = air_share(sim)
+    for rec, mm in zip(per_layer, air["air_mm_per_layer"]):
+        rec["air_mm"] = mm
     return {"total": total, "outside_mm": outside_total, "coverage": cov_vals,
             "overlap": ovl_vals, "flow_error_max": flow_max, "flow_error_by_nozzle": flow_by_nozzle,
-            "per_layer": per_layer}
+            "per_layer": per_layer, "air_mm": air["air_mm"],
+            "air_total": float(sim.deposits.length.sum())}
 
 
 def _nanmax(vals) -> float:
@@ -205,7 +214,11 @@ def merge_checks(parts: list[dict], nozzles: int) -> dict:
     cov = [v for p in parts for v in p["coverage"]]
     ovl = [v for p in parts for v in p["overlap"]]
     per_layer = [r for p in parts for r in p["per_layer"]]
+    air_mm = sum(p["air_mm"] for p in parts)
+    air_total = sum(p["air_total"] for p in parts)
     return {
+        "air_share": air_mm / air_total if air_total > 0 else 0.0,
+        "air_mm": air_mm,
         "outside_share": outside / total if total > 0 else 0.0,
         "outside_mm": outside,
         "coverage_min": min(cov) if cov else math.nan,

@@ -75,7 +75,7 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     ``concurrency``, ``perimeter_concurrency`` (:func:`perimeter_concurrency`), ``time_by_feature_s``, ``time_by_nozzle_s``, ``time_by_layer_s``,
     ``u_travel_deg``, ``retract_balance_ok``, ``violations`` (counts), ``nozzles``; with
     ``mesh``: ``outside_share``, ``outside_mm``, ``coverage_min``, ``overlap_max``,
-    ``flow_error_max``. NaN/inf become ``None``. The file is read and analysed chunk by chunk
+    ``flow_error_max``, ``air_share``, ``air_mm``. NaN/inf become ``None``. The file is read and analysed chunk by chunk
     (:func:`mnslice.analysis.stream.stream_figures`, in ``jobs`` processes); a given ``program``
     is one chunk. A plate (``; mnslice:parts``) checked against ``mesh`` (one mesh per distinct
     source) is read whole (:mod:`mnslice.analysis.platecheck`). A contract-2 program without its
@@ -136,7 +136,8 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     if plate:  # a plate: each part's mesh (analysis.platecheck), the program read whole
         chk = _plate_figures(out, program_path, program, meshes, jobs)
     if chk is not None:
-        for k in ("outside_share", "outside_mm", "coverage_min", "overlap_max", "flow_error_max"):
+        for k in ("outside_share", "outside_mm", "coverage_min", "overlap_max", "flow_error_max",
+                  "air_share", "air_mm"):
             out[k] = _num(chk[k])
         out["flow_error_by_nozzle"] = [_num(v) for v in chk["flow_error_by_nozzle"]]
         out["solid_layers"] = chk["solid_layers"]

@@ -21,6 +21,7 @@ from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
+from .bridges import air_fill_jobs, overhang_perimeters
 from .gapfill import thick_line_passes
 from .head import Band, Head, tiling_bands
 from .infill import Raster, band_passes, band_tiling, flatten_segments, line_segments
@@ -228,6 +229,7 @@ class LayerPlanner:
         self.u = 0.0
         self.cursor: np.ndarray | None = SEAM_HINT
         self.pair_cache: dict = {}   # coupled-pair choices by loop group (planner.pairs)
+        self.air_cache: dict = {}    # support / bridge passes by area (support repeats up a column)
 
     # ---------------------------------------------------------------- speeds
     def _speed(self, name: str, layer_index: int) -> float:
@@ -435,10 +437,34 @@ class LayerPlanner:
             passes += single_loop_passes(ring, 0, self.u, self.head.offsets, Feature.SKIRT_BRIM,
                                          self._speed("skirt_speed", idx))
             self.cursor = passes[-1].end if passes else self.cursor
-        passes += self._loop_passes(reg.loops, idx)
+        passes += overhang_perimeters(self._loop_passes(reg.loops, idx), reg.air,
+                                      self._speed("overhang_speed", idx))
         passes += self._gap_passes(reg, idx)
         passes += self._infill_passes(reg)
+        passes += self._air_fill_passes(reg)
         return LayerPlan(reg.layer, tuple(passes))
+
+    def _air_fill_passes(self, reg: LayerRegions) -> list[Pass]:
+        """Bridges and supports (:func:`.bridges.air_fill_jobs`), laid as infill. The same
+        area from the same platform angle is planned once (a support column's layers)."""
+        out: list[Pass] = []
+        idx = reg.layer.index
+        for area, feature, angle, spacing, solid, speed_name in air_fill_jobs(reg, self.cfg):
+            speed = self._speed(speed_name, idx)
+            key = (int(feature), angle, spacing, solid, speed, self.u, shapely.to_wkb(area),
+                   idx if self.cfg.print.strategy == "thesis" else 0)
+            passes = self.air_cache.get(key)
+            if passes is None:
+                passes = _fill_area_passes(area, feature, angle, spacing, solid, self.head,
+                                           self.cfg, idx, speed, self.u)
+                if len(self.air_cache) > 64:
+                    self.air_cache.clear()
+                self.air_cache[key] = passes
+            if passes:
+                self.u = passes[-1].u
+                self.cursor = passes[-1].end
+            out += passes
+        return out
 
 
 def plan_layers(regions: list[LayerRegions], cfg: Config, progress=None) -> list[LayerPlan]:

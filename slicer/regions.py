@@ -272,10 +272,18 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
                     solid = fill
         brim = brim_loops(region, cfg) if i == 0 else ()
         skirt = () if i else skirt_loops(shapely.buffer(region, cfg.brim_width) if brim else region, cfg)
-        out.append(LayerRegions(layer=layer, loops=loops, solid=_clean(solid), top=_clean(top),
-                                sparse=_clean(sparse), skirt=skirt, brim=brim, thin_walls=gaps.thin,
-                                gap_fill=gaps.gap))
+        reg = LayerRegions(layer=layer, loops=loops, solid=_clean(solid), top=_clean(top),
+                           sparse=_clean(sparse), skirt=skirt, brim=brim, thin_walls=gaps.thin,
+                           gap_fill=gaps.gap)
+        out.append(with_air(reg, layers[i - 1] if i > 0 else None, cfg))
     return out
+
+
+def with_air(reg: LayerRegions, below: Layer | None, cfg: PrintConfig) -> LayerRegions:
+    """Air, bridges and support of a layer (:func:`.overhang.with_air`)."""
+    from .overhang import with_air as over_air
+
+    return over_air(reg, below, cfg)
 
 
 def thin_feature_warning(layers: list[Layer], cfg: PrintConfig, name: str) -> str | None:

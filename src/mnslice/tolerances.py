@@ -18,3 +18,8 @@ ARC_TOL = 0.002
 #: left-most wins (``planner.loops.rotate_to_start``). Well below any bead, well above the
 #: rounding of offset polygons' coordinates.
 SEAM_TIE_TOL = 1e-6
+
+#: mm: gaps up to this wide between the beads of a layer still hold the layer above (air share)
+AIR_GAP = 3.0
+#: mm: support this far below a layer's bottom still holds it (the support's contact gap)
+SUPPORT_CONTACT = 0.5

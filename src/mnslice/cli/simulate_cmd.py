@@ -82,6 +82,7 @@ def simulate_command(
                       f"overlap max {pct(r['overlap_max'])}")
         if "touching" in res:
             t.add_row("parts touching", ", ".join(f"{a}-{b}" for a, b in res["touching"]) or "none")
+        t.add_row("air share", f"{pct(res['air_share'])} ({res['air_mm']:.1f} mm)")
     con.print(t)
     ft = Table(title="time per feature")
     ft.add_column("feature")
