@@ -39,7 +39,7 @@ from hypothesis import strategies as st  # noqa: E402
 from mnslice.config import load_config  # noqa: E402
 from mnslice.errors import PlanError  # noqa: E402
 from mnslice.gcode.reader import read_program  # noqa: E402
-from mnslice.analysis.simulate import simulate  # noqa: E402
+from mnslice.analysis.simulate import simulate, variable_width_mask  # noqa: E402
 from mnslice.gcode.writer import ProgramInfo, program_text  # noqa: E402
 from mnslice.pipeline import plan_and_write  # noqa: E402
 from mnslice.slicer.model import Layer  # noqa: E402
@@ -258,12 +258,22 @@ def check_program(text: str, layers: list[Layer], cfg) -> dict:
     e_checked = 0
     if len(dep.a):
         key = dep.move * n + dep.nozzle
-        uk, inv = np.unique(key, return_inverse=True)
+        uk, first, inv = np.unique(key, return_index=True, return_inverse=True)
         length = np.bincount(inv, weights=dep.length)
         rows, noz = uk // n, uk % n
         e = mv.e[rows, noz]
         h = np.array([prog.layers[int(mv.layer[r_])][2] for r_ in rows])
-        per_mm = cfg.print.line_width * h / cfg.filament_area
+        w = cfg.print.line_width
+        # Gap fill / Thin wall may lay any width from w/4 to 2w (contract 2): held to that range
+        variable = variable_width_mask(prog, dep.feature[first])
+        if variable.any():
+            width = e[variable] * cfg.filament_area / (np.maximum(length[variable], 1e-12) * h[variable])
+            ok = length[variable] < 0.3
+            assert np.all(ok | ((width >= w / 4 * (1 - E_REL)) & (width <= 2 * w * (1 + E_REL)))), \
+                f"gap fill widths {width.min():.3f}..{width.max():.3f} outside [w/4, 2w]"
+            keep = ~variable
+            length, rows, noz, e, h = length[keep], rows[keep], noz[keep], e[keep], h[keep]
+        per_mm = w * h / cfg.filament_area
         want = length * per_mm
         long_ = length >= 0.3
         rel = np.abs(e[long_] / want[long_] - 1.0)

@@ -98,7 +98,7 @@ BAD_WORDS = [
     ("G4-Pnan", "G4 Pnan", 2, ["'Pnan'"]),
     ("M203-Xinf", "M203 Xinf", 2, ["'Xinf'"]),
     ("Z-comment-nan", ";Z:nan", 2, ["not a finite number"]),
-    ("ten-million-digits", f"G1 X{TEN_MILLION_DIGITS} Y0 E0.5:0.5", 2, ["10000000 characters"]),
+    ("ten-million-digits", f"G1 X{TEN_MILLION_DIGITS} Y0 E0.5:0.5", 2, ["line longer than"]),
     ("long-zero", "G1 X0." + "0" * 100 + " Y0 E0.5:0.5", 2, ["102 characters"]),
 ]
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib.util
 
 import pytest
+import numpy as np
 import trimesh
 
 from mnslice.config import MachineConfig
@@ -39,7 +40,22 @@ def test_models_regenerate_identically(models_dir, tmp_path, capsys):
     made = sorted(p.name for p in tmp_path.glob("*.stl"))
     assert made == sorted(EXPECTED)
     for name in made:
-        assert (tmp_path / name).read_bytes() == (models_dir / name).read_bytes(), name
+        made_bytes, shipped = (tmp_path / name).read_bytes(), (models_dir / name).read_bytes()
+        if made_bytes != shipped:   # another manifold3d may triangulate the same solid otherwise
+            assert _same_solid(tmp_path / name, models_dir / name), name
+
+
+def _same_solid(a_path, b_path) -> bool:
+    """The two meshes bound the same solid: their symmetric difference has no volume."""
+    import manifold3d
+
+    def solid(path):
+        m = trimesh.load(path, force="mesh")
+        return manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(m.vertices, np.float32),
+                                                   tri_verts=np.asarray(m.faces, np.uint32)))
+
+    a, b = solid(a_path), solid(b_path)
+    return ((a - b).volume() + (b - a).volume()) <= 1e-6 * max(a.volume(), 1.0)
 
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
