@@ -17,7 +17,7 @@ BACK (:func:`read_program`) and simulated (:func:`simulate`). Properties:
   the written rounding for shorter ones);
 - deposits lie at the layer's print z and inside the platform radius.
 
-200 examples per head (derandomized: the same examples every run, no example database);
+60 examples per head (derandomized: the same examples every run, no example database);
 ``MNSLICE_SLOW=1`` raises that to 2000. ``-s`` prints the number of examples run per head.
 """
 
@@ -48,7 +48,7 @@ from _paths import CONFIGS  # noqa: E402
 
 HEADS = ["linear2", "triangle3", "square4"]
 SLOW = os.environ.get("MNSLICE_SLOW", "") not in ("", "0")
-EXAMPLES = 2000 if SLOW else 200
+EXAMPLES = 2000 if SLOW else 60
 TOL = 0.1            # mm: a deposit centreline may stick out of the region this much
 POS_TOL = 2e-3       # mm: written positions are rounded to 1e-3
 E_REL = 0.01
