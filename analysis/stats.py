@@ -88,12 +88,13 @@ def summarize(program_path: str | Path, mesh=None, machine: MachineConfig | None
     from .stream import stream_figures
 
     meshes = list(mesh) if isinstance(mesh, (list, tuple)) else None
-    header0 = program.header if program is not None else ChunkReader(program_path).header
-    plate = meshes is not None and bool(header0.parts)
+    reader = ChunkReader(program_path) if program is None else None
+    plate = meshes is not None and bool((program or reader).header.parts)
     if meshes is not None and not plate:
         mesh = meshes[0]
     header, _, f, chk = stream_figures(program_path, machine=machine,
-                                       mesh=None if plate else mesh, jobs=jobs, program=program)
+                                       mesh=None if plate else mesh, jobs=jobs, program=program,
+                                       reader=reader)
     partial = (cut_short_text(str(program_path), f["last_complete_layer"])
                if header.ended is False else None)
     if partial and not allow_partial:

@@ -258,13 +258,14 @@ class Accumulator:
 
 
 def stream_figures(path, *, machine=None, mesh=None, jobs: int = 1, step_deg: float = 1.0,
-                   chunk_bytes: int | None = None, program=None):
+                   chunk_bytes: int | None = None, program=None, reader=None):
     """``(header, figures dict of Accumulator.finish, merged check or None)`` of a program
-    file read chunk by chunk (``program``: an already read program, as one chunk)."""
+    file read chunk by chunk (``program``: an already read program, as one chunk; ``reader``:
+    the file's :class:`ChunkReader` when the caller has opened it already)."""
     if program is not None:
         header, chunks, first = program.header, None, program
     else:
-        reader = ChunkReader(path, chunk_bytes)
+        reader = reader if reader is not None else ChunkReader(path, chunk_bytes)
         header = reader.header
     mesh_obj = None
     if isinstance(mesh, (str, Path)):
