@@ -414,3 +414,72 @@ def test_page_inlines_its_package_data_assets(dataset, tmp_path, asset):
     body = files("mnslice.view").joinpath("assets", asset).read_text(encoding="utf-8")
     assert len(body) > 500 and body in text
     assert not re.search(r"__(STYLE|SCRIPT|DATA|TITLE)__", text)
+
+
+def _plate_program() -> str:
+    """Contract 2, two nozzles 40 mm apart with their materials, a plate of two parts at
+    x = -30 and x = +30 (nozzle 1 lays a 10 mm square ring around each)."""
+    head = contract_header("0,0 40,0", 150, "plate").replace("contract = 1", "contract = 2")
+    head = "".join(ln for ln in head.splitlines(True) if "transform" not in ln and "source" not in ln)
+    head = head.replace("G90\n", "; mnslice:materials = PLA TPU\n; mnslice:parts = 2\n"
+                        "; mnslice:part = 1 a.stl 1 0 0 -30 0 1 0 0 0 0 1 0\n"
+                        "; mnslice:part = 2 b.stl 1 0 0 30 0 1 0 0 0 0 1 0\nG90\n")
+    lines = head.splitlines() + _layer(0, 0.2) + ["G0 X-35 Y-5 Z0.2 U0 F1800", ";TYPE:External perimeter"]
+    for cx in (-30, 30):
+        lines += [f"G0 X{cx - 5} Y-5"]
+        lines += [f"G1 X{x} Y{y} E0.5:0" for x, y in ((cx + 5, -5), (cx + 5, 5), (cx - 5, 5), (cx - 5, -5))]
+    return "\n".join(lines + ["; mnslice:end"]) + "\n"
+
+
+def test_views_fit_the_part_or_the_platform(program_file, tmp_path, capsys):
+    """`--fit part` (default) zooms to the beads, `--fit platform` shows the whole platform;
+    the page carries its fit; a bad value is one line, exit 2."""
+    from mnslice.cli import main
+    from mnslice.gcode.reader import read_program
+    from mnslice.analysis.simulate import simulate
+
+    prog = read_program("plate.gcode", text=_plate_program())     # platform radius 150
+    sim = simulate(prog, times=np.ones(len(prog.moves)))
+    spans = {}
+    for fit in ("part", "platform"):
+        fig = vp.layer_figure(prog.header, prog.moves, sim.deposits, 0, extent=fit)
+        x0, x1 = fig.axes[0].get_xlim()
+        spans[fit] = x1 - x0
+    R = float(prog.header.platform_radius)
+    assert spans["platform"] >= 2 * R > 2 * spans["part"]
+    for fit in ("part", "platform"):
+        page = tmp_path / f"{fit}.html"
+        assert main(["view", str(program_file), "--html", str(page), "--fit", fit]) == 0
+        data = json.loads(re.search(r'id="mnslice-data" type="application/json">(.*?)</script>',
+                                    page.read_text(), re.S).group(1))
+        assert data["fit"] == fit
+    capsys.readouterr()
+    bad = tmp_path / "bad.png"
+    assert main(["view", str(program_file), "--png", str(bad), "--fit", "sideways"]) == 2
+    assert capsys.readouterr().err == "error: --fit must be part or platform, not 'sideways'\n"
+    assert not bad.exists()
+
+
+def test_page_shows_materials_and_each_plate_part(tmp_path):
+    """Contract 2's materials label the nozzles (page and PNG legend); a plate's parts get an
+    outline each on the page, around that part's beads only."""
+    from mnslice.gcode.reader import read_program
+    from mnslice.analysis.simulate import simulate
+
+    prog = read_program("plate.gcode", text=_plate_program())
+    sim = simulate(prog, times=np.ones(len(prog.moves)))
+    data = build_view_data(prog.header, prog.moves, sim.deposits)
+    assert data["labels"] == ["nozzle 1 (PLA)", "nozzle 2 (TPU)"]
+    outlines = data["layers"][0]["po"]
+    assert len(outlines) == 2
+    for ring, cx in zip(outlines, (-30, 30)):
+        xy = np.asarray(ring, float).reshape(-1, 2) / data["scale"]
+        assert np.allclose(xy[:, 0].min(), cx - 5, atol=0.01) and np.allclose(xy[:, 0].max(), cx + 5, atol=0.01)
+        assert np.allclose(np.abs(xy[:, 1]).max(), 5, atol=0.01)
+    fig = vp.layer_figure(prog.header, prog.moves, sim.deposits, 0)
+    texts = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert texts[:2] == ["nozzle 1 (PLA)", "nozzle 2 (TPU)"]
+    from dataclasses import replace
+
+    one = build_view_data(replace(prog.header, parts=()), prog.moves, sim.deposits)
+    assert one["layers"][0]["po"] == []

@@ -308,6 +308,41 @@ def _head_keys(moves: Moves, rows: np.ndarray, dt: np.ndarray, lt: float | None)
             "u": _ints(ku)}
 
 
+def nozzle_label(header, k: int) -> str:
+    """``nozzle 3`` or, where the header names the nozzles' materials, ``nozzle 3 (TPU)``."""
+    mats = tuple(getattr(header, "materials", ()) or ())
+    return f"nozzle {k + 1}" + (f" ({mats[k]})" if k < len(mats) and mats[k] else "")
+
+
+def part_outlines(header, pts: np.ndarray) -> list[np.ndarray]:
+    """A plate's parts on a layer (contract 2's ``; mnslice:part`` lines): per part the convex
+    hull ``(k, 2)`` of the layer's bead points ``pts (p, 2)`` nearest to its placement (the
+    transform's translation); empty for a program of one part."""
+    parts = getattr(header, "parts", ())
+    if len(parts) < 2 or not len(pts):
+        return []
+    import shapely
+
+    centres = np.array([np.asarray(tf, float)[:2, 3] for _, tf in parts])
+    owner = np.argmin(((pts[:, None, :] - centres[None]) ** 2).sum(axis=2), axis=1)
+    out = []
+    for i in range(len(parts)):
+        mine = pts[owner == i]
+        hull = shapely.convex_hull(shapely.multipoints(mine)) if len(mine) >= 3 else None
+        out.append(shapely.get_coordinates(shapely.get_exterior_ring(hull))
+                   if hull is not None and hull.geom_type == "Polygon" else np.zeros((0, 2)))
+    return out
+
+
+def _outline_payload(header, deposits: Deposits, d: np.ndarray) -> list:
+    """The page's part outlines of one layer (deposit rows ``d``): flat integer coordinates per
+    part (empty lists for a program of one part)."""
+    if len(getattr(header, "parts", ())) < 2 or not len(d):
+        return []
+    pts = np.concatenate([np.asarray(deposits.a, float)[d], np.asarray(deposits.b, float)[d]])
+    return [_ints(r) for r in part_outlines(header, pts[np.isfinite(pts).all(axis=1)])]
+
+
 def _layer_payload(header, index: LayerIndex, L: int, times: ViewTimes, feat_of, travel) -> dict:
     rows = np.sort(index.move_rows(L))
     d = index.deposit_rows(L)
@@ -321,6 +356,7 @@ def _layer_payload(header, index: LayerIndex, L: int, times: ViewTimes, feat_of,
               for k in range(int(header.nozzles))],
         "tr": _travel_polylines(index.moves, rows[travel[rows]]),
         "key": _head_keys(index.moves, rows, times.move[rows], lt),
+        "po": _outline_payload(header, index.deposits, d),
     }
 
 
@@ -341,7 +377,7 @@ def _extent(deposits: Deposits, radius: float) -> tuple[list[float], float]:
 
 def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
                     times: ViewTimes | None = None, feature_names=None,
-                    max_vertices: int = 2_000_000) -> dict:
+                    max_vertices: int = 2_000_000, fit: str = "part") -> dict:
     """The JSON-able payload that :func:`mnslice.view.html.write_html` embeds (see there).
 
     ``times``: from :func:`view_times` (default: naive estimates); ``feature_names`` map
@@ -363,12 +399,24 @@ def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
                           minlength=n)[:n]
     total_time = float(sum(times.layer.values())) if times.layer else float(np.sum(times.move))
     return page_data(header, names, times, np.unique(feat_of).tolist(), box, rmax, lengths,
-                     total_time, len(index), note, out_layers)
+                     total_time, len(index), note, out_layers, fit)
+
+
+FITS = ("part", "platform")
+
+
+def check_fit(fit: str) -> str:
+    """``fit`` if it names a view extent (:data:`FITS`), else the one-line error."""
+    if fit not in FITS:
+        raise MnsliceError(f"--fit must be part or platform, not {fit!r}")
+    return fit
 
 
 def page_data(header, names, times: ViewTimes, deposit_features: list[int], box, rmax: float,
-              lengths, total_time: float, program_layers: int, note: str, out_layers: list) -> dict:
-    """The page's payload around its layers (:func:`build_view_data`; the streamed page)."""
+              lengths, total_time: float, program_layers: int, note: str, out_layers: list,
+              fit: str = "part") -> dict:
+    """The page's payload around its layers (:func:`build_view_data`; the streamed page);
+    ``fit``: what the page opens zoomed to (``part`` or ``platform``)."""
     n = int(header.nozzles)
     R = float(header.platform_radius or 0.0)
     ft = times.feature
@@ -383,6 +431,8 @@ def page_data(header, names, times: ViewTimes, deposit_features: list[int], box,
         "platform_radius": R,
         "scale": SCALE,
         "colors": [nozzle_color(k) for k in range(n)],
+        "labels": [nozzle_label(header, k) for k in range(n)],
+        "fit": check_fit(fit),
         "features": labels,
         "feature_colors": [feature_color(f) for f in names] + [OTHER_COLOR],
         "features_present": [int(f) for f in present],
@@ -398,7 +448,8 @@ def page_data(header, names, times: ViewTimes, deposit_features: list[int], box,
     }
 
 
-def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000) -> tuple[dict, int]:
+def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000,
+                     fit: str = "part") -> tuple[dict, int]:
     """The page's payload of a program file read chunk by chunk (:mod:`mnslice.analysis.stream`):
     a first pass for the times and what each layer holds, a second for the embedded layers'
     drawing; no pass holds more than a few chunks. The animation moves at each move's naive
@@ -463,5 +514,5 @@ def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000) -> t
     times = ViewTimes(np.zeros(0), layer_t, figs["time_by_feature_s"], "")
     data = page_data(header, names, times, sorted(set(present)), box, rmax,
                      np.asarray(figs["deposited_mm_by_nozzle"], float), float(sum(layer_t.values())),
-                     len(layers), note, [out[L] for L in keep])
+                     len(layers), note, [out[L] for L in keep], fit)
     return data, len(layers)

@@ -63,20 +63,21 @@ def page_template() -> str:
 def write_html(header: ProgramHeader, moves: Moves, deposits: Deposits, path, *,
                layer_times: dict | None = None, feature_times: dict | None = None,
                move_times: np.ndarray | None = None, max_vertices: int = 2_000_000,
-               feature_names=None, title: str | None = None) -> Path:
+               feature_names=None, title: str | None = None, fit: str = "part") -> Path:
     """Write the interactive viewer to ``path`` (atomically); returns the path.
 
     ``layer_times``: ``{layer: seconds}``, ``feature_times``: ``{feature name: seconds}``
     (default: naive estimates from the moves); ``move_times`` ``(m,)`` seconds per move for the
     animation (default naive, rescaled per layer to ``layer_times`` when those are given).
-    ``feature_names`` maps ``feature`` indexes (default: the reader's ``FEATURE_NAMES``).
+    ``feature_names`` maps ``feature`` indexes (default: the reader's ``FEATURE_NAMES``);
+    ``fit``: the page opens zoomed to the ``part`` (default) or the ``platform``.
     """
     if len(moves) == 0:
         raise MnsliceError("program has no moves")
     names = tuple(default_feature_names() if feature_names is None else feature_names)
     times = view_times(moves, names, layer_times, feature_times, move_times)
     data = build_view_data(header, moves, deposits, times=times, feature_names=names,
-                           max_vertices=max_vertices)
+                           max_vertices=max_vertices, fit=fit)
     if not data["layers"]:
         raise MnsliceError(no_layers_message(deposits))
     text = render_html(data, title)

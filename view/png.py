@@ -25,7 +25,7 @@ from mnslice.studyio import new_figure, write_png
 from .data import (
     HEAD_COLOR, PLATFORM_COLOR, TRAVEL_COLOR, LayerData, bbox, default_feature_names,
     feature_name, format_angle, format_seconds, layer_data, layer_times_from, nozzle_color,
-    padded, pick_layers, preview_layer, program_times,
+    nozzle_label, padded, part_outlines, pick_layers, preview_layer, program_times,
 )
 
 
@@ -34,8 +34,9 @@ class LayerView:
     """How :func:`layer_figure` draws one layer.
 
     ``head_at``: a ``Moves`` row (default: the layer's first depositing move), the head drawn
-    at its start; ``extent``: ``"part"`` (fit the layer), ``"platform"`` (the whole platform)
-    or ``"auto"`` (platform when the layer spans >= half its radius); ``figsize * dpi`` pixels.
+    at its start; ``extent``: ``"part"`` (fit the layer, the default), ``"platform"`` (the whole
+    platform) or ``"auto"`` (platform when the layer spans >= half its radius); ``figsize * dpi``
+    pixels.
     """
 
     head_at: int | None = None
@@ -43,7 +44,7 @@ class LayerView:
     layer_time_s: float | None = None
     figsize: tuple[float, float] = (10.0, 8.0)
     dpi: float = 100
-    extent: str = "auto"
+    extent: str = "part"
     travel: bool = True
     feature_names: tuple | None = None
 
@@ -103,30 +104,10 @@ def _draw_layer_on(ax, fig, header, data: LayerData, lim, *, travel: bool, head:
                             fontsize=8, color=HEAD_COLOR, zorder=7)
 
 
-def part_outlines(header, data: LayerData) -> list[np.ndarray]:
-    """A plate's parts on this layer (contract 2's ``; mnslice:part`` lines): per part the
-    convex hull ``(k, 2)`` of the beads nearest to its placement (the transform's translation);
-    empty for a program of one part."""
-    parts = getattr(header, "parts", ())
-    segs = [s for s in data.segs if len(s)]
-    if len(parts) < 2 or not segs:
-        return []
-    import shapely
-
-    pts = np.concatenate(segs).reshape(-1, 2)
-    centres = np.array([np.asarray(tf, float)[:2, 3] for _, tf in parts])
-    owner = np.argmin(((pts[:, None, :] - centres[None]) ** 2).sum(axis=2), axis=1)
-    out = []
-    for i in range(len(parts)):
-        mine = pts[owner == i]
-        hull = shapely.convex_hull(shapely.multipoints(mine)) if len(mine) >= 3 else None
-        out.append(shapely.get_coordinates(shapely.get_exterior_ring(hull))
-                   if hull is not None and hull.geom_type == "Polygon" else np.zeros((0, 2)))
-    return out
-
-
 def _draw_part_outlines(ax, header, data: LayerData, labels: bool) -> None:
-    for i, ring in enumerate(part_outlines(header, data), start=1):
+    segs = [s for s in data.segs if len(s)]
+    pts = np.concatenate(segs).reshape(-1, 2) if segs else np.zeros((0, 2))
+    for i, ring in enumerate(part_outlines(header, pts), start=1):
         if len(ring):
             ax.plot(ring[:, 0], ring[:, 1], color=HEAD_COLOR, lw=0.6, ls="--", alpha=0.7, zorder=4)
             if labels:
@@ -153,7 +134,7 @@ def _limits(bb, radius: float, extent: str) -> tuple[float, float, float, float]
 def _legend(ax, header, data: LayerData, travel: bool) -> None:
     from matplotlib.lines import Line2D
 
-    handles = [Line2D([], [], color=nozzle_color(k), lw=2.5, label=f"nozzle {k + 1}")
+    handles = [Line2D([], [], color=nozzle_color(k), lw=2.5, label=nozzle_label(header, k))
                for k in range(int(header.nozzles))]
     if travel:
         handles.append(Line2D([], [], color=TRAVEL_COLOR, lw=1, alpha=0.6, label="travel (nozzle 1)"))
@@ -228,11 +209,12 @@ def render_layer(header: ProgramHeader, moves: Moves, deposits: Deposits, layer:
 def render_contact_sheet(header: ProgramHeader, moves: Moves, deposits: Deposits, path,
                          layers=None, max_layers: int = 36, *, layer_times: dict | None = None,
                          cell_in: float = 2.4, dpi: float = 100, travel: bool = False,
-                         index: LayerIndex | None = None) -> Path:
+                         index: LayerIndex | None = None, extent: str = "part") -> Path:
     """A grid of small layer plots (same scale for all) to one PNG; returns the path.
 
     ``layers``: iterable of layer indexes (default all); more than ``max_layers`` are thinned
     evenly. ``layer_times``: optional ``{layer: seconds}`` shown in each cell title.
+    ``extent``: as :class:`LayerView`'s, over all the sheet's layers (one scale for all).
     """
     from matplotlib.lines import Line2D
 
@@ -247,7 +229,8 @@ def render_contact_sheet(header: ProgramHeader, moves: Moves, deposits: Deposits
             index.check(L)
         chosen = pick_layers(np.asarray(chosen), max_layers)
     datas = [layer_data(header, index, L, None, with_travel=travel) for L in chosen]
-    lim = padded(bbox([s for d in datas for s in d.segs]), float(header.platform_radius))
+    lim = _limits(bbox([s for d in datas for s in d.segs]), float(header.platform_radius or 0.0),
+                  extent)
     k = len(chosen)
     cols = int(math.ceil(math.sqrt(k)))
     rows = int(math.ceil(k / cols))
@@ -271,7 +254,8 @@ def render_contact_sheet(header: ProgramHeader, moves: Moves, deposits: Deposits
     total = len(index)
     fig.suptitle(f"{header.source or 'program'}: {k} of {total} layers, {n} nozzles",
                  fontsize=10, y=1 - 0.12 / H, va="top")
-    handles = [Line2D([], [], color=nozzle_color(j), lw=2.5, label=f"nozzle {j + 1}") for j in range(n)]
+    handles = [Line2D([], [], color=nozzle_color(j), lw=2.5, label=nozzle_label(header, j))
+               for j in range(n)]
     fig.legend(handles=handles, loc="lower center", ncol=min(n, 9), fontsize=7, frameon=False,
                bbox_to_anchor=(0.5, 0.0))
     return _save(fig, path, dpi)

@@ -45,7 +45,7 @@ $('tnote').textContent = D.times_note || '';
     cb.addEventListener('change', function (ev) { st.noz[+ev.target.getAttribute('data-k')] = ev.target.checked; draw(); });
     var td = el('td'); td.appendChild(cb); tr.appendChild(td);
     td = el('td'); var sw = el('span', {'class': 'sw'}); sw.style.background = D.colors[k]; td.appendChild(sw); tr.appendChild(td);
-    tr.appendChild(el('td', {}, 'nozzle ' + (k + 1)));
+    tr.appendChild(el('td', {}, D.labels ? D.labels[k] : 'nozzle ' + (k + 1)));
     tr.appendChild(el('td', {'class': 'n dim'}, '(' + D.offsets[k][0] + ', ' + D.offsets[k][1] + ')'));
     tr.appendChild(el('td', {'class': 'n'}, (D.nozzle_length_mm[k] / 1000).toFixed(2) + ' m'));
     t.appendChild(tr);
@@ -78,8 +78,12 @@ function size() {
 }
 function fit() {
   var z = size(), b = D.bbox, pad = 1.08;
+  var R = D.platform_radius;
+  if (D.fit === 'platform' && R > 0 && !$('cMachine').checked) {
+    b = [Math.min(b[0], -R), Math.min(b[1], -R), Math.max(b[2], R), Math.max(b[3], R)];
+  }
   if ($('cMachine').checked) {
-    var r = D.rmax + 5;
+    var r = (D.fit === 'platform' && R > 0 ? Math.max(D.rmax, R) : D.rmax) + 5;
     st.vx = 0; st.vy = 0; st.s = Math.min(z.w, z.h) / (2 * r * pad);
   } else {
     var w = Math.max(b[2] - b[0], 1), h = Math.max(b[3] - b[1], 1);
@@ -141,6 +145,16 @@ function draw() {
     ctx.lineWidth = px; ctx.beginPath(); ctx.moveTo(-5 * px, 0); ctx.lineTo(5 * px, 0);
     ctx.moveTo(0, -5 * px); ctx.lineTo(0, 5 * px); ctx.stroke();
   }
+  if (L.po && L.po.length) {  // a plate's parts: each part's outline on this layer
+    ctx.strokeStyle = 'rgba(0,0,0,0.55)'; ctx.lineWidth = px; ctx.setLineDash([4 * px, 3 * px]);
+    L.po.forEach(function (c, i) {
+      if (c.length < 4) return;
+      ctx.beginPath(); ctx.moveTo(c[0] * S, c[1] * S);
+      for (var j = 2; j < c.length; j += 2) ctx.lineTo(c[j] * S, c[j + 1] * S);
+      ctx.stroke();
+    });
+    ctx.setLineDash([]);
+  }
   if ($('cTravel').checked && L.tr.s.length) {
     ctx.strokeStyle = 'rgba(140,140,140,0.55)'; ctx.lineWidth = px;
     ctx.beginPath(); polylines(L.tr, function () { return true; }); ctx.stroke();
@@ -184,6 +198,11 @@ function draw() {
       labels.push({q: q[k2], text: String(k2 + 1), color: '#000'});
     }
   }
+  (L.po || []).forEach(function (c, i) {   // 'part i' above each outline's highest point
+    var top = -1;
+    for (var j = 1; j < c.length; j += 2) if (top < 0 || c[j] > c[top]) top = j;
+    if (top > 0) labels.push({q: [c[top - 1] * S, c[top] * S], text: 'part ' + (i + 1), color: '#555'});
+  });
   ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
   ctx.font = '12px system-ui,sans-serif';
   labels.forEach(function (lb) { var p = toScreen(lb.q); ctx.fillStyle = lb.color; ctx.fillText(lb.text, p[0] + 6, p[1] - 6); });

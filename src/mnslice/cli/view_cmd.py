@@ -75,7 +75,7 @@ def _move_at_line(moves, line: int) -> int:
     return i
 
 
-def _stream_html(program: Path, html: Path, jobs: int) -> None:
+def _stream_html(program: Path, html: Path, jobs: int, fit: str) -> None:
     """``view [--html F]`` alone: the page from the program read chunk by chunk
     (:func:`mnslice.view.data.stream_view_data`), never the whole program at once."""
     from mnslice.files import write_text_atomically
@@ -83,7 +83,7 @@ def _stream_html(program: Path, html: Path, jobs: int) -> None:
     from mnslice.view.html import render_html
 
     check_outputs([("--html output", html)], [("program", program)])
-    data, _ = stream_view_data(program, jobs=jobs)
+    data, _ = stream_view_data(program, jobs=jobs, fit=fit)
     write_text_atomically(html, render_html(data), make_parents=True)
     typer.echo(f"wrote {html}")
 
@@ -98,6 +98,7 @@ def view_command(
     head_at: Optional[int] = typer.Option(None, "--head-at", help="draw the head at the move on this G-code line"),
     out_dir: Optional[Path] = typer.Option(None, "--out-dir", help="one PNG per layer into this directory"),
     max_layers: int = typer.Option(36, "--max-layers", help="contact sheet: thin to at most this many"),
+    fit: str = typer.Option("part", "--fit", help="part | platform: what the views open zoomed to"),
 ) -> None:
     """Draw a program: one layer or a contact sheet as PNG, or the interactive HTML viewer."""
     from mnslice.analysis.moves import LayerIndex, no_layers_message
@@ -112,6 +113,7 @@ def view_command(
         raise MnsliceError(f"--head-at {head_at}: a G-code line number starts at 1")
     if max_layers < 1:
         raise MnsliceError(f"--max-layers {max_layers}: must be at least 1")
+    vd.check_fit(fit)
     if not program.is_file():
         raise MnsliceError(f"cannot read program {program}: no such file")
     from mnslice.gcode.reader import cut_short_message, read_program
@@ -119,7 +121,7 @@ def view_command(
     from mnslice.pipeline import available_cores
 
     if png is None and out_dir is None and layer is None and layers is None and head_at is None:
-        _stream_html(program, html or program.with_suffix(".html"), available_cores())
+        _stream_html(program, html or program.with_suffix(".html"), available_cores(), fit)
         return
     prog = read_program(program, jobs=available_cores())
     partial = cut_short_message(prog, str(program))
@@ -161,22 +163,23 @@ def view_command(
             if chosen is not None:
                 written.append(vp.render_contact_sheet(header, moves, deposits, png, layers=chosen,
                                                        max_layers=max_layers, layer_times=layer_times,
-                                                       index=index))
+                                                       index=index, extent=fit))
             else:
                 L = layer if layer is not None else vd.preview_layer(index)
                 written.append(vp.render_layer(header, moves, deposits, L, png, head_at=head_row,
                                                layer_time_s=layer_times.get(L), title_extra=note,
-                                               feature_names=names, index=index))
+                                               feature_names=names, index=index, extent=fit))
         if out_dir is not None:
             written += vp.render_all_layers(header, moves, deposits, out_dir, layers=sel,
                                             layer_times=layer_times, feature_names=names,
-                                            title_extra=note,
+                                            title_extra=note, extent=fit,
                                             **({"head_at": head_row} if head_row is not None else {}))
         if html is not None:
             from mnslice.view.html import write_html
 
             written.append(write_html(header, moves, deposits, html, layer_times=layer_times,
-                                      feature_times=feature_times, move_times=times, feature_names=names))
+                                      feature_times=feature_times, move_times=times, feature_names=names,
+                                      fit=fit))
     for p in written[:5]:
         typer.echo(f"wrote {p}")
     if len(written) > 5:
