@@ -90,6 +90,8 @@ MAX_NOZZLES = 64
 MAX_ABS = 1e9
 #: the longest number text of one value (digits, sign, point, exponent)
 MAX_NUMBER_CHARS = 64
+#: distinct E words whose parsed values one scan keeps (beads of equal length repeat them)
+E_WORDS_KEPT = 4096
 
 
 def _shown(text: str, limit: int = 40) -> str:
@@ -896,6 +898,7 @@ def _scan(line_iter, n: int, state: _State) -> _Raw:
     line_append = out.line_no.append
     rapids_append = out.rapids.append
     max_chars = MAX_NUMBER_CHARS
+    e_words: dict[str, tuple] = {}   # an E word's values (a program repeats a few hundred)
 
     i = 0
     for i, raw in enumerate(line_iter, 1):
@@ -916,10 +919,21 @@ def _scan(line_iter, n: int, state: _State) -> _Raw:
             px, py, pe = parts[1], parts[2], parts[3]
             pf = parts[4] if np_ == 5 else "F"
             if px[0] == "X" and py[0] == "Y" and pe[0] == "E" and pf[0] == "F":
-                vs = pe[1:].split(":")
-                if len(vs) == n:
+                ev = e_words.get(pe)
+                if ev is None:
+                    vs = pe[1:].split(":")
+                    if len(vs) == n:
+                        try:
+                            ev = tuple(map(float, vs))
+                        except ValueError:
+                            pass   # the general path below names the bad word
+                        else:
+                            if len(e_words) >= E_WORDS_KEPT:
+                                e_words.clear()
+                            e_words[pe] = ev
+                if ev is not None:
                     try:
-                        fx, fy, ev = float(px[1:]), float(py[1:]), tuple(map(float, vs))
+                        fx, fy = float(px[1:]), float(py[1:])
                         ff = float(pf[1:]) if np_ == 5 else f
                     except ValueError:
                         ev = None   # the general path below names the bad word
