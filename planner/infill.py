@@ -30,8 +30,8 @@ def line_segments(region, angle_deg: float, spacing: float, y0: float,
     measured in the frame rotated by ``-angle_deg`` (t = +x, left normal = +y). Crossings of
     a line with the boundary, sorted along it, alternate in and out (even-odd rule).
     With ``bead_width`` w, an end that meets the boundary at a slant alpha is pulled back by
-    ``min(w/4, (w/8) cot alpha)``: a flat bead end there half overlaps the perimeter bead
-    and half leaves a gap; pulling back cuts the overlap to about a half.
+    ``min(w/8, (w/16) cot alpha)`` (``PULL_BACK_*``): a flat bead end there half overlaps the
+    perimeter bead and half leaves a gap; pulling back trades some overlap for some gap.
     """
     if region is None or region.is_empty:
         return {}
@@ -83,13 +83,17 @@ def line_segments(region, angle_deg: float, spacing: float, y0: float,
     return out
 
 
+#: a slanted line end's pull-back: ``min(PULL_BACK_MAX w, PULL_BACK_COT w cot alpha)``
+PULL_BACK_MAX, PULL_BACK_COT = 0.125, 0.0625
+
+
 def _pull_back(edge_in: np.ndarray, edge_out: np.ndarray, ends: np.ndarray, w: float) -> np.ndarray:
     """Shorten ``ends (k, 2)`` where the boundary edges they end on (``edge_in``/``edge_out``,
     ``(k, 2)`` direction vectors) meet the line obliquely; never by more than a quarter."""
     def slant(v: np.ndarray) -> np.ndarray:
         tx, ty = np.abs(v[:, 0]), np.abs(v[:, 1])
         cot = np.where(ty > 1e-12, tx / np.maximum(ty, 1e-12), np.inf)
-        return np.minimum(w / 4.0, 0.125 * w * cot)
+        return np.minimum(PULL_BACK_MAX * w, PULL_BACK_COT * w * cot)
 
     cap = 0.25 * (ends[:, 1] - ends[:, 0])
     d0, d1 = np.minimum(slant(edge_in), cap), np.minimum(slant(edge_out), cap)

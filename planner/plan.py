@@ -23,6 +23,7 @@ from mnslice.slicer.model import LayerRegions, Loop
 
 from .bridges import air_fill_jobs, overhang_perimeters
 from .gapfill import thick_line_passes
+from .solidgaps import solid_gap_passes
 from .head import Band, Head, tiling_bands
 from .infill import Raster, band_passes, band_tiling, flatten_segments, line_segments
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
@@ -176,10 +177,36 @@ def _raster_y0(area, angle: float, spacing: float, solid: bool) -> float:
     return shapely.affinity.rotate(area, -angle, origin=(0, 0)).bounds[1] + spacing / 2.0
 
 
+#: a solid line piece whose centre keeps at least ``HUG_DEPTH * w`` inside its area over less
+#: than ``HUG_SHARE`` of its length runs along the area's edge, half on the perimeter bead
+HUG_DEPTH, HUG_SHARE = 0.3, 0.5
+
+
 def _raster(area, angle: float, spacing: float, y0: float, bead_width: float) -> Raster:
-    """The lines of ``area`` ``spacing`` apart at ``angle``, line 0 at lateral ``y0``."""
+    """The lines of ``area`` ``spacing`` apart at ``angle``, line 0 at lateral ``y0``; with a
+    ``bead_width`` (solid areas) without the pieces that hug the area's edge (their strip is
+    left to :mod:`.solidgaps`' gap fill, as wide as it is)."""
     line, ends = flatten_segments(line_segments(area, angle, spacing, y0, bead_width))
+    if bead_width > 0 and len(line):
+        keep = ~_hugging(area, angle, line, ends, spacing, y0, bead_width)
+        line, ends = line[keep], ends[keep]
     return Raster(line, ends, spacing, y0, angle)
+
+
+def _hugging(area, angle: float, line: np.ndarray, ends: np.ndarray, spacing: float, y0: float,
+             w: float) -> np.ndarray:
+    """``(k,) bool``: the pieces (``line``, ``ends`` of a raster) whose centre lies within
+    ``HUG_DEPTH * w`` of the area's edge over more than ``1 - HUG_SHARE`` of their length."""
+    deep = shapely.buffer(area, -HUG_DEPTH * w, join_style="mitre")
+    y = y0 + line * spacing
+    a = rotate(np.column_stack([ends[:, 0], y]), angle)
+    b = rotate(np.column_stack([ends[:, 1], y]), angle)
+    pieces = shapely.linestrings(np.stack([a, b], axis=1))
+    if deep.is_empty:
+        return np.ones(len(line), bool)
+    shapely.prepare(deep)
+    inside = shapely.length(shapely.intersection(pieces, deep))
+    return inside < HUG_SHARE * (ends[:, 1] - ends[:, 0])
 
 
 def _unreached(area, raster: Raster):
@@ -354,6 +381,12 @@ class LayerPlanner:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
             out += passes
+            if solid and pc.solid_gap_fill:
+                gaps = solid_gap_passes(area, passes, head.offsets, pc.line_width, self.u,
+                                        self._speed("gap_fill_speed", idx), self.cursor)
+                if gaps:
+                    self.cursor = gaps[-1].end
+                out += gaps
         return out
 
     def _concentric(self, area, feature: Feature, spacing: float, speed: float, idx: int) -> list[Pass]:

@@ -19,6 +19,7 @@ import math
 import pytest
 
 from mnslice.analysis.check import deposition_check
+from mnslice.features import Feature
 from mnslice.analysis.simulate import simulate
 from mnslice.config import load_config, one_nozzle_config
 from mnslice.gcode.reader import read_program
@@ -61,3 +62,46 @@ def test_solid_layers_meet_the_one_nozzle_coverage_and_the_overlap_target(name, 
             assert m["overlap"] <= max(0.03, s["overlap"] + 1e-6), (m["layer"], m["overlap"])
     assert multi["outside_share"] <= 0.001
     assert multi["flow_error_max"] <= 0.01
+
+
+@pytest.mark.parametrize("preset", ["single", "square4"])
+def test_bolt_solid_layers_are_97_percent_covered(preset):
+    """Issue 14: coverage >= 0.97 on every solid layer of the shared bolt (0.962-0.965 before),
+    overlap <= 3 %: solid line pieces that hug an edge (half on the perimeter bead) are left
+    out, and the strips solid lines leave are gap filled (``planner.solidgaps``)."""
+    mesh = shared_model("bolt_25x8_socket.stl")
+    cfg = load_config(CONFIGS / f"{preset}.toml")
+    chk = _check(mesh, 1.0, (0, 1, 2, 30, 31, 152, 153, 154), cfg)   # its solid layers
+    solid = [r for r in chk["per_layer"] if r["solid"]]
+    assert len(solid) == 8
+    assert min(r["coverage"] for r in solid) >= 0.97, [round(r["coverage"], 4) for r in solid]
+    assert max(r["overlap"] for r in solid) <= 0.03
+    assert chk["outside_share"] <= 0.001 and chk["flow_error_max"] <= 0.01
+
+
+def test_solid_gap_fill_covers_the_strip_a_raster_leaves():
+    """A 20 x 10.2 mm plate with a 6 x 3 mm slot: the solid raster (0.45 mm lines along X)
+    leaves strips along the slot's flat sides; `planner.solidgaps` lays them as Gap fill of
+    the strip's width, nothing outside the area."""
+    import shapely
+
+    from mnslice.config import load_config as _load
+    from mnslice.planner.plan import _fill_area_passes, make_head
+    from mnslice.planner.solidgaps import pass_beads, solid_gap_passes, uncovered
+
+    cfg = one_nozzle_config(_load(CONFIGS / "single.toml"))
+    w = cfg.print.line_width
+    area = shapely.box(-10, -5.1, 10, 5.1).difference(shapely.box(-3, -1.37, 3, 1.63))
+    head = make_head(cfg)
+    lines = _fill_area_passes(area, Feature.SOLID_INFILL, 0.0, w, True, head, cfg, 3, 40.0, 0.0)
+    left = uncovered(area, lines, head.offsets, w)
+    gaps = solid_gap_passes(area, lines, head.offsets, w, 0.0, 20.0, None)
+    assert left.area > 1.0 and gaps
+    assert {p.feature for p in gaps} == {Feature.GAP_FILL}
+    segs = pass_beads(gaps, head.offsets)
+    widths = [p.width for p in gaps]
+    beads = shapely.union_all(shapely.buffer(shapely.linestrings(segs), [wd / 2 for wd in widths],
+                                             cap_style="flat"))
+    assert min(widths) >= w / 4 - 1e-9 and max(widths) <= 2 * w + 1e-9
+    assert beads.difference(area.buffer(0.02)).area < 0.01           # inside the area
+    assert left.difference(beads).area < 0.5 * left.area            # most of the strips laid
