@@ -454,17 +454,36 @@ def load_part(path: str | os.PathLike, *, units: str = "mm", scale: float = 1.0,
             f"{name}: the part is only {ext[0]:.3g} x {ext[1]:.3g} x {ext[2]:.3g} mm — it looks "
             f"like it was modelled in inches; pass --units inch (x25.4)")
     if machine is not None:
-        radius = float(np.max(np.hypot(vertices[:, 0], vertices[:, 1])))
-        if radius > machine.platform_radius:
-            fit = math.floor(scale * machine.platform_radius / radius * 100) / 100
-            raise MeshError(
-                f"{name}: part does not fit the platform: it needs radius {radius:.1f} mm, "
-                f"the platform has {machine.platform_radius:g} mm (scale it by <= {fit:.2f})")
-        height = float(ext[2])
-        if height > machine.max_z:
-            raise MeshError(f"{name}: part is too tall: {height:.1f} mm, "
-                            f"the machine reaches {machine.max_z:g} mm")
+        problem = fit_problem(vertices, machine, scale)
+        if problem:
+            raise MeshError(f"{name}: {problem}")
     return Part(vertices, faces, transform, str(path), tuple(notes), solid)
+
+
+def fit_problem(vertices: np.ndarray, machine: MachineConfig, scale: float = 1.0) -> str | None:
+    """Why placed ``vertices (n, 3)`` do not fit the machine (platform radius, ``max_z``), or
+    None when they do (``scale``: the factor already applied, for the hint)."""
+    radius = float(np.max(np.hypot(vertices[:, 0], vertices[:, 1])))
+    if radius > machine.platform_radius:
+        fit = math.floor(scale * machine.platform_radius / radius * 100) / 100
+        return (f"part does not fit the platform: it needs radius {radius:.1f} mm, "
+                f"the platform has {machine.platform_radius:g} mm (scale it by <= {fit:.2f})")
+    height = float(np.ptp(vertices[:, 2]))
+    if height > machine.max_z:
+        return f"part is too tall: {height:.1f} mm, the machine reaches {machine.max_z:g} mm"
+    return None
+
+
+def reoriented(part: Part, rotation: np.ndarray) -> Part:
+    """``part`` turned by ``rotation (3, 3)`` (det +1) and placed again (lowest point on Z = 0,
+    XY bounding-box centre on the axis); its transform still takes the file's coordinates to
+    the new part frame. The Manifold is rebuilt on demand (``solid`` None)."""
+    lin = np.asarray(rotation, float)
+    moved = part.vertices @ lin.T
+    lo, hi = moved.min(axis=0), moved.max(axis=0)
+    t = np.array([-(lo[0] + hi[0]) / 2.0, -(lo[1] + hi[1]) / 2.0, -lo[2]])
+    transform = np.hstack([lin @ part.transform[:, :3], (lin @ part.transform[:, 3] + t)[:, None]])
+    return Part(moved + t, part.faces, transform, part.source, part.warnings)
 
 
 def _plain_stl(path: Path, name: str) -> tuple[np.ndarray, np.ndarray] | None:

@@ -202,6 +202,10 @@ class PrintConfig(_Section):
     support_density: bounded(0.0, 1.0, "", above=True) = 0.2
     support_interface_layers: Annotated[int, Field(ge=0, le=20)] = 2
     support_speed: Speed = 50.0
+    # orientation (slicer.orient): keep the file's, lay it on its largest resting face, or
+    # time the leading resting faces' plans (and the file's own) and keep the fastest
+    orient: Literal["keep", "auto", "flat"] = "keep"
+    orient_candidates: Annotated[int, Field(ge=1, le=12)] = 3   # auto: real plans besides keep
 
 
 class Config(_Section):

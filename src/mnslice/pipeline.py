@@ -284,44 +284,118 @@ def write_toolpaths(toolpaths, cfg: Config, info) -> str:
                         toolpaths[-1].print_z if toolpaths else 0.0)
 
 
-def program_info(mesh_path: str | Path, part, units: str, scale: float, rotate_deg: float):
-    """The header's description of the part (``ProgramInfo``)."""
+def program_info(mesh_path: str | Path, part, units: str, scale: float, rotate_deg: float,
+                 orient: str | None = None):
+    """The header's description of the part (``ProgramInfo``); ``orient``: the orientation
+    chosen by ``--orient auto|flat`` (an ``; mnslice:orient`` line; none for ``keep``)."""
     from mnslice.gcode.writer import ProgramInfo
 
-    return ProgramInfo(source=Path(mesh_path).name, transform=part.transform,
-                       extra={"units": units, "scale": f"{scale:g}", "rotate": f"{rotate_deg:g}"})
+    extra = {"units": units, "scale": f"{scale:g}", "rotate": f"{rotate_deg:g}"}
+    if orient:
+        extra["orient"] = orient
+    return ProgramInfo(source=Path(mesh_path).name, transform=part.transform, extra=extra)
 
 
-def slice_to_text(mesh_path: str | Path, cfg: Config, *, units: str = "mm", scale: float = 1.0,
-                  rotate_deg: float = 0.0, progress: Callable[[str, int, int], None] | None = None,
-                  jobs: int = 1):
-    """Load, slice, plan and write; returns ``(gcode_text, layers, warnings)``."""
+def part_to_text(part, mesh_path: str | Path, cfg: Config, *, units: str, scale: float,
+                 rotate_deg: float, progress: Callable[[str, int, int], None] | None = None,
+                 jobs: int = 1, orient: str | None = None):
+    """Slice, plan and write a loaded part; returns ``(gcode_text, layers, warnings)``."""
     from mnslice.gcode.writer import program_text
     from mnslice.slicer.layers import slice_part
-    from mnslice.slicer.mesh import load_part
     from mnslice.slicer.regions import thin_feature_warning
-
-    part = load_part(mesh_path, units=units, scale=scale, rotate_deg=rotate_deg, machine=cfg.machine)
-    layers = slice_part(part, cfg.print)
-    thin = thin_feature_warning(layers, cfg.print, Path(mesh_path).name)
     from mnslice.slicer.support import support_warning
 
+    layers = slice_part(part, cfg.print)
+    thin = thin_feature_warning(layers, cfg.print, Path(mesh_path).name)
     unsupported = support_warning(layers, cfg.print, Path(mesh_path).name)
     if progress:
         progress("sliced", len(layers), len(layers))
     body = plan_and_write(layers, cfg, jobs, progress)
-    info = program_info(mesh_path, part, units, scale, rotate_deg)
+    info = program_info(mesh_path, part, units, scale, rotate_deg, orient)
     text = program_text(cfg, info, body, layers[-1].z if layers else 0.0)
     return text, len(layers), (list(part.warnings) + ([thin] if thin else [])
                                + ([unsupported] if unsupported else []))
 
 
+def program_seconds(text: str, cfg: Config) -> float:
+    """The trapezoidal estimate of a program's text (what ``simulate`` reports as its time)."""
+    from mnslice.analysis.timing import estimate
+    from mnslice.gcode.reader import read_program
+
+    return estimate(read_program("<orient>", text=text), cfg.machine).total
+
+
+def oriented_text(mesh_path: str | Path, cfg: Config, *, units: str, scale: float,
+                  rotate_deg: float, progress: Callable[[str, int, int], None] | None = None,
+                  jobs: int = 1, report: Callable[[str], None] | None = None):
+    """``orient = flat | auto`` (:mod:`mnslice.slicer.orient`): the chosen orientation's
+    ``(gcode_text, layers, warnings)``; ``report`` gets one line per candidate laid."""
+    from mnslice.errors import MeshError
+    from mnslice.slicer import orient
+    from mnslice.slicer.mesh import load_part, reoriented
+
+    mode = cfg.print.orient
+    keep = load_part(mesh_path, units=units, scale=scale, rotate_deg=rotate_deg)
+    candidates = orient.orientations(keep, cfg, rotate_deg)
+    chosen = (orient.flattest(candidates) if mode == "flat"
+              else orient.to_time(candidates, cfg.print.orient_candidates))
+    if not chosen:
+        raise MeshError(orient.no_fit_message(Path(mesh_path).name, candidates))
+    say = report or (lambda line: None)
+    if candidates[0].problem:
+        say(f"orient: keep: {candidates[0].problem}")
+
+    def lay(c):
+        part = keep if c.is_keep else reoriented(keep, c.rotation)
+        return part_to_text(part, mesh_path, cfg, units=units, scale=scale, rotate_deg=rotate_deg,
+                            progress=progress, jobs=jobs, orient=f"{mode}: {c.label}")
+
+    if mode == "flat":
+        text, n, warnings = lay(chosen)
+        say(f"orient: {chosen.label} {n} layers contact {chosen.contact:.0f} mm2 <- chosen")
+        return text, n, warnings
+    best, timed, first_error = None, [], None
+    for c in chosen:  # only the best text so far is held
+        try:
+            laid = lay(c)
+        except PlanError as err:
+            first_error = first_error or err
+            say(f"orient: {c.label}: {err}")
+            continue
+        timed.append((c, program_seconds(laid[0], cfg), laid[1]))
+        if orient.fastest([t[:2] for t in timed]) == len(timed) - 1:
+            best = laid
+    if best is None:
+        raise first_error
+    pick = orient.fastest([t[:2] for t in timed])
+    for i, (c, seconds, n) in enumerate(timed):
+        say(f"orient: {c.label} {n} layers {seconds / 60:.1f} min" + (" <- chosen" if i == pick else ""))
+    return best
+
+
+def slice_to_text(mesh_path: str | Path, cfg: Config, *, units: str = "mm", scale: float = 1.0,
+                  rotate_deg: float = 0.0, progress: Callable[[str, int, int], None] | None = None,
+                  jobs: int = 1, report: Callable[[str], None] | None = None):
+    """Load (turned as ``cfg.print.orient`` says), slice, plan and write; returns
+    ``(gcode_text, layers, warnings)``."""
+    from mnslice.slicer.mesh import load_part
+
+    if cfg.print.orient != "keep":
+        return oriented_text(mesh_path, cfg, units=units, scale=scale, rotate_deg=rotate_deg,
+                             progress=progress, jobs=jobs, report=report)
+    part = load_part(mesh_path, units=units, scale=scale, rotate_deg=rotate_deg, machine=cfg.machine)
+    return part_to_text(part, mesh_path, cfg, units=units, scale=scale, rotate_deg=rotate_deg,
+                        progress=progress, jobs=jobs)
+
+
 def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, units: str = "mm",
                scale: float = 1.0, rotate_deg: float = 0.0, with_stats: bool = True,
                progress: Callable[[str, int, int], None] | None = None, jobs: int = 1,
-               preview: str | Path | None = None, preview_layer: int | None = None) -> SliceResult:
+               preview: str | Path | None = None, preview_layer: int | None = None,
+               report: Callable[[str], None] | None = None) -> SliceResult:
     """Slice ``mesh_path`` into ``out_path``; with ``preview`` also draw one layer to that PNG
-    (``preview_layer``, default :func:`~mnslice.view.data.preview_layer`).
+    (``preview_layer``, default :func:`~mnslice.view.data.preview_layer`); ``report`` gets
+    the orientation lines of ``orient = auto | flat``.
 
     All or nothing: the program is read back and the preview drawn before either file is
     renamed into place, so a failure anywhere leaves every existing file as it was."""
@@ -329,7 +403,8 @@ def slice_file(mesh_path: str | Path, cfg: Config, out_path: str | Path, *, unit
     from mnslice.gcode.writer import write_atomically
 
     text, n_layers, warnings = slice_to_text(mesh_path, cfg, units=units, scale=scale,
-                                             rotate_deg=rotate_deg, progress=progress, jobs=jobs)
+                                             rotate_deg=rotate_deg, progress=progress, jobs=jobs,
+                                             report=report)
     stats: dict = {}
     with all_or_nothing():
         out = write_atomically(out_path, text)

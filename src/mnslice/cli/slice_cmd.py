@@ -48,6 +48,18 @@ def check_transform(scale: float, rotate: float) -> None:
         raise ConfigError(f"--rotate: {rotate:g} is outside [-360, 360] degrees")
 
 
+ORIENT_MODES = ("keep", "auto", "flat")
+ORIENT_HELP = ("keep | auto | flat: keep the file's orientation, lay the part on its largest "
+               "resting face, or time the best few resting faces and keep the fastest (config [print] orient)")
+
+
+def check_orient(text: str | None) -> str | None:
+    """``--orient``: one of :data:`ORIENT_MODES` (None: the config's)."""
+    if text is not None and text not in ORIENT_MODES:
+        raise ConfigError(f"--orient: {text!r} is not one of {', '.join(ORIENT_MODES)}")
+    return text
+
+
 def _figure(value: float | None, factor: float = 1.0, spec: str = ".2f") -> str:
     """A summary number, or ``-`` when there is none (never ``nan``)."""
     if value is None or not math.isfinite(value):
@@ -70,6 +82,7 @@ def slice_command(
     strategy: Optional[str] = typer.Option(None, "--strategy", help="thesis | fast"),
     brim_width: Optional[float] = typer.Option(None, "--brim-width", help="mm of brim around the first layer"),
     support: Optional[str] = typer.Option(None, "--support", help="none | buildplate | everywhere"),
+    orient: Optional[str] = typer.Option(None, "--orient", help=ORIENT_HELP),
     preview: bool = typer.Option(False, "--preview", help="also write PART.png of one layer"),
     preview_layer: Optional[int] = typer.Option(None, "--preview-layer"),
     jobs: int = typer.Option(0, "--jobs", "-j", help="processes for planning and writing (0: one per core)"),
@@ -82,6 +95,7 @@ def slice_command(
     from ..pipeline import available_cores
 
     check_transform(scale, rotate)
+    check_orient(orient)
     if jobs < 0:
         raise ConfigError(f"--jobs: {jobs} is negative (0: one process per core)")
     if preview_layer is not None and preview_layer < 0:
@@ -90,7 +104,7 @@ def slice_command(
     overrides = {"print": {"layer_height": layer_height, "infill_density": parse_density(infill_density),
                            "infill_pattern": infill_pattern, "perimeters": perimeters,
                            "strategy": strategy, "brim_width": brim_width,
-                           "support": support}}
+                           "support": support, "orient": orient}}
     cfg = load_config(config, overrides)
     out = output if output is not None else part.with_suffix(".gcode")
     png = out.with_suffix(".png") if preview else None
@@ -100,13 +114,16 @@ def slice_command(
 
         if preview or rotate:
             raise ConfigError("--copies: takes no --preview or --rotate")
+        if cfg.print.orient != "keep":
+            raise ConfigError("--copies: takes no --orient auto|flat (copies keep the file's orientation)")
         result, stats = run_plate([part], cfg, out, parse_copies(copies), keep_placement=False,
                                   units=units.value, scale=scale, jobs=jobs)
         report(result, stats, out, quiet)
         return
+    orient_lines: list[str] = []
     if quiet or not sys.stderr.isatty():
         result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate, jobs=jobs,
-                            preview=png, preview_layer=preview_layer)
+                            preview=png, preview_layer=preview_layer, report=orient_lines.append)
     else:
         from rich.console import Console
         from rich.progress import BarColumn, Progress, TextColumn
@@ -120,10 +137,13 @@ def slice_command(
                 bar.update(task, description=stage, completed=done, total=total)
 
             result = slice_file(part, cfg, out, units=units.value, scale=scale, rotate_deg=rotate,
-                                progress=progress, jobs=jobs, preview=png, preview_layer=preview_layer)
+                                progress=progress, jobs=jobs, preview=png, preview_layer=preview_layer,
+                                report=orient_lines.append)
     for w in result.warnings:
         typer.echo(f"warning: {w}", err=True)
     if not quiet:
+        for line in orient_lines:
+            typer.echo(line)
         s = result.stats
         fil = ", ".join(f"{v:.1f}" for v in s.get("filament_mm", []))
         typer.echo(f"layers: {result.layers}   nozzles: {result.nozzles}   "
