@@ -58,6 +58,7 @@ class Job:
     scale: float = 1.0
     units: str = "mm"
     force: bool = False
+    orient: str | None = None   # --orient: overrides the config's [print] orient
     recorded_sha256: str = ""   # input digest recorded for the existing output ("" = none)
 
 
@@ -107,7 +108,7 @@ def expand_inputs(inputs: Iterable[str | Path]) -> list[Path]:
 
 def plan_jobs(inputs: Iterable[str | Path], configs: Sequence[str | Path], out_dir: str | Path, *,
               scale: float = 1.0, units: str = "mm", force: bool = False,
-              recorded: dict[str, str] | None = None) -> list[Job]:
+              recorded: dict[str, str] | None = None, orient: str | None = None) -> list[Job]:
     """One job per part and config, sorted by part (name, then path) then config order.
 
     Every config is loaded here so that a bad one is an error before any work starts, and no
@@ -138,7 +139,7 @@ def plan_jobs(inputs: Iterable[str | Path], configs: Sequence[str | Path], out_d
             jobs.append(Job(part=str(p), part_path=str(p.resolve()), config=c.stem,
                             config_path=str(c.resolve()), config_index=i,
                             output=str(out_dir / name), output_path=str((out_dir / name).resolve()),
-                            scale=float(scale), units=units, force=force,
+                            scale=float(scale), units=units, force=force, orient=orient,
                             recorded_sha256=(recorded or {}).get(name, "")))
     check_outputs([*(("output", j.output) for j in jobs), *(("summary", out_dir / f) for f in SUMMARY_FILES)],
                   [*(("part", p) for p in parts), *(("config", c) for c in cfg_paths)])
@@ -215,7 +216,7 @@ def run_job(job: Job) -> dict:
     t0 = time.perf_counter()
     row = empty_row(job)
     try:
-        cfg = load_config(job.config_path)
+        cfg = load_config(job.config_path, {"print": {"orient": job.orient}})
         row["input_sha256"] = digest = input_digest(job, cfg)
         if _up_to_date(job, digest):
             stats = summarize(job.output_path, machine=cfg.machine)
@@ -428,13 +429,13 @@ def run_unordered(job_list: Sequence[Job], *, jobs: int | None = None, scheduler
 
 def run_batch(inputs, configs, out_dir, *, jobs: int | None = None, force: bool = False,
               scheduler: str | None = None, baseline=None, scale: float = 1.0, units: str = "mm",
-              on_start: Callable[[int], None] | None = None,
+              orient: str | None = None, on_start: Callable[[int], None] | None = None,
               on_done: Callable[[dict], None] | None = None) -> list[dict]:
     """Plan, run, order and summarise a batch; returns the rows (also in ``out_dir``)."""
     out_dir = Path(out_dir)
     cfgs, base = choose_baseline(configs, baseline)
     job_list = plan_jobs(inputs, cfgs, out_dir, scale=scale, units=units, force=force,
-                         recorded=recorded_digests(out_dir))
+                         recorded=recorded_digests(out_dir), orient=orient)
     make_folder(out_dir)
     if on_start:
         on_start(len(job_list))

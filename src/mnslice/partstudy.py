@@ -2,7 +2,7 @@
 
 A manifest (``benchmarks/parts.toml``, :func:`load_manifest`) lists the parts: ``[[part]]``
 tables with ``name``, ``path`` (relative to the manifest's folder), ``units``, ``scale``,
-``rotate`` (degrees about Z), ``group`` (e.g. ``shared`` / ``models``) and a ``note``. A part
+``rotate`` (degrees about Z), ``orient`` (``keep | auto | flat``, default ``bench parts --orient``), ``group`` (e.g. ``shared`` / ``models``) and a ``note``. A part
 whose file is missing is skipped with a note. Each part is sliced with every preset and with
 that preset's one-nozzle twin (:func:`single_config`: the same config, the head replaced by
 one nozzle, so the print settings are identical; presets with equal settings share one
@@ -71,6 +71,7 @@ class PartEntry(BaseModel):
     units: Literal["mm", "inch"] = "mm"
     scale: float = Field(default=1.0, gt=0)
     rotate: float = 0.0
+    orient: Literal["keep", "auto", "flat"] | None = None   # None: the study's (--orient, else keep)
     group: str = ""
     note: str = ""
 
@@ -188,14 +189,25 @@ class Pair:
     single_key: str
 
 
-def plan_study(parts: Sequence[Part], presets: Sequence[tuple[str, object]]) -> tuple[list[Pair], dict[str, ProgramJob]]:
-    """The rows to fill and the distinct programs they need (by key, first use first)."""
+def oriented_config(cfg, orient: str | None):
+    """``cfg`` with ``[print] orient`` set (unchanged for None)."""
+    if orient is None:
+        return cfg
+    return cfg.model_copy(update={"print": cfg.print.model_copy(update={"orient": orient})})
+
+
+def plan_study(parts: Sequence[Part], presets: Sequence[tuple[str, object]],
+               orient: str | None = None) -> tuple[list[Pair], dict[str, ProgramJob]]:
+    """The rows to fill and the distinct programs they need (by key, first use first).
+    ``orient``: every part's orientation mode unless its entry names one (both programs of a
+    row, so each head prints the part the way that is fastest for it under ``auto``)."""
     pairs, programs = [], {}
     for part in parts:
         if part.sha256 is None:
             continue
         e = part.entry
-        for name, cfg in presets:
+        for name, preset in presets:
+            cfg = oriented_config(preset, e.orient or orient)
             keys = []
             for c, check in ((cfg, True), (single_config(cfg), False)):
                 text = _config_text(c)
@@ -360,11 +372,13 @@ class StudyPlan:
     programs: dict[str, ProgramJob]     # by key
 
 
-def prepare_study(manifest: str | Path = MANIFEST, configs: Sequence[str | Path] = PRESETS) -> StudyPlan:
-    """Read the manifest and the presets (every input error is raised here, before any work)."""
+def prepare_study(manifest: str | Path = MANIFEST, configs: Sequence[str | Path] = PRESETS,
+                  orient: str | None = None) -> StudyPlan:
+    """Read the manifest and the presets (every input error is raised here, before any work);
+    ``orient``: see :func:`plan_study`."""
     parts = load_manifest(manifest)
     presets = load_presets(configs)
-    return StudyPlan(parts, presets, *plan_study(parts, presets))
+    return StudyPlan(parts, presets, *plan_study(parts, presets, orient))
 
 
 def run_plan(plan: StudyPlan, out_dir: str | Path, *, jobs: int | None = None, force: bool = False,

@@ -8,7 +8,7 @@ from typing import List, Optional
 import typer
 
 from .app import app
-from .slice_cmd import Units, check_transform
+from .slice_cmd import ORIENT_HELP, Units, check_orient, check_transform
 
 
 @app.command("batch")
@@ -24,6 +24,7 @@ def batch_command(
                                             help="config the speed-up is measured against (default: the 1-nozzle one)"),
     scale: float = typer.Option(1.0, "--scale", help="uniform scale factor for every part"),
     units: Units = typer.Option(Units.mm, "--units", help="units of the mesh files"),
+    orient: Optional[str] = typer.Option(None, "--orient", help=ORIENT_HELP),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
     plates: bool = typer.Option(False, "--plates", help="pack counted parts (bolt.stl:8) on plates of copies (mnslice.plates)"),
 ) -> None:
@@ -34,6 +35,7 @@ def batch_command(
     from ..batch import run_batch
     from ..config import config_path
 
+    check_orient(orient)
     if plates:  # one config: every counted part on as few plates as print at once
         from ..config import load_config
         from ..errors import ConfigError
@@ -41,6 +43,8 @@ def batch_command(
 
         if len(config) != 1:
             raise ConfigError("--plates: takes one --config")
+        if orient not in (None, "keep"):
+            raise ConfigError("--plates: takes no --orient auto|flat (plates keep each file's orientation)")
         check_transform(scale, 0.0)
         rows = run_plate_batch(inputs, load_config(config[0]), out, units=units.value, scale=scale)
         if not quiet:
@@ -71,7 +75,7 @@ def batch_command(
             bar.refresh()
 
         rows = run_batch(inputs, config, out, jobs=jobs, force=force, scheduler=scheduler,
-                         baseline=baseline, scale=scale, units=units.value,
+                         baseline=baseline, scale=scale, units=units.value, orient=orient,
                          on_start=on_start, on_done=on_done)
     failed = [r for r in rows if r["status"] == "failed"]
     for r in failed:

@@ -106,12 +106,15 @@ def parts_command(
                                                 help="preset (repeatable; default linear2, triangle3, square4)"),
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="worker processes"),
     force: bool = typer.Option(False, "--force", help="recompute every program (ignore parts.json)"),
+    orient: Optional[str] = typer.Option(None, "--orient",
+                                         help="keep | auto | flat for every part whose manifest entry names no orient"),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
     """Slice every manifest part with every preset and one nozzle; writes OUT/parts.csv, .md, .png."""
     from ..partstudy import MANIFEST, PRESETS, geometric_mean, prepare_study, run_plan
+    from .slice_cmd import check_orient
 
-    plan = prepare_study(manifest or MANIFEST, config or PRESETS)
+    plan = prepare_study(manifest or MANIFEST, config or PRESETS, check_orient(orient))
     with progress_bar("parts study", quiet) as (on_start, on_done):
         rows, notes = run_plan(plan, out, jobs=jobs, force=force, on_start=on_start, on_done=on_done)
     if not quiet:
