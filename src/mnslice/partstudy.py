@@ -2,7 +2,8 @@
 
 A manifest (``benchmarks/parts.toml``, :func:`load_manifest`) lists the parts: ``[[part]]``
 tables with ``name``, ``path`` (relative to the manifest's folder), ``units``, ``scale``,
-``rotate`` (degrees about Z), ``orient`` (``keep | auto | flat``, default ``bench parts --orient``), ``group`` (e.g. ``shared`` / ``models``) and a ``note``. A part
+``rotate`` (degrees about Z), ``orient`` (``keep | auto | flat``; default ``bench parts
+--orient``, else keep), ``group`` (e.g. ``shared`` / ``models``) and a ``note``. A part
 whose file is missing is skipped with a note. Each part is sliced with every preset and with
 that preset's one-nozzle twin (:func:`single_config`: the same config, the head replaced by
 one nozzle, so the print settings are identical; presets with equal settings share one

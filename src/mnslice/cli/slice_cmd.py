@@ -50,7 +50,8 @@ def check_transform(scale: float, rotate: float) -> None:
 
 ORIENT_MODES = ("keep", "auto", "flat")
 ORIENT_HELP = ("keep | auto | flat: keep the file's orientation, lay the part on its largest "
-               "resting face, or time the best few resting faces and keep the fastest (config [print] orient)")
+               "resting face, or time the file's own and the best few resting faces and keep "
+               "the fastest (config: print.orient)")
 
 
 def check_orient(text: str | None) -> str | None:
