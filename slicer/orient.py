@@ -181,7 +181,7 @@ def describe(part: Part, rotation: np.ndarray, label: str, cfg: Config) -> Orien
 
 def orientations(part: Part, cfg: Config, rotate_deg: float = 0.0) -> list[Orientation]:
     """``keep`` first, then every resting face x Z turn (:func:`z_turns`), cheapest estimate
-    first; faces that give the same figures at the same turn (a plate's two sides) once.
+    (to 0.1 s) first, then unturned first; faces that give the same figures at the same turn (a plate's two sides) once.
     ``rotate_deg``: the user's turn about Z, already in ``part``; kept after laying down."""
     user = rotation_z(rotate_deg)
     keep = describe(part, np.eye(3), "keep", cfg)
@@ -197,9 +197,10 @@ def orientations(part: Part, cfg: Config, rotate_deg: float = 0.0) -> list[Orien
             key = (round(c.height, 3), round(c.contact, 1), round(c.estimate_s, 1), turn)
             if key not in seen:
                 seen.add(key)
-                faces.append(c)
-    faces.sort(key=lambda c: c.estimate_s)  # stable: probability order among equals
-    return [keep, *faces]
+                faces.append((round(c.estimate_s, 1), turn, c))
+    # stable: among equal estimates the unturned faces first, in probability order
+    faces.sort(key=lambda f: f[:2])
+    return [keep, *(c for *_, c in faces)]
 
 
 def flattest(candidates: list[Orientation]) -> Orientation | None:
