@@ -170,21 +170,25 @@ def rotation_label(rotation: np.ndarray) -> str:
     return f"rotate {angle:.4g} about ({', '.join(f'{a:.3g}' for a in axis)})"
 
 
-def describe(part: Part, rotation: np.ndarray, label: str, cfg: Config) -> Orientation:
-    """The candidate ``part`` turned by ``rotation`` (the turned part's figures)."""
+def describe(part: Part, rotation: np.ndarray, label: str, cfg: Config,
+             scale: float = 1.0) -> Orientation:
+    """The candidate ``part`` turned by ``rotation`` (the turned part's figures; ``scale``: the
+    factor already applied, for the refusal's hint)."""
     turned = part if label == "keep" else reoriented(part, rotation)
     seconds, overhang = cheap_seconds(turned.vertices, turned.faces, cfg)
     return Orientation(label, rotation, float(np.ptp(turned.vertices[:, 2])),
                        contact_area(turned.vertices, turned.faces), overhang, seconds,
-                       fit_problem(turned.vertices, cfg.machine))
+                       fit_problem(turned.vertices, cfg.machine, scale))
 
 
-def orientations(part: Part, cfg: Config, rotate_deg: float = 0.0) -> list[Orientation]:
+def orientations(part: Part, cfg: Config, rotate_deg: float = 0.0,
+                 scale: float = 1.0) -> list[Orientation]:
     """``keep`` first, then every resting face x Z turn (:func:`z_turns`), cheapest estimate
     (to 0.1 s) first, then unturned first; faces that give the same figures at the same turn (a plate's two sides) once.
-    ``rotate_deg``: the user's turn about Z, already in ``part``; kept after laying down."""
+    ``rotate_deg``: the user's turn about Z, already in ``part``; kept after laying down;
+    ``scale``: the user's factor, already in ``part``."""
     user = rotation_z(rotate_deg)
-    keep = describe(part, np.eye(3), "keep", cfg)
+    keep = describe(part, np.eye(3), "keep", cfg, scale)
     seen, faces = set(), []
     for k, rest in enumerate(resting_rotations(part), start=1):
         for turn in z_turns(cfg.head):
@@ -193,7 +197,7 @@ def orientations(part: Part, cfg: Config, rotate_deg: float = 0.0) -> list[Orien
             if np.allclose(rotation, np.eye(3), atol=1e-9):
                 continue  # the file's own orientation: that is keep
             label = f"face {k} ({rotation_label(laid)}" + (f", z {turn:g})" if turn else ")")
-            c = describe(part, rotation, label, cfg)
+            c = describe(part, rotation, label, cfg, scale)
             key = (round(c.height, 3), round(c.contact, 1), round(c.estimate_s, 1), turn)
             if key not in seen:
                 seen.add(key)

@@ -336,7 +336,7 @@ def oriented_text(mesh_path: str | Path, cfg: Config, *, units: str, scale: floa
 
     mode = cfg.print.orient
     keep = load_part(mesh_path, units=units, scale=scale, rotate_deg=rotate_deg)
-    candidates = orient.orientations(keep, cfg, rotate_deg)
+    candidates = orient.orientations(keep, cfg, rotate_deg, scale)
     chosen = (orient.flattest(candidates) if mode == "flat"
               else orient.to_time(candidates, cfg.print.orient_candidates))
     if not chosen:
