@@ -107,18 +107,18 @@ def test_resting_faces_are_stable_and_turned_by_the_head_symmetry(tmp_path):
 
 
 def test_auto_lays_the_plate_down_never_slower_than_keep(tmp_path, capsys):
-    mesh = plate_stl(tmp_path, (16.0, 3.0, 10.0))
+    mesh = plate_stl(tmp_path, (16.0, 3.0, 6.0))
     cfg = small_config(tmp_path, orient_candidates=1)
     keep, auto = tmp_path / "keep.gcode", tmp_path / "auto.gcode"
     assert run(capsys, ["slice", mesh, "-c", cfg, "-o", keep, "-j", "1", "-q"])[0] == 0
     rc, out, _ = run(capsys, ["slice", mesh, "-c", cfg, "--orient", "auto", "-o", auto, "-j", "1"])
     assert rc == 0
     lines = [line for line in out.splitlines() if line.startswith("orient:")]
-    assert len(lines) == 2 and lines[0].startswith("orient: keep 50 layers")
+    assert len(lines) == 2 and lines[0].startswith("orient: keep 30 layers")
     assert sum("<- chosen" in line for line in lines) == 1 and "<- chosen" in lines[1]
     t_keep, n_keep, _ = program_figures(keep)
     t_auto, n_auto, tf = program_figures(auto)
-    assert n_keep == 50 and n_auto == 15
+    assert n_keep == 30 and n_auto == 15
     assert t_auto <= t_keep
     # the reported minutes are the program's own estimate
     assert f"{t_auto / 60:.1f} min <- chosen" in lines[1]
