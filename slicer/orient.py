@@ -99,19 +99,20 @@ def rotation_angle(rotation: np.ndarray) -> float:
     return math.degrees(math.acos(np.clip((np.trace(rotation) - 1.0) / 2.0, -1.0, 1.0)))
 
 
-def resting_rotations(part: Part) -> list[np.ndarray]:
-    """Rotations ``(3, 3)`` that lay ``part`` on each of its stable resting faces, most probable
+def resting_rotations(vertices: np.ndarray, faces: np.ndarray) -> list[np.ndarray]:
+    """Rotations ``(3, 3)`` that lay the closed mesh ``vertices (n, 3)``, ``faces (m, 3)`` on
+    each of its stable resting faces, most probable
     first (at most :data:`MAX_RESTING_FACES`), each turned so the footprint's long side is on X
     (of those turns the one that turns the part least). Deterministic: the centre of mass is
     not sampled."""
     import trimesh
 
-    mesh = trimesh.Trimesh(part.vertices, part.faces, process=False)
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
     poses, _ = trimesh.poses.compute_stable_poses(mesh, sigma=0.0, n_samples=1, seed=0)
     out = []
     for tf in poses[:MAX_RESTING_FACES]:
         r = np.asarray(tf[:3, :3], float)
-        turned = [rotation_z(a) @ r for a in footprint_turns(part.vertices @ r.T)]
+        turned = [rotation_z(a) @ r for a in footprint_turns(vertices @ r.T)]
         best = min(turned, key=lambda t: round(rotation_angle(t), 6))
         out.append(np.round(best, 12) + 0.0)
     return out
@@ -184,13 +185,15 @@ def describe(part: Part, rotation: np.ndarray, label: str, cfg: Config,
 def orientations(part: Part, cfg: Config, rotate_deg: float = 0.0,
                  scale: float = 1.0) -> list[Orientation]:
     """``keep`` first, then every resting face x Z turn (:func:`z_turns`), cheapest estimate
-    (to 0.1 s) first, then unturned first; faces that give the same figures at the same turn (a plate's two sides) once.
-    ``rotate_deg``: the user's turn about Z, already in ``part``; kept after laying down;
-    ``scale``: the user's factor, already in ``part``."""
+    (to 0.1 s) first, then unturned first; faces that give the same figures at the same turn
+    (a plate's two sides) once. ``rotate_deg``: the user's turn about Z, already in ``part``:
+    the faces are found on the part as the file has it and the turn is made after laying it
+    down; ``scale``: the user's factor, already in ``part``."""
     user = rotation_z(rotate_deg)
     keep = describe(part, np.eye(3), "keep", cfg, scale)
     seen, faces = set(), []
-    for k, rest in enumerate(resting_rotations(part), start=1):
+    unturned = part.vertices @ user   # rows: user.T @ v, the part before --rotate
+    for k, rest in enumerate(resting_rotations(unturned, part.faces), start=1):
         for turn in z_turns(cfg.head):
             laid = user @ rest @ user.T
             rotation = rotation_z(turn) @ laid

@@ -84,6 +84,11 @@ def test_flat_picks_the_largest_resting_face(tmp_path):
 
     ext = np.ptp(reoriented(plate, flat.rotation).vertices, axis=0)
     assert ext == pytest.approx([40.0, 30.0, 4.0], abs=1e-9)
+    # with --rotate 30 the plate is laid the same way, then turned by 30 degrees about Z
+    turned = load_part(plate_stl(tmp_path), rotate_deg=30.0)
+    flat30 = orient.flattest(orient.orientations(turned, cfg, 30.0))
+    back = reoriented(turned, flat30.rotation).vertices @ orient.rotation_z(30.0)
+    assert np.ptp(back, axis=0) == pytest.approx([40.0, 30.0, 4.0], abs=1e-9)
     bracket = load_part(l_bracket_stl(tmp_path))
     b = orient.flattest(orient.orientations(bracket, cfg))
     # the foot's underside (30 x 20) and the leg's back (28 x 20) are the two large faces
@@ -93,7 +98,7 @@ def test_flat_picks_the_largest_resting_face(tmp_path):
 
 def test_resting_faces_are_stable_and_turned_by_the_head_symmetry(tmp_path):
     plate = load_part(plate_stl(tmp_path))
-    rests = orient.resting_rotations(plate)
+    rests = orient.resting_rotations(plate.vertices, plate.faces)
     assert len(rests) == 6   # a box rests on each of its faces
     for r in rests:
         assert np.linalg.det(r) == pytest.approx(1.0)
