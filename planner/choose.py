@@ -83,6 +83,8 @@ class LayerChooser:
         self.choosing = cfg.head.nozzles > 1 and cfg.print.strategy == "fast"
         self.one_nozzle_only = one_nozzle_only and self.choosing
         self.alone = LayerPlanner(one_nozzle_config(cfg)) if self.choosing else None
+        if self.alone is not None:  # nozzle 1 alone lays the head's honeycomb / gyroid rows
+            self.alone.pattern_head = self.planner.head
         self.limits = written_limits(cfg)
         self.offsets = cfg.head.offset_array()
 

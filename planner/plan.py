@@ -30,6 +30,7 @@ from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_st
 from .model import LayerPlan, Pass
 from .pairs import with_coupled_pairs
 from .passes import pass_time
+from .patterns import WAVY_PATTERNS, fit_pattern, pattern_passes
 
 
 @dataclass(frozen=True)
@@ -230,6 +231,7 @@ class LayerPlanner:
         self.cursor: np.ndarray | None = SEAM_HINT
         self.pair_cache: dict = {}   # coupled-pair choices by loop group (planner.pairs)
         self.air_cache: dict = {}    # support / bridge passes by area (support repeats up a column)
+        self.pattern_head = self.head  # the head honeycomb / gyroid are scaled for (planner.patterns)
 
     # ---------------------------------------------------------------- speeds
     def _speed(self, name: str, layer_index: int) -> float:
@@ -347,6 +349,8 @@ class LayerPlanner:
             speed = self._speed(speed_name, idx)
             if pc.infill_pattern == "concentric":
                 passes = self._concentric(area, feature, spacing, speed, idx)
+            elif pc.infill_pattern in WAVY_PATTERNS and feature is Feature.INTERNAL_INFILL:
+                passes = self._wavy(area, feature, speed, reg)
             else:
                 passes = _fill_area_passes(area, feature, angle, spacing, solid, head, self.cfg,
                                            idx, speed, self.u)
@@ -355,6 +359,17 @@ class LayerPlanner:
                 self.cursor = passes[-1].end
             out += passes
         return out
+
+    def _wavy(self, area, feature: Feature, speed: float, reg: LayerRegions) -> list[Pass]:
+        """Honeycomb or gyroid (:mod:`.patterns`), scaled for ``pattern_head`` (the one-nozzle
+        twin of a multi-nozzle head lays the same rows)."""
+        pc = self.cfg.print
+        fit = fit_pattern(pc.infill_pattern, self.pattern_head.offsets, pc.infill_density, pc.line_width)
+        if self.head.n == 1:
+            fit = fit.alone()
+        return pattern_passes(area, feature, fit, self.head, pc.infill_angle, reg.layer.index,
+                              reg.layer.z, pc.line_width, speed, self.u,
+                              lambda ps: _plan_cost(ps, self.cfg, self.u))
 
     def _concentric(self, area, feature: Feature, spacing: float, speed: float, idx: int) -> list[Pass]:
         """Rings of ``area`` every ``spacing`` (the first ``spacing/2`` inside), in nozzle groups."""

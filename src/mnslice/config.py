@@ -172,7 +172,7 @@ class PrintConfig(_Section):
     perimeters: Annotated[int, Field(ge=0, le=20)] = 2
     top_solid_layers: Annotated[int, Field(ge=0, le=100)] = 3
     bottom_solid_layers: Annotated[int, Field(ge=0, le=100)] = 3
-    infill_pattern: Literal["rectilinear", "concentric"] = "rectilinear"
+    infill_pattern: Literal["rectilinear", "concentric", "honeycomb", "gyroid"] = "rectilinear"
     infill_density: Fraction = 0.2
     infill_angle: Angle = 45.0
     external_perimeter_first: bool = False

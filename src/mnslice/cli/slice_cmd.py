@@ -65,7 +65,7 @@ def slice_command(
     units: Units = typer.Option(Units.mm, "--units", help="units of the mesh file"),
     layer_height: Optional[float] = typer.Option(None, "--layer-height"),
     infill_density: Optional[str] = typer.Option(None, "--infill-density", help="e.g. 20% or 0.2"),
-    infill_pattern: Optional[str] = typer.Option(None, "--infill-pattern", help="rectilinear | concentric"),
+    infill_pattern: Optional[str] = typer.Option(None, "--infill-pattern", help="rectilinear | concentric | honeycomb | gyroid (sparse infill; solid stays rectilinear)"),
     perimeters: Optional[int] = typer.Option(None, "--perimeters"),
     strategy: Optional[str] = typer.Option(None, "--strategy", help="thesis | fast"),
     brim_width: Optional[float] = typer.Option(None, "--brim-width", help="mm of brim around the first layer"),
