@@ -49,8 +49,8 @@ HEX_ASPECT = 2.0 * math.sqrt(3.0)   # period / pitch of regular hexagons
 HEX_ASPECT_TOL = 0.05    # the head fit may change the hexagons' aspect by this share
 DENSITY_FIT_TOL = 0.06   # and the density (coverage) by this share of the requested one
 FIT_TOL = 0.01           # mm: how far a nozzle may lie from a translation of its rows
-GYROID_POINTS = 24       # polyline vertices per gyroid period
-PHASE_TRIES = 8          # where the blocks of rows start: this many tries per area
+GYROID_POINTS = 16       # polyline vertices per gyroid period
+PHASE_TRIES = 4          # where the blocks of rows start: this many tries per area
 
 
 @dataclass(frozen=True)
@@ -397,36 +397,36 @@ def _head_row_passes(rc: RowClass, head_row: int, nozzle: np.ndarray, on: np.nda
     pts = rotate(np.column_stack([uu, vv]), rc.alpha_deg)          # part frame (E + 1, 2)
     seg = np.diff(pts, axis=0)
     seg_len = np.hypot(seg[:, 0], seg[:, 1])
-    du = np.diff(uu)
-    s_on = np.maximum(on[None, :], uu[:-1, None])                   # (E, P)
-    s_off = np.minimum(off[None, :], uu[1:, None])
-    valid = (s_off - s_on) * (seg_len / np.maximum(du, 1e-12))[:, None] > MIN_SPAN
-    factor = (seg_len / np.maximum(du, 1e-12))[:, None]
-    s_on = (s_on - uu[:-1, None]) * factor
-    s_off = (s_off - uu[:-1, None]) * factor
-    edges = np.flatnonzero(valid.any(axis=1) & (seg_len > MIN_SPAN))
-    if not forward:
-        edges = edges[::-1]
-    out: list[Pass] = []
-    prev_edge, prev_full = None, False
-    for e in edges.tolist():
-        cols = np.flatnonzero(valid[e])
-        length = float(seg_len[e])
-        d = seg[e] / length
-        a, b = s_on[e, cols], s_off[e, cols]
-        origin = pts[e]
-        if not forward:
-            a, b, d, origin = length - b, length - a, -d, pts[e + 1]
-        s0, s1 = float(a.min()), float(b.max())
-        k = nozzle[cols]
-        o = np.lexsort((k, a))
-        spans = np.column_stack([k[o], a[o] - s0, b[o] - s0])
-        adjacent = prev_edge is not None and abs(e - prev_edge) == 1
-        chain = adjacent and prev_full and s0 <= 1e-9
-        out.append(Pass(feature, float(u_deg), origin + s0 * d, d, s1 - s0, spans, float(speed),
-                        chain=chain))
-        prev_edge, prev_full = e, s1 >= length - 1e-9
-    return out
+    factor = seg_len / np.maximum(np.diff(uu), 1e-12)               # arc length per along
+    s_on = (np.maximum(on[None, :], uu[:-1, None]) - uu[:-1, None]) * factor[:, None]   # (E, P)
+    s_off = (np.minimum(off[None, :], uu[1:, None]) - uu[:-1, None]) * factor[:, None]
+    edge, col = np.nonzero((s_off - s_on > MIN_SPAN) & (seg_len > MIN_SPAN)[:, None])
+    if len(edge) == 0:
+        return []
+    a, b = s_on[edge, col], s_off[edge, col]
+    length = seg_len[edge]
+    direction = seg[edge] / length[:, None]
+    origin = pts[edge]
+    if not forward:   # the edges in reverse, each from its far end
+        a, b, direction, origin = length - b, length - a, -direction, pts[edge + 1]
+    k = nozzle[col]
+    order = np.lexsort((k, a, -edge if not forward else edge))
+    edge, k, a, b, length, direction, origin = (x[order] for x in (edge, k, a, b, length, direction, origin))
+    cuts = np.flatnonzero(np.diff(edge)) + 1
+    first, last = np.r_[0, cuts], np.r_[cuts, len(edge)] - 1
+    s0 = np.minimum.reduceat(a, first)
+    s1 = np.maximum.reduceat(b, first)
+    e = edge[first]
+    full_end = s1 >= length[first] - 1e-9
+    chain = np.zeros(len(first), bool)
+    chain[1:] = (np.abs(np.diff(e)) == 1) & full_end[:-1] & (s0[1:] <= 1e-9)
+    spans = np.column_stack([k, a - np.repeat(s0, np.diff(np.r_[first, len(edge)])),
+                             b - np.repeat(s0, np.diff(np.r_[first, len(edge)]))])
+    starts = origin[first] + s0[:, None] * direction[first]
+    u_deg, speed = float(u_deg), float(speed)
+    return [Pass(feature, u_deg, o, d, float(l), spans[i:j + 1], speed, chain=bool(c))
+            for o, d, l, i, j, c in zip(starts, direction[first], (s1 - s0).tolist(), first.tolist(),
+                                        last.tolist(), chain.tolist())]
 
 
 def pattern_passes(area, feature: Feature, fit: PatternFit, head: Head, angle_deg: float,
@@ -448,10 +448,9 @@ def pattern_passes(area, feature: Feature, fit: PatternFit, head: Head, angle_de
             out += class_passes(area, rc, f, u, feature, speed, phase)
         return out
 
-    single = lay(alone)
     if head.n == 1 or len(fit.members) == 1:
-        return single
-    best, best_cost = single, cost(single)
+        return lay(alone)
+    best, best_cost = None, math.inf
     g = max(1, int(np.gcd.reduce(np.abs(np.array(fit.rows)))))
     block = g * len(fit.members)          # rows per block of the tiling (:func:`.infill.band_tiling`)
     for phase in range(0, block, max(1, -(-block // PHASE_TRIES))):
@@ -459,8 +458,11 @@ def pattern_passes(area, feature: Feature, fit: PatternFit, head: Head, angle_de
         c = cost(passes)
         if c < best_cost - 1e-9:
             best, best_cost = passes, c
-    return best
-
+    laid = sum(float((p.spans[:, 2] - p.spans[:, 1]).sum()) for p in best)
+    if best_cost < laid / speed:   # nozzle 1 alone needs at least this long
+        return best
+    single = lay(alone)
+    return single if cost(single) <= best_cost else best
 
 __all__ = ["WAVY_PATTERNS", "PatternFit", "RowClass", "class_passes", "fit_pattern",
            "layer_classes", "nominal_scale", "pattern_density", "pattern_passes", "row_pieces",
