@@ -246,6 +246,15 @@ def _tiling_subset(members: list[int], rows: dict[int, int]) -> tuple[int, ...]:
     return (0,)
 
 
+def _overhang(chosen, rows: dict[int, int], ahead) -> float:
+    """How far the head runs past the rows' ends, roughly: per row offset, the mean along
+    offset of the nozzles laying it (the nozzles of one row share it, :func:`_share_rows`)."""
+    by_row: dict[int, list[float]] = {}
+    for k, a in zip(chosen, ahead):
+        by_row.setdefault(rows[k], []).append(a)
+    return float(sum(abs(np.mean(v)) for v in by_row.values()))
+
+
 @lru_cache(maxsize=64)
 def _fit_cached(pattern: str, offsets_bytes: bytes, n: int, density: float, w: float) -> PatternFit:
     offsets = np.frombuffer(offsets_bytes, dtype=float).reshape(n, 2)
@@ -268,10 +277,12 @@ def _fit_cached(pattern: str, offsets_bytes: bytes, n: int, density: float, w: f
         on = [0] + [k for k in on if k != 0]
         rows = {k: int(near[k, 1]) for k in on}
         chosen = _tiling_subset(on, rows)
+        chosen += tuple(k for k in on if k not in chosen and rows[k] in {rows[c] for c in chosen})
         aspect_err = abs(period / pitch / HEX_ASPECT - 1.0) if pattern == "honeycomb" else 0.0
-        key = (-len(chosen), round(d_err + aspect_err, 6), round(float(err[list(chosen)].sum()), 6), c)
+        ahead = tuple(float(near[k, 0] * period + near[k, 1] * shift) for k in chosen)
+        key = (-len({rows[k] for k in chosen}), -len(chosen), round(d_err + aspect_err, 6),
+               round(_overhang(chosen, rows, ahead), 3), round(float(err[list(chosen)].sum()), 6), c)
         if best_key is None or key < best_key:
-            ahead = tuple(float(near[k, 0] * period + near[k, 1] * shift) for k in chosen)
             best_key = key
             best = PatternFit(pattern, float(period), float(pitch), bool(aspect_err < 1e-9),
                               float(beta), chosen, tuple(rows[k] for k in chosen), ahead, float(dens))
@@ -355,10 +366,12 @@ def class_passes(area, rc: RowClass, fit: PatternFit, u_deg: float, feature: Fea
     row, ends = row_pieces(area, rc)
     if len(row) == 0:
         return []
-    members = np.array(fit.members)
-    n_all = int(members.max()) + 1
+    first = {}
+    for k, j in zip(fit.members, fit.rows):   # one nozzle per row offset for the tiling
+        first.setdefault(j, k)
+    n_all = max(fit.members) + 1
     lat = np.full(n_all, np.nan)
-    lat[members] = np.array(fit.rows, float) * rc.pitch
+    lat[list(first.values())] = np.array(list(first.keys()), float) * rc.pitch
     band = Band(0.0, rc.pitch, lat, np.zeros(n_all))
     rank, g, by_residue = band_tiling(band, rc.pitch)
     order_m = band.members                                 # members by row offset
@@ -367,13 +380,14 @@ def class_passes(area, rc: RowClass, fit: PatternFit, u_deg: float, feature: Fea
     j_of = dict(zip(fit.members, fit.rows))
     a_of = dict(zip(fit.members, fit.ahead))
     head_row = row - rank[q] - j_of[int(order_m[0])]
+    head_row, nozzle, ends = _share_rows(fit, head_row, nozzle, ends)
     lead = np.array([a_of[int(k)] for k in nozzle])
     on, off = ends[:, 0] - lead, ends[:, 1] - lead          # nozzle 1's along positions
     order = np.lexsort((on, head_row))
     head_row, nozzle, on, off = head_row[order], nozzle[order], on[order], off[order]
     cuts = np.flatnonzero(np.diff(head_row)) + 1
     starts = np.r_[0, cuts]
-    stops = np.r_[cuts, len(row)]
+    stops = np.r_[cuts, len(head_row)]
     out: list[Pass] = []
     forward = True
     for a, b in zip(starts.tolist(), stops.tolist()):
@@ -381,6 +395,30 @@ def class_passes(area, rc: RowClass, fit: PatternFit, u_deg: float, feature: Fea
                                 feature, speed, forward)
         forward = not forward
     return out
+
+
+def _share_rows(fit: PatternFit, head_row: np.ndarray, nozzle: np.ndarray, ends: np.ndarray):
+    """Pieces of a row that several nozzles lie on (the same row offset, whole periods apart
+    along) split into equal parts, the first to the nozzle farthest behind: each nozzle's part
+    is under the head at the same time, so the head row is shorter than the row."""
+    j_of = dict(zip(fit.members, fit.rows))
+    a_of = dict(zip(fit.members, fit.ahead))
+    keep = np.ones(len(nozzle), bool)
+    rows, nozzles, pieces = [], [], []
+    for rep in sorted(set(nozzle.tolist())):
+        group = sorted((k for k in fit.members if j_of[k] == j_of[rep]), key=lambda k: (a_of[k], k))
+        if len(group) == 1:
+            continue
+        m = len(group)
+        sel = nozzle == rep
+        keep &= ~sel
+        a, b = ends[sel, 0], ends[sel, 1]
+        cuts = a[:, None] + (b - a)[:, None] * (np.arange(m + 1) / m)[None, :]   # (p, m + 1)
+        pieces.append(np.stack([cuts[:, :-1], cuts[:, 1:]], -1).reshape(-1, 2))
+        rows.append(np.repeat(head_row[sel], m))
+        nozzles.append(np.tile(np.array(group), int(sel.sum())))
+    return (np.concatenate([head_row[keep], *rows]), np.concatenate([nozzle[keep], *nozzles]),
+            np.concatenate([ends[keep], *pieces]))
 
 
 def _head_row_passes(rc: RowClass, head_row: int, nozzle: np.ndarray, on: np.ndarray,

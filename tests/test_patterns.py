@@ -32,7 +32,8 @@ from _paths import CONFIGS, MNSLICE, MODELS
 W = 0.45
 PATTERNS = ["honeycomb", "gyroid"]
 SQUARE = MODELS / "square_100.stl"
-LAYERS = (10, 11, 12)   # sparse layers: three honeycomb directions, gyroid z's of both row directions
+LAYER_SETS = [pytest.param((11,), id="layer11"),   # sparse layers; all three: the honeycomb's three
+              pytest.param((10, 11, 12), id="layers10-12", marks=pytest.mark.slow)]   # directions
 
 
 def _row_lines(area, rc):
@@ -89,11 +90,11 @@ def test_head_fit_puts_its_nozzles_on_translations_of_their_rows(pattern, preset
     assert sorted(((rows // g) % len(rows)).tolist()) == list(range(len(rows)))   # rows tile
 
 
-def _program(cfg):
+def _program(cfg, layers):
     part = load_part(SQUARE, units="mm", scale=1.0, rotate_deg=0.0, machine=cfg.machine)
     sliced = slice_part(part, cfg.print)
     chooser = LayerChooser(cfg)
-    regions = [make_regions(sliced, cfg.print, i, i + 1)[0] for i in LAYERS]
+    regions = [make_regions(sliced, cfg.print, i, i + 1)[0] for i in layers]
     toolpaths = [chooser.choose(r).toolpath for r in regions]
     text = write_toolpaths(toolpaths, cfg, program_info(SQUARE, part, "mm", 1.0, 0.0))
     return read_program("square_100.gcode", text=text), regions
@@ -116,12 +117,13 @@ def _infill_seconds(program) -> float:
     return float(t[program.moves.feature == infill].sum())
 
 
+@pytest.mark.parametrize("layers", LAYER_SETS)
 @pytest.mark.parametrize("pattern", PATTERNS)
-def test_square_layers_read_back_inside_at_flow_and_density_and_faster(pattern):
+def test_square_layers_read_back_inside_at_flow_and_density_and_faster(pattern, layers):
     times = {}
     for preset in ("single", "square4"):
         cfg = load_config(CONFIGS / f"{preset}.toml", {"print": {"infill_pattern": pattern}})
-        program, regions = _program(cfg)
+        program, regions = _program(cfg, layers)
         sim = simulate(program)
         check = deposition_check(sim, SQUARE)
         assert check["outside_share"] == 0.0
