@@ -277,10 +277,11 @@ def _fit_cached(pattern: str, offsets_bytes: bytes, n: int, density: float, w: f
         on = [0] + [k for k in on if k != 0]
         rows = {k: int(near[k, 1]) for k in on}
         chosen = _tiling_subset(on, rows)
-        chosen += tuple(k for k in on if k not in chosen and rows[k] in {rows[c] for c in chosen})
+        laid_rows = {rows[k] for k in chosen}   # nozzles on those rows too share them
+        chosen += tuple(k for k in on if k not in chosen and rows[k] in laid_rows)
         aspect_err = abs(period / pitch / HEX_ASPECT - 1.0) if pattern == "honeycomb" else 0.0
         ahead = tuple(float(near[k, 0] * period + near[k, 1] * shift) for k in chosen)
-        key = (-len({rows[k] for k in chosen}), -len(chosen), round(d_err + aspect_err, 6),
+        key = (-len(laid_rows), -len(chosen), round(d_err + aspect_err, 6),
                round(_overhang(chosen, rows, ahead), 3), round(float(err[list(chosen)].sum()), 6), c)
         if best_key is None or key < best_key:
             best_key = key

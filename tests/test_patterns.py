@@ -71,7 +71,7 @@ def test_pattern_covers_its_density_and_stays_inside(pattern, density):
     assert abs(np.mean(shares) - density) <= 0.02 * density + 0.005, shares
 
 
-@pytest.mark.parametrize("pattern, preset, nozzles", [("honeycomb", "square4", 3), ("gyroid", "square4", 2),
+@pytest.mark.parametrize("pattern, preset, nozzles", [("honeycomb", "square4", 4), ("gyroid", "square4", 4),
                                                        ("honeycomb", "triangle3", 3),
                                                        ("honeycomb", "linear2", 2)])
 def test_head_fit_puts_its_nozzles_on_translations_of_their_rows(pattern, preset, nozzles):
@@ -85,7 +85,7 @@ def test_head_fit_puts_its_nozzles_on_translations_of_their_rows(pattern, preset
     assert np.abs(p - expect).max() <= FIT_TOL
     along = (np.array(fit.ahead) - np.array(fit.rows) * fit.shift) / fit.period
     assert np.abs(along - np.rint(along)).max() <= 1e-6        # a whole number of periods
-    rows = np.array(fit.rows)
+    rows = np.array(sorted(set(fit.rows)))   # nozzles on one row share it (equal parts)
     g = int(np.gcd.reduce(np.abs(rows)))
     assert sorted(((rows // g) % len(rows)).tolist()) == list(range(len(rows)))   # rows tile
 
@@ -152,3 +152,21 @@ def test_help_names_the_patterns():
     r = subprocess.run([str(MNSLICE), "slice", "--help"], capture_output=True, text=True,
                        env={"COLUMNS": "200", "PATH": ""})
     assert "honeycomb" in r.stdout and "gyroid" in r.stdout
+
+
+@pytest.mark.parametrize("pattern", PATTERNS)
+def test_one_nozzle_twin_lays_the_heads_rows(pattern):
+    """The never-slower choice compares like with like: nozzle 1 alone lays the multi-nozzle
+    head's rows (its scale and aspect), every bead of them once."""
+    cfg = load_config(CONFIGS / "square4.toml", {"print": {"infill_pattern": pattern}})
+    part = load_part(SQUARE, units="mm", scale=1.0, rotate_deg=0.0, machine=cfg.machine)
+    reg = make_regions(slice_part(part, cfg.print), cfg.print, 11, 12)[0]
+    chooser = LayerChooser(cfg)
+
+    def infill(plan):
+        spans = [p.spans for p in plan.passes if p.feature is Feature.INTERNAL_INFILL]
+        return np.vstack(spans)
+
+    multi, alone = infill(chooser.planner.plan(reg)), infill(chooser.alone.plan(reg))
+    assert set(alone[:, 0].tolist()) == {0} and len(set(multi[:, 0].tolist())) == 4
+    assert (multi[:, 2] - multi[:, 1]).sum() == pytest.approx((alone[:, 2] - alone[:, 1]).sum(), rel=1e-9)
