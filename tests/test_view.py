@@ -483,3 +483,35 @@ def test_page_shows_materials_and_each_plate_part(tmp_path):
 
     one = build_view_data(replace(prog.header, parts=()), prog.moves, sim.deposits)
     assert one["layers"][0]["po"] == []
+
+
+def test_page_merges_straight_runs_and_says_so():
+    """A serpentine of 1 mm moves along straight lines: the page draws each line with its two
+    ends (within DRAW_TOL of every original point), keeps one head key per straight run of at
+    most KEY_RUN moves, and its note says how many points it drew."""
+    import shapely
+
+    from mnslice.gcode.reader import read_program
+    from mnslice.analysis.simulate import simulate
+
+    head = contract_header("0,0 40,0", 150, "serp.stl")
+    lines = head.splitlines() + _layer(0, 0.2) + ["G0 X-20 Y-10 Z0.2 U0 F1800", ";TYPE:Solid infill"]
+    ys = np.arange(-10, 10.001, 0.45)
+    for j, y in enumerate(ys):
+        xs = np.arange(-20, 0.001, 1.0) if j % 2 == 0 else np.arange(0, -20.001, -1.0)
+        lines += [f"G0 X{xs[0]:g} Y{y:.3f}"] + [f"G1 X{x:g} Y{y:.3f} E0.03:0.03" for x in xs[1:]]
+    prog = read_program("serp.gcode", text="\n".join(lines) + "\n")
+    sim = simulate(prog, times=np.ones(len(prog.moves)))
+    data = build_view_data(prog.header, prog.moves, sim.deposits)
+    L = data["layers"][0]
+    g = L["n"][0]
+    assert len(g["s"]) == len(ys)                             # one polyline per line
+    assert len(g["c"]) // 2 == 2 * len(ys)                    # ... with its two ends only
+    drawn = shapely.union_all([shapely.linestrings(np.asarray(g["c"][2 * a:2 * b], float).reshape(-1, 2) / 100)
+                               for a, b in zip(g["s"], g["s"][1:] + [len(g["c"]) // 2])])
+    pts = np.concatenate([sim.deposits.a[sim.deposits.nozzle == 0], sim.deposits.b[sim.deposits.nozzle == 0]])
+    assert shapely.distance(shapely.points(pts), drawn).max() <= vd.DRAW_TOL + 1e-9
+    moves = int(np.sum(prog.moves.layer == 0))
+    assert len(L["key"]["t"]) < moves / 4                      # straight runs: few keys
+    assert "drawn with" in data["note"] and "nothing visible left out" in data["note"]
+    assert max(g["k"]) < len(L["key"]["t"])                    # polylines index the kept keys

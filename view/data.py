@@ -14,9 +14,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 
 from mnslice.analysis.moves import LayerIndex, moving_mask, travel_mask, turning_mask
-from mnslice.analysis.polylines import join_pieces
+from mnslice.analysis.polylines import join_pieces, polyline_ids
 from mnslice.analysis.timing import NO_FEATURE, feature_seconds, layer_seconds, naive_move_times
 from mnslice.errors import MnsliceError
 from mnslice.frames import machine_to_part, nozzle_part_positions, platform_angle
@@ -225,6 +226,46 @@ def _ints(a: np.ndarray, scale: float = SCALE) -> list[int]:
     return np.round(np.nan_to_num(a) * scale).astype(np.int64).ravel().tolist()
 
 
+#: the page's coordinates are integers of ``1 / SCALE`` mm: its polylines are simplified
+#: within half of that (what cannot be seen at the page's resolution, at any zoom)
+DRAW_TOL = 0.5 / SCALE
+#: a run of head keys merged into one straight stretch is at most this long (each key of the
+#: run within ``DRAW_TOL / KEY_RUN`` of the straight, constant-speed line through its
+#: neighbours, so the run as a whole stays within ``DRAW_TOL``)
+KEY_RUN = 64
+
+
+def _simplified(v: np.ndarray, first: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Polylines (vertices ``(v, 2)``, first vertex of each ``(p,)``) simplified within
+    ``DRAW_TOL`` (Douglas-Peucker, every polyline keeps its ends)."""
+    if len(v) <= 2 * len(first):
+        return v, first
+    lines = shapely.linestrings(v, indices=polyline_ids(first, len(v)))
+    coords, idx = shapely.get_coordinates(shapely.simplify(lines, DRAW_TOL, preserve_topology=False),
+                                          return_index=True)
+    counts = np.bincount(idx, minlength=len(first))
+    if len(counts) != len(first) or (counts < 2).any():    # a degenerate line: keep them all
+        return v, first
+    return coords, np.r_[0, np.cumsum(counts)[:-1]]
+
+
+def _straight_keys(t: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """``(k,) bool``: the head keys to keep (times ``t (k,)``, positions ``pts (k, c)``): a key
+    on the straight, constant-speed line from the key before to the key after (within
+    ``DRAW_TOL / KEY_RUN``) is dropped, in runs of at most ``KEY_RUN``."""
+    keep = np.ones(len(t), bool)
+    if len(t) < 3:
+        return keep
+    dt = t[2:] - t[:-2]
+    f = np.where(dt > 0, (t[1:-1] - t[:-2]) / np.where(dt > 0, dt, 1.0), 0.5)
+    err = np.abs(pts[:-2] + f[:, None] * (pts[2:] - pts[:-2]) - pts[1:-1]).max(axis=1)
+    inner = (err <= DRAW_TOL / KEY_RUN) & (dt > 0)
+    idx = np.arange(len(inner))
+    pos = idx - np.maximum.accumulate(np.where(inner, -1, idx)) - 1     # place in its run
+    keep[1:-1] = ~inner | (pos % KEY_RUN == KEY_RUN - 1)
+    return keep
+
+
 @dataclass(frozen=True)
 class ViewTimes:
     """Seconds per move ``(m,)``, per layer and per feature name, and a note on the page."""
@@ -251,36 +292,23 @@ def view_times(moves: Moves, names, layer_times: dict | None = None,
     return ViewTimes(mt, layer_times, feature_times, note)
 
 
-def embedded_layers(index: LayerIndex, max_vertices: int) -> tuple[list[int], str]:
-    """The layers a page embeds (every k-th when they hold more than ``max_vertices``) and a
-    note saying so."""
-    layers = [int(x) for x in index.layers]
-    return layer_stride(layers, sum(2 * len(index.deposit_rows(L)) + len(index.move_rows(L))
-                                    for L in layers), max_vertices)
-
-
-def layer_stride(layers: list[int], total: int, max_vertices: int) -> tuple[list[int], str]:
-    """Every k-th of ``layers`` (the last always) when their ``total`` vertices exceed
-    ``max_vertices``, and the page's note saying so."""
-    if total <= max_vertices or len(layers) < 2:
-        return layers, ""
-    stride = int(math.ceil(total / max_vertices))
-    keep = layers[::stride]
-    if keep[-1] != layers[-1]:
-        keep.append(layers[-1])
-    return keep, (f"large program: showing every {stride}th layer ({len(keep)} of {len(layers)}) "
-                  f"to keep this file small")
-
-
-def _nozzle_polylines(deposits: Deposits, d: np.ndarray, rows: np.ndarray, feat_of: np.ndarray) -> dict:
-    """One nozzle's deposit rows ``d`` as polylines (one per move): ``{"c", "s", "f", "k"}``."""
+def _nozzle_polylines(deposits: Deposits, d: np.ndarray, rows: np.ndarray, feat_of: np.ndarray,
+                      kept: np.ndarray | None = None) -> dict:
+    """One nozzle's deposit rows ``d`` as polylines (one per move, or, with ``kept``, the head
+    keys the page keeps, one per stretch between two kept keys and feature; simplified within
+    ``DRAW_TOL``): ``{"c", "s", "f", "k"}``, ``k`` the (kept) key each polyline starts at."""
     if not len(d):
         return {"c": [], "s": [], "f": [], "k": []}
     mv = np.asarray(deposits.move, dtype=np.int64)[d]
-    v, brk, first = join_pieces(np.asarray(deposits.a, float)[d], np.asarray(deposits.b, float)[d], mv)
-    kk = np.clip(np.searchsorted(rows, mv[brk]), 0, max(len(rows) - 1, 0)) if len(rows) \
-        else np.zeros(int(brk.sum()), np.int64)
-    return {"c": _ints(v), "s": first.tolist(), "f": feat_of[d][brk].tolist(), "k": kk.tolist()}
+    kk = np.clip(np.searchsorted(rows, mv), 0, max(len(rows) - 1, 0)) if len(rows) \
+        else np.zeros(len(d), np.int64)
+    if kept is not None:   # the kept key at or before each piece's move: a straight run's
+        kk = np.maximum(np.searchsorted(kept, kk, side="right") - 1, 0)   # moves join up
+    feat = feat_of[d]
+    v, brk, first = join_pieces(np.asarray(deposits.a, float)[d], np.asarray(deposits.b, float)[d],
+                                kk * (int(feat.max(initial=0)) + 1) + feat)
+    v, first = _simplified(v, first)
+    return {"c": _ints(v), "s": first.tolist(), "f": feat[brk].tolist(), "k": kk[brk].tolist()}
 
 
 def _travel_polylines(moves: Moves, rows: np.ndarray) -> dict:
@@ -289,23 +317,27 @@ def _travel_polylines(moves: Moves, rows: np.ndarray) -> dict:
     if not paths:
         return {"c": [], "s": []}
     lens = np.array([len(p) for p in paths])
-    return {"c": _ints(np.concatenate(paths)),
-            "s": np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(int).tolist()}
+    v, first = _simplified(np.concatenate(paths), np.concatenate([[0], np.cumsum(lens)[:-1]]).astype(int))
+    return {"c": _ints(v), "s": np.asarray(first).astype(int).tolist()}
 
 
-def _head_keys(moves: Moves, rows: np.ndarray, dt: np.ndarray, lt: float | None) -> dict:
+def _head_keys(moves: Moves, rows: np.ndarray, dt: np.ndarray, lt: float | None
+               ) -> tuple[dict, np.ndarray]:
     """The head (X, Y, U) at the start of the first move and at the end of each, and the time
-    (ms, rescaled to the layer time ``lt`` when given)."""
+    (ms, rescaled to the layer time ``lt`` when given), without the keys a straight stretch at
+    constant speed makes redundant (:func:`_straight_keys`); and which keys those are."""
     kt = np.concatenate([[0.0], np.cumsum(dt)])
     if lt is not None and kt[-1] > 0 and np.isfinite(lt):
         kt = kt * (float(lt) / kt[-1])  # animate at the given layer time
     if len(rows):
-        k = np.concatenate([moves.start[rows[:1]], moves.end[rows]])
-        kx, ky, ku = k[:, 0], k[:, 1], k[:, 3]
+        k = np.concatenate([moves.start[rows[:1]], moves.end[rows]])[:, [0, 1, 3]]
+        k = np.where(np.isfinite(k), k, 0.0)
     else:
-        kx = ky = ku = np.zeros(0)
-    return {"t": np.round(kt * 1000).astype(np.int64).tolist(), "x": _ints(kx), "y": _ints(ky),
-            "u": _ints(ku)}
+        k = np.zeros((len(kt), 3))
+    kept = np.flatnonzero(_straight_keys(kt, k)) if len(k) == len(kt) else np.arange(len(kt))
+    k, kt = k[kept], kt[kept]
+    return {"t": np.round(kt * 1000).astype(np.int64).tolist(), "x": _ints(k[:, 0]),
+            "y": _ints(k[:, 1]), "u": _ints(k[:, 2])}, kept
 
 
 def nozzle_label(header, k: int) -> str:
@@ -349,15 +381,69 @@ def _layer_payload(header, index: LayerIndex, L: int, times: ViewTimes, feat_of,
     nozzle_of = np.asarray(index.deposits.nozzle, dtype=np.int64)[d]
     lt = times.layer.get(L)
     z = index.z(L)
+    keys, kept = _head_keys(index.moves, rows, times.move[rows], lt)
     return {
         "i": L, "z": round(z, 4) if np.isfinite(z) else None,
         "t": round(float(lt), 3) if lt is not None and np.isfinite(lt) else None,
-        "n": [_nozzle_polylines(index.deposits, d[nozzle_of == k], rows, feat_of)
+        "n": [_nozzle_polylines(index.deposits, d[nozzle_of == k], rows, feat_of, kept)
               for k in range(int(header.nozzles))],
         "tr": _travel_polylines(index.moves, rows[travel[rows]]),
-        "key": _head_keys(index.moves, rows, times.move[rows], lt),
+        "key": keys,
         "po": _outline_payload(header, index.deposits, d),
+        "raw": int(2 * len(d) + len(rows) + 1),
     }
+
+
+def payload_vertices(payload: dict) -> int:
+    """Vertices (and head keys) a layer's payload holds: what the page's size grows with."""
+    return (sum(len(g["c"]) // 2 for g in payload["n"]) + len(payload["tr"]["c"]) // 2
+            + len(payload["key"]["t"]))
+
+
+class LayerKeeper:
+    """The layers a page embeds, taken in order: all while their payloads hold at most
+    ``max_vertices``, else every ``stride``-th (doubling the stride and dropping what it no
+    longer keeps), the last layer always; :meth:`note` says what was left out."""
+
+    def __init__(self, max_vertices: int):
+        self.max, self.stride, self.count = max_vertices, 1, 0
+        self.kept: dict[int, dict] = {}
+        self.last: tuple[int, dict] | None = None
+        self.vertices = 0
+
+    def wants(self, position: int) -> bool:
+        """Whether the layer at ``position`` (0-based, in order) is still worth building."""
+        return position % self.stride == 0
+
+    def add(self, position: int, payload: dict) -> None:
+        self.count = max(self.count, position + 1)
+        self.last = (position, payload)
+        if not self.wants(position):
+            return
+        self.kept[position] = payload
+        self.vertices += payload_vertices(payload)
+        while self.vertices > self.max and len(self.kept) > 1:
+            self.stride *= 2
+            for p in [p for p in self.kept if p % self.stride]:
+                self.vertices -= payload_vertices(self.kept.pop(p))
+
+    def layers(self) -> list[dict]:
+        out = dict(self.kept)
+        if self.last is not None:
+            out.setdefault(*self.last)
+        return [out[p] for p in sorted(out)]
+
+    def note(self) -> str:
+        layers = self.layers()
+        raw, drawn = sum(p["raw"] for p in layers), sum(payload_vertices(p) for p in layers)
+        out = []
+        if drawn < raw:
+            out.append(f"drawn with {drawn:,} of {raw:,} points: straight runs merged within "
+                       f"{DRAW_TOL:g} mm (the page's unit is {1 / SCALE:g} mm), nothing visible left out")
+        if self.stride > 1:
+            out.append(f"large program: showing every {self.stride}th layer ({len(layers)} of "
+                       f"{self.count}) to keep this file small")
+        return "; ".join(out)
 
 
 def _extent(deposits: Deposits, radius: float) -> tuple[list[float], float]:
@@ -390,9 +476,12 @@ def build_view_data(header: ProgramHeader, moves: Moves, deposits: Deposits, *,
     times = times or view_times(moves, names)
     feat_of = np.asarray(deposits.feature, dtype=np.int64)
     feat_of = np.where((feat_of >= 0) & (feat_of < other), feat_of, other)
-    layers, note = embedded_layers(index, max_vertices)
     travel = travel_mask(moves)
-    out_layers = [_layer_payload(header, index, L, times, feat_of, travel) for L in layers]
+    keeper = LayerKeeper(max_vertices)
+    for pos, L in enumerate(int(x) for x in index.layers):
+        if keeper.wants(pos) or pos == len(index) - 1:
+            keeper.add(pos, _layer_payload(header, index, L, times, feat_of, travel))
+    out_layers, note = keeper.layers(), keeper.note()
     R = float(header.platform_radius or 0.0)
     box, rmax = _extent(deposits, R)
     lengths = np.bincount(np.asarray(deposits.nozzle, dtype=np.int64), weights=deposits.length,
@@ -471,9 +560,8 @@ def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000,
         from mnslice.analysis.moves import no_layers_message
         raise MnsliceError(f"{path}: "
                            f"{no_layers_message(SimpleNamespace(move=range(figs['deposit_count'])))}")
-    total = sum(2 * counts[L][0] + counts[L][1] for L in layers)
-    keep, note = layer_stride(layers, total, max_vertices)
-    want = set(keep)
+    position = {L: i for i, L in enumerate(layers)}
+    keeper = LayerKeeper(max_vertices)
     layer_t = {L: float(t) for L, t in enumerate(figs["time_by_layer_s"])}
     out: dict = {}
     pool = None
@@ -482,7 +570,8 @@ def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000,
             pool = multiprocessing.get_context("fork").Pool(jobs)
         for prog in ChunkReader(path).chunks(pool, window=jobs):
             mine = [L for L in range(prog.first_layer, prog.first_layer + len(prog.layers))
-                    if L in want and L not in out]
+                    if L in position and L not in out
+                    and (keeper.wants(position[L]) or position[L] == len(layers) - 1)]
             if not mine:
                 continue
             mv = prog.moves
@@ -498,7 +587,8 @@ def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000,
             feat_of = np.where((feat_of >= 0) & (feat_of < other), feat_of, other)
             travel = travel_mask(moves)
             for L in mine:
-                out[L] = _layer_payload(header, index, L, times, feat_of, travel)
+                out[L] = True
+                keeper.add(position[L], _layer_payload(header, index, L, times, feat_of, travel))
     finally:
         if pool is not None:
             pool.terminate()
@@ -514,5 +604,5 @@ def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000,
     times = ViewTimes(np.zeros(0), layer_t, figs["time_by_feature_s"], "")
     data = page_data(header, names, times, sorted(set(present)), box, rmax,
                      np.asarray(figs["deposited_mm_by_nozzle"], float), float(sum(layer_t.values())),
-                     len(layers), note, [out[L] for L in keep], fit)
+                     len(layers), keeper.note(), keeper.layers(), fit)
     return data, len(layers)
