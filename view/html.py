@@ -19,8 +19,10 @@ units of 0.01 mm (``scale = 100``):
   U in 0.01 degrees) at the start of the layer's first move and at the end of each move, ``t``
   in ms since the layer start.
 
-Programs larger than ``max_vertices`` keep every k-th layer (first and last always), with a
-note on the page. Output is deterministic (no time stamps, fixed key order).
+Polylines are simplified within half the page's unit (``data.DRAW_TOL``) and a straight,
+constant-speed run of head keys (at most ``data.KEY_RUN`` moves) keeps only its ends, so
+nothing visible is left out; a page whose drawing still holds more than ``max_vertices``
+points keeps every k-th layer (the last always). The note on the page says which applied. Output is deterministic (no time stamps, fixed key order).
 """
 
 from __future__ import annotations
