@@ -36,6 +36,10 @@ CHECK_SAMPLES = 16
 #: on one loop, a partner less than this many D of arc away is the same wall or gentle curve
 #: (nozzle b in line behind nozzle a), not another stretch of the loop: not a partner
 SAME_LOOP_ARC = 1.1
+#: mm: a circle this near a segment touches it (:func:`circle_segment_roots`' ``slack``)
+TANGENT_SLACK = 1e-4
+#: mm: hits of one circle nearer than this along the ring are one (a root at a vertex)
+HIT_MERGE = 1e-6
 _CHUNK = 1 << 20   # (samples x segments) pairs per block of the circle-segment test
 
 
@@ -81,9 +85,11 @@ class Ring:
 
 
 def circle_segment_roots(centre: np.ndarray, radius: float, p0: np.ndarray,
-                         p1: np.ndarray) -> np.ndarray:
+                         p1: np.ndarray, slack: float = 0.0) -> np.ndarray:
     """Where circles meet segments: ``lambda`` of ``p0 + lambda (p1 - p0)`` at distance ``radius``
-    from ``centre``; all arrays broadcast over their leading axes (``(..., 2)``).
+    from ``centre``; all arrays broadcast over their leading axes (``(..., 2)``). A line that
+    misses the circle by less than ``slack`` (mm) touches it (a double root: a tangency that
+    rounding would otherwise lose).
 
     Returns ``(..., 2)``, the two roots in increasing order (``nan`` where the line misses)."""
     e = p1 - p0
@@ -92,6 +98,7 @@ def circle_segment_roots(centre: np.ndarray, radius: float, p0: np.ndarray,
     b = np.einsum("...i,...i->...", f, e)
     c = np.einsum("...i,...i->...", f, f) - radius * radius
     disc = b * b - a * c
+    disc = np.where((disc < 0.0) & (disc >= -2.0 * radius * slack * a), 0.0, disc)
     with np.errstate(invalid="ignore"):
         root = np.sqrt(disc)
     return np.stack([(-b - root) / a, (-b + root) / a], axis=-1)
@@ -117,13 +124,16 @@ def _hits(ring: Ring, centres: np.ndarray, radius: float) -> list[np.ndarray]:
         segs.append(j)
     rows, segs = np.concatenate(rows), np.concatenate(segs)
     lam = circle_segment_roots(centres[rows], radius, ring.points[segs],
-                               ring.points[segs] + ring.delta[segs])       # (p, 2)
+                               ring.points[segs] + ring.delta[segs], TANGENT_SLACK)  # (p, 2)
     ok = (lam >= 0.0) & (lam < 1.0)                                         # half-open: a vertex once
     pair, _ = np.nonzero(ok)
     rows = rows[pair]
     ts = ring.cum[segs[pair]] + lam[ok] * ring.seg_len[segs[pair]]
+    ts = np.where(ts >= ring.length - HIT_MERGE, 0.0, ts)
     order = np.lexsort((ts, rows))
     rows, ts = rows[order], ts[order]
+    again = np.r_[np.zeros(min(len(ts), 1), bool), (rows[1:] == rows[:-1]) & (np.diff(ts) < HIT_MERGE)]
+    rows, ts = rows[~again], ts[~again]
     return np.split(ts, np.searchsorted(rows, np.arange(1, n)))
 
 
