@@ -11,10 +11,11 @@ and ``Wipe tower`` are outside the part by design and are left out of every figu
   ``w / 2`` (flat caps, mitre joins); ``Gap fill`` / ``Thin wall`` pieces each by their own
   width's half (``simulate.bead_widths``: from E, contract 2).
 - A **solid layer** is one that has deposits but no ``Internal infill`` deposit (so its fill is
-  ``Solid infill`` / ``Top solid infill`` only). On solid layers:
-  ``coverage`` = area(union of beads ∩ region) / area(region);
+  ``Solid infill`` / ``Top solid infill`` only). On solid layers
+  ``coverage`` = area(union of beads ∩ region) / area(region); on every layer
   ``overlap`` = (sum of bead areas − area of their union) / area(region).
-  ``coverage_min`` / ``overlap_max`` are the extremes over solid layers (``nan`` if none).
+  ``coverage_min`` is the lowest over solid layers, ``overlap_max`` the largest over every layer
+  (``nan`` if none).
 - ``air_share`` / ``air_mm``: length laid over nothing (:mod:`.air`), every feature. A program
   read in chunks judges each chunk's first layer as held (its layer below is in the chunk
   before): programs over one chunk (``CHUNK_BYTES``) under-report by those layers.
@@ -153,13 +154,14 @@ def chunk_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.
             solid = not np.any(dep.feature[sel] == infill_id)
             rec["solid"] = bool(solid)
             area = float(region.area)
-            if solid and area > 0:
+            if area > 0:   # overlap on every layer, coverage on solid ones
                 beads = _beads(dep, sel, variable, widths, nozzle_widths)
                 union = shapely.union_all(beads)
-                rec["coverage"] = float(shapely.intersection(union, region).area / area)
                 rec["overlap"] = float(max(shapely.area(beads).sum() - union.area, 0.0) / area)
-                cov_vals.append(rec["coverage"])
                 ovl_vals.append(rec["overlap"])
+                if solid:
+                    rec["coverage"] = float(shapely.intersection(union, region).area / area)
+                    cov_vals.append(rec["coverage"])
         per_layer.append(rec)
     # flow: per (move, nozzle)
     area_f = math.pi * (hdr.filament_diameter / 2.0) ** 2
