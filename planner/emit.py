@@ -4,7 +4,11 @@ Each pass becomes one move per interval between consecutive on/off events, every
 its own length on that interval times ``w h / A_filament`` (0 when off). Priming follows the
 strategy: ``thesis`` primes each nozzle at its start and retracts it at its stop with the head
 standing (thesis 3.2.4); ``fast`` primes a pass's nozzles together before it moves and
-retracts each on the move right after its stop. Between passes the platform turns and the head
+retracts each on the move right after its stop (after its last one, so a nozzle that stops and
+starts again within the pass stays primed between). A chain of passes at one U that several
+nozzles lay (a honeycomb or gyroid row, one pass per edge) is one such pass: all its nozzles
+prime at its start, each retracts on the move after its last deposit in the chain, and it is
+emitted in bulk. Between passes the platform turns and the head
 travels with every nozzle retracted, except where a pass continues the last one (chained) or
 a one-nozzle pass follows a short hop. Runs of one-nozzle edges at one U (loops, polylines,
 one-nozzle zig-zags) are emitted in bulk.
@@ -26,6 +30,47 @@ EPS = 5e-4  # mm: events closer than this merge (positions are written to 1e-3)
 _LAYER, _TRAVEL, _RETRACT, _PRIME, _DEPOSIT = (int(k) for k in MoveKind)
 _W_MOVE = WORD_XY | WORD_E | WORD_F
 _W_GAP = WORD_XY | WORD_F
+
+
+def _pass_moves(passes, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The moves of straight passes, one per interval between consecutive on/off events of a
+    pass (events closer than ``EPS`` merge; a one-nozzle pass over its whole length is one move):
+    ``pass_of (R,)`` the pass of each move (index into ``passes``), track positions ``s0, s1
+    (R,)`` of its ends and ``dep (R, n)`` the nozzles depositing on it."""
+    P = len(passes)
+    length = np.array([p.length for p in passes], dtype=float)
+    counts = np.array([len(p.spans) for p in passes])
+    spans = np.concatenate([p.spans for p in passes]).reshape(-1, 3)
+    owner = np.repeat(np.arange(P), counts)
+    simple = (counts == 1) & (spans[np.cumsum(counts) - 1, 1] <= EPS) & \
+        (spans[np.cumsum(counts) - 1, 2] >= length - EPS)
+    timed = ~simple[owner]                                   # spans whose ends are events
+    values = np.concatenate([np.zeros(P), length, spans[timed, 1], spans[timed, 2]])
+    who = np.concatenate([np.arange(P), np.arange(P), owner[timed], owner[timed]])
+    g = np.round(values / EPS)
+    keep = (g * EPS >= -EPS) & (g * EPS <= length[who] + EPS)
+    g = g.astype(np.int64)
+    g_max = int(g[keep].max())
+    base = g_max + 4                  # keys of pass p: (p + 1) * base + g, g in [-1, g_max]
+    key = np.unique((who[keep] + 1) * base + g[keep])        # sorted by pass, then position
+    ev_pass = key // base - 1
+    ev = (key - (ev_pass + 1) * base).astype(float) * EPS
+    last = np.r_[np.flatnonzero(np.diff(ev_pass)), len(key) - 1]
+    exact = simple[ev_pass[last]]
+    ev[last[exact]] = length[ev_pass[last[exact]]]           # a simple pass: [0, length] exactly
+    span_g = np.clip(np.round(spans[:, 1:] / EPS), -2, g_max + 1).astype(np.int64)
+    span_g[simple[owner]] = (-2, g_max + 1)                  # from first to last event
+    on = np.searchsorted(key, (owner + 1) * base + span_g[:, 0])
+    off = np.searchsorted(key, (owner + 1) * base + span_g[:, 1])
+    count = np.zeros((len(key) + 1, n), np.int32)
+    k = spans[:, 0].astype(int)
+    np.add.at(count, (on, k), 1)
+    np.add.at(count, (off, k), -1)
+    dep = np.cumsum(count, axis=0)[:-1] > 0
+    inner = np.ones(len(key), bool)
+    inner[last] = False                                      # no move from one pass to the next
+    t = np.flatnonzero(inner)
+    return ev_pass[t], ev[t], ev[t + 1], dep[t]
 
 
 class _LayerPasses:
@@ -54,6 +99,8 @@ class _LayerPasses:
         n_spans = np.array([len(p.spans) for p in passes])
         first = np.array([p.spans[0] for p in passes], dtype=float).reshape(P, 3)
         self.nozzle = first[:, 0].astype(int)
+        self.k_min = np.array([p.spans[:, 0].min() for p in passes], dtype=int)
+        self.k_max = np.array([p.spans[:, 0].max() for p in passes], dtype=int)
         end = origin + self.length[:, None] * direction
         self.simple = (n_spans == 1) & (first[:, 1] <= EPS) & (first[:, 2] >= self.length - EPS)
         single = n_spans == 1
@@ -77,9 +124,11 @@ class _LayerPasses:
         self.nominal_start = nominal
         self.e = np.hypot(*(self.end - nominal).T) * e_per_mm * self.scale
 
-    def groups(self) -> list[tuple[int, int]]:
-        """``[i, j)`` ranges: runs of simple passes (same U, feature and nozzle, each chained
-        to or a short hop after the previous one) and every other pass on its own."""
+    def groups(self, chains: bool) -> list[tuple[int, int, bool]]:
+        """``[i, j)`` ranges and whether they are a chained run of several nozzles (with
+        ``chains``: passes at one U and feature, each chained to the previous one, that more
+        than one nozzle lays), else runs of simple passes (same U, feature and nozzle, each
+        chained to or a short hop after the previous one) and every other pass on its own."""
         P = len(self.passes)
         joins = np.zeros(P, bool)
         if P > 1:
@@ -87,9 +136,33 @@ class _LayerPasses:
                          & (self.feature[1:] == self.feature[:-1])
                          & (self.nozzle[1:] == self.nozzle[:-1])
                          & (self.chain[1:] | self.hop[1:]))
+        if chains and P > 1:
+            same = self._continues()
+            multi = self._in_multi_chain(same)
+            joins[1:] &= ~multi[1:] & ~multi[:-1]
+            joins[1:] |= multi[1:] & same[1:]
+        else:
+            multi = np.zeros(P, bool)
         starts = np.flatnonzero(~joins)
         ends = np.r_[starts[1:], P]
-        return list(zip(starts.tolist(), ends.tolist()))
+        return list(zip(starts.tolist(), ends.tolist(), multi[starts].tolist()))
+
+    def _continues(self) -> np.ndarray:
+        """``(P,)`` pass p is chained to p - 1 at the same U, feature and nozzle features."""
+        same = np.zeros(len(self.passes), bool)
+        same[1:] = (self.chain[1:] & (self.u[1:] == self.u[:-1])
+                    & (self.feature[1:] == self.feature[:-1])
+                    & np.array([a.nozzle_features == b.nozzle_features
+                                for a, b in zip(self.passes[:-1], self.passes[1:])], bool))
+        return same
+
+    def _in_multi_chain(self, same: np.ndarray) -> np.ndarray:
+        """``(P,)`` the passes in runs of two or more continuing passes (``same``) that more
+        than one nozzle lays."""
+        starts = np.flatnonzero(~same)
+        size = np.diff(np.r_[starts, len(same)])
+        several = np.minimum.reduceat(self.k_min, starts) != np.maximum.reduceat(self.k_max, starts)
+        return np.repeat(several & (size > 1), size)
 
 
 class _Emitter:
@@ -219,18 +292,12 @@ class _Emitter:
             for kc in k.tolist():
                 members[kc] = True
             self.prime(members)
-        if len(spans) == 1 and spans[0, 1] <= EPS and spans[0, 2] >= p.length - EPS:
-            events = np.array([0.0, p.length])  # one nozzle over the whole pass
-        else:
-            events = np.unique(np.round(np.concatenate([[0.0, p.length], spans[:, 1], spans[:, 2]]) / EPS) * EPS)
-            events = events[(events >= -EPS) & (events <= p.length + EPS)]
-        mid = 0.5 * (events[:-1] + events[1:])
-        on = (spans[None, :, 1] <= mid[:, None]) & (spans[None, :, 2] >= mid[:, None])   # (m, j)
+        _, s0, s1, dep = _pass_moves((p,), n)
+        events = np.r_[s0[:1], s1]
+        mid = 0.5 * (s0 + s1)
         starts_later = spans[None, :, 1] >= mid[:, None]
-        dep = np.zeros((len(mid), n), bool)
         later = np.zeros((len(mid), n), bool)
         for c, kc in enumerate(k):
-            dep[:, kc] |= on[:, c]
             later[:, kc] |= starts_later[:, c]
         pts = np.round(part_to_machine(p.origin + events[:, None] * p.direction, p.u), 3)
         pts[0] = self.pos  # the head stands at the written start
@@ -345,6 +412,55 @@ class _Emitter:
         self.pos = (float(ends[-1, 0]), float(ends[-1, 1]))
         self.retract_all_but(keep_end)
 
+    def write_chain(self, lp: _LayerPasses, i: int, j: int, keep_end: list[bool], short_hop: bool) -> None:
+        """Passes ``i..j-1`` (fast strategy): several nozzles along one chain of passes at a
+        fixed U (a honeycomb or gyroid row), in one go. Every nozzle the run lays is primed at
+        its start, together, and stays primed until its last deposit in the run, retracting on
+        the move after it (as a rectilinear band's nozzles within its pass): no nozzle that
+        starts partway along the chain stops the head."""
+        self._enter(lp, i, short_hop)
+        passes = lp.passes[i:j]
+        q, _, s1, dep = _pass_moves(passes, self.n)
+        R = len(q)
+        origin = np.array([p.origin for p in passes], dtype=float)
+        direction = np.array([p.direction for p in passes], dtype=float)
+        u = self.u
+        ends = np.round(part_to_machine(origin[q] + s1[:, None] * direction[q], u), 3)   # (R, 2)
+        starts = np.vstack([np.array(self.pos, dtype=float)[None, :], ends[:-1]])
+        scale = lp.scale[i:j][q]
+        e_dep = np.hypot(*(ends - starts).T) * self.e_per_mm * scale
+        self.prime(dep.any(axis=0).tolist())
+        primed = np.array(self.primed, bool)
+        last = np.where(dep.any(axis=0), R - 1 - np.argmax(dep[::-1], axis=0), -1)   # (n,)
+        stop = np.flatnonzero(primed & (last + 1 < R))    # retracted on the move after the last
+        stop_row = last[stop] + 1
+        retracting = np.zeros(R, bool)
+        retracting[stop_row] = self.r > 0
+        for kc in stop.tolist():
+            self.primed[kc] = False
+        busy = dep.any(axis=1) | retracting
+        base = len(self.kind)
+        self.kind += np.where(busy, _DEPOSIT, _TRAVEL).tolist()
+        self.words += np.where(busy, _W_MOVE, _W_GAP).tolist()
+        self.x += ends[:, 0].tolist()
+        self.y += ends[:, 1].tolist()
+        self.u_col += [u] * R
+        self.feed += np.where(busy, lp.speed[i:j][q] * 60.0, self.f_travel).tolist()
+        self.feat += [self.feature] * R
+        odd = np.flatnonzero(dep.any(axis=1) & (scale != 1.0))
+        self.w_rows += (base + odd).tolist()
+        self.w_scale += scale[odd].tolist()
+        rows, cols = np.nonzero(dep)
+        self.e_row += (base + rows).tolist()
+        self.e_col += cols.tolist()
+        self.e_val += e_dep[rows].tolist()
+        if self.r > 0:
+            self.e_row += (base + stop_row).tolist()
+            self.e_col += stop.tolist()
+            self.e_val += [-self.r] * len(stop)
+        self.pos = (float(ends[-1, 0]), float(ends[-1, 1]))
+        self.retract_all_but(keep_end)
+
     def _keep_at_end(self, lp: _LayerPasses, i: int) -> list[bool]:
         """Which nozzles stay primed after pass ``i``: those the chained next pass continues;
         all after a one-nozzle pass followed by a short hop (as single-nozzle slicers)."""
@@ -400,9 +516,12 @@ class _Emitter:
         hops_allowed = not (self.n > 1 and self.thesis)
         lp = _LayerPasses(passes, cfg.machine.retract_min_travel, hops_allowed, self.e_per_mm,
                           cfg.print.line_width)
-        for i, j in lp.groups():
+        for i, j, chained in lp.groups(chains=not self.thesis and self.n > 1):
             short_hop = bool(lp.hop[i] and not lp.chain[i])
             keep = self._keep_at_end(lp, j - 1)
+            if chained:
+                self.write_chain(lp, i, j, keep, short_hop)
+                continue
             others_primed = any(p for kc, p in enumerate(self.primed) if kc != lp.nozzle[i])
             if j - i > 1 or (lp.simple[i] and not (short_hop and others_primed)):
                 self.write_run(lp, i, j, keep, short_hop)

@@ -381,6 +381,7 @@ def class_passes(area, rc: RowClass, fit: PatternFit, u_deg: float, feature: Fea
     j_of = dict(zip(fit.members, fit.rows))
     a_of = dict(zip(fit.members, fit.ahead))
     head_row = row - rank[q] - j_of[int(order_m[0])]
+    head_row, nozzle = _lone_rows_shared(fit, first, row, head_row, nozzle, ends)
     head_row, nozzle, ends = _share_rows(fit, head_row, nozzle, ends)
     lead = np.array([a_of[int(k)] for k in nozzle])
     on, off = ends[:, 0] - lead, ends[:, 1] - lead          # nozzle 1's along positions
@@ -396,6 +397,39 @@ def class_passes(area, rc: RowClass, fit: PatternFit, u_deg: float, feature: Fea
                                 feature, speed, forward)
         forward = not forward
     return out
+
+
+def _lone_rows_shared(fit: PatternFit, first: dict, row: np.ndarray, head_row: np.ndarray,
+                      nozzle: np.ndarray, ends: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Head rows that lay a single row by a nozzle of its own (where the tiling's blocks
+    leave a row over) moved to lay it by the largest group of nozzles on one row offset
+    (:func:`_share_rows`: they lay its parts at once) where that head row is shorter.
+    ``first`` maps a row offset to the nozzle that stands for it; ``row``, ``head_row``,
+    ``nozzle (P,)`` and ``ends (P, 2)`` the row pieces."""
+    j_of = dict(zip(fit.members, fit.rows))
+    a_of = dict(zip(fit.members, fit.ahead))
+    sizes = {j: sum(1 for k in fit.members if j_of[k] == j) for j in first}
+    js = max(first, key=lambda j: (sizes[j], -abs(j), -j))
+    if sizes[js] < 2:
+        return head_row, nozzle
+    group = sorted((k for k in fit.members if j_of[k] == js), key=lambda k: (a_of[k], k))
+    alpha = np.array([a_of[k] for k in group])
+    part = np.arange(len(group) + 1) / len(group)
+    head_row, nozzle = head_row.copy(), nozzle.copy()
+    taken = set(head_row.tolist())
+    for h in sorted(taken):
+        sel = np.flatnonzero(head_row == h)
+        r = int(row[sel[0]])
+        if (row[sel] != r).any() or j_of[int(nozzle[sel[0]])] == js or r - js in taken:
+            continue
+        a, b = ends[sel, 0], ends[sel, 1]
+        cuts = a[:, None] + (b - a)[:, None] * part[None, :]          # (p, m + 1)
+        shared = (cuts[:, 1:] - alpha).max() - (cuts[:, :-1] - alpha).min()
+        if shared < b.max() - a.min() - MIN_SPAN:
+            head_row[sel] = r - js
+            nozzle[sel] = first[js]
+            taken.add(r - js)
+    return head_row, nozzle
 
 
 def _share_rows(fit: PatternFit, head_row: np.ndarray, nozzle: np.ndarray, ends: np.ndarray):

@@ -21,8 +21,10 @@ from mnslice.frames import rotate
 from mnslice.gcode.reader import read_program
 from mnslice.pipeline import program_info, write_toolpaths
 from mnslice.planner.choose import LayerChooser
+from mnslice.planner.emit import emit_layer
 from mnslice.planner.patterns import (FIT_TOL, fit_pattern, layer_classes, nominal_scale,
                                       pattern_density, row_pieces, section_density)
+from mnslice.planner.toolpath import MoveKind
 from mnslice.slicer.layers import slice_part
 from mnslice.slicer.mesh import load_part
 from mnslice.slicer.regions import make_regions
@@ -170,3 +172,47 @@ def test_one_nozzle_twin_lays_the_heads_rows(pattern):
     multi, alone = infill(chooser.planner.plan(reg)), infill(chooser.alone.plan(reg))
     assert set(alone[:, 0].tolist()) == {0} and len(set(multi[:, 0].tolist())) == 4
     assert (multi[:, 2] - multi[:, 1]).sum() == pytest.approx((alone[:, 2] - alone[:, 1]).sum(), rel=1e-9)
+
+
+def _square_layer_plans(pattern: str, preset: str = "square4", index: int = 11):
+    cfg = load_config(CONFIGS / f"{preset}.toml", {"print": {"infill_pattern": pattern}})
+    part = load_part(SQUARE, units="mm", scale=1.0, rotate_deg=0.0, machine=cfg.machine)
+    reg = make_regions(slice_part(part, cfg.print), cfg.print, index, index + 1)[0]
+    chooser = LayerChooser(cfg)
+    return cfg, part, chooser.planner.plan(reg), chooser.alone.plan(reg)
+
+
+def _infill_head_run(tp) -> float:
+    """mm nozzle 1 moves while some nozzle lays internal infill."""
+    rows = np.flatnonzero((tp.kind == int(MoveKind.DEPOSIT)) & (tp.feature[:, 0] == int(Feature.INTERNAL_INFILL)))
+    step = tp.xy[rows] - tp.xy[rows - 1]
+    return float(np.hypot(step[:, 0], step[:, 1]).sum())
+
+
+@pytest.mark.parametrize("pattern", PATTERNS)
+def test_a_rows_nozzles_prime_together_at_its_start(pattern):
+    """A wavy row is a chain of one-edge passes that nozzles join partway along: all of a
+    row's nozzles prime at once before it moves (one standing prime per head row, none while
+    the head stands partway along it), and the program reads back without a deposit while
+    retracted."""
+    cfg, part, plan, _ = _square_layer_plans(pattern)
+    infill = [p for p in plan.passes if p.feature is Feature.INTERNAL_INFILL]
+    head_rows = sum(not p.chain for p in infill)
+    assert sum(len(set(p.spans[:, 0].tolist())) > 1 for p in infill) > head_rows   # rows of several nozzles
+    tp = emit_layer(plan, cfg)
+    primes = (tp.kind == int(MoveKind.PRIME)) & (tp.feature[:, 0] == int(Feature.INTERNAL_INFILL))
+    assert int(primes.sum()) <= head_rows, (int(primes.sum()), head_rows)
+    text = write_toolpaths([tp], cfg, program_info(SQUARE, part, "mm", 1.0, 0.0))
+    sim = simulate(read_program("layer.gcode", text=text))
+    assert sim.violation_counts()["deposit_retracted"] == 0
+
+
+def test_honeycomb_rows_left_over_by_the_tiling_are_laid_by_the_shared_pair():
+    """On the square head the honeycomb's rows tile in blocks of three offsets (0, 5, 10 pitches,
+    the two side nozzles sharing the middle one), so a few rows are left to a head row of their
+    own: laid by the shared pair (each nozzle a half, at once) that head row is shorter, and
+    the head runs at most 0.42 of one nozzle's infill path (three rows a pass would be 0.33)."""
+    cfg, _, plan, alone = _square_layer_plans("honeycomb")
+    multi_run = _infill_head_run(emit_layer(plan, cfg))
+    alone_run = _infill_head_run(emit_layer(alone, cfg))
+    assert multi_run <= 0.42 * alone_run, (multi_run, alone_run)
