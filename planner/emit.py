@@ -422,6 +422,9 @@ class _Emitter:
         passes = lp.passes[i:j]
         q, _, s1, dep = _pass_moves(passes, self.n)
         R = len(q)
+        if R == 0:   # nothing longer than EPS
+            self.retract_all_but(keep_end)
+            return
         origin = np.array([p.origin for p in passes], dtype=float)
         direction = np.array([p.direction for p in passes], dtype=float)
         u = self.u
