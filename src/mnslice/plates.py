@@ -37,6 +37,8 @@ ANGLE_STEP = 1.0        # degrees between the platform angles U0 tried for copie
 CLEARANCE_STEP = 0.5    # mm: clearances this close to the widest count as equal (the smaller turn wins)
 FOOTPRINT_SIMPLIFY = 0.02  # mm: the footprint's outline is simplified this much (kept outside)
 MAX_SUBSET_NOZZLES = 8  # heads with more nozzles try only the first k nozzles for k copies
+LAYER_MATCH_TOL = 1e-6  # mm: two one-nozzle layer plans this close are one motion
+ALIKE_SHARE = 0.5      # parts whose plans agree on this share of layers print as copies (layer-wise)
 
 
 class PlateError(MnsliceError):
@@ -455,26 +457,115 @@ def _same_mesh(a, b, tol: float = 1e-5) -> bool:
                             vb[np.lexsort(np.round(vb, 3).T[::-1])], atol=tol))
 
 
-def copy_group(sources: list[PlateSource], cfg: Config):
-    """The largest set of identical parts that print as copies: ``(indices, layout)`` or None."""
+def _same_layer(a, b) -> bool:
+    """Two one-nozzle layer toolpaths (each in its part's own frame) that are one motion."""
+    if len(a) != len(b) or not math.isclose(a.print_z, b.print_z, abs_tol=1e-9):
+        return False
+    return (np.array_equal(a.kind, b.kind) and np.array_equal(a.words, b.words)
+            and np.allclose(a.xy, b.xy, atol=LAYER_MATCH_TOL, equal_nan=True)
+            and np.allclose(a.u, b.u, atol=LAYER_MATCH_TOL, equal_nan=True)
+            and np.allclose(a.e, b.e, atol=LAYER_MATCH_TOL) and np.allclose(a.feed, b.feed))
+
+
+def layers_alike(a: list, b: list) -> np.ndarray:
+    """``(layers,)`` bool: layer ``i`` of the one-nozzle plans ``a`` and ``b`` is one motion
+    (all False when the plans have different layers)."""
+    if len(a) != len(b) or any(not math.isclose(x.print_z, y.print_z, abs_tol=1e-9)
+                               for x, y in zip(a, b)):
+        return np.zeros(max(len(a), len(b)), bool)
+    return np.array([_same_layer(x, y) for x, y in zip(a, b)], bool)
+
+
+@dataclass(frozen=True)
+class CopyBlock:
+    """Parts laid as copies at the nozzle offsets layer by layer: ``members`` source indices
+    (member ``j`` under ``layout.nozzles[j]``), ``layout`` their :class:`CopyLayout`, ``fp``
+    the footprint every member fits in (own frame). A layer the members' one-nozzle plans lay
+    alike is one motion for all of them; a layer where they differ (a label, a different
+    top) is each member's own motion by its own nozzle, one after the other."""
+
+    members: tuple[int, ...]
+    layout: CopyLayout
+    fp: object
+
+    def footprint(self) -> shapely.Geometry:
+        """The block's footprint: the members' footprints at their shifts (part frame)."""
+        return shapely.union_all([_translated(self.fp, t) for t in self.layout.shifts])
+
+
+def _alike_clusters(plans: list, tps: dict) -> list[list[int]]:
+    """Indices of parts whose one-nozzle plans agree on at least :data:`ALIKE_SHARE` of their
+    layers (with the cluster's first part), in order."""
+    clusters: list[list[int]] = []
+    for i in plans:
+        for c in clusters:
+            same = layers_alike(tps[c[0]], tps[i])
+            if len(same) and same.mean() >= ALIKE_SHARE:
+                c.append(i)
+                break
+        else:
+            clusters.append([i])
+    return clusters
+
+
+def copy_blocks(sources: list[PlateSource], cfg: Config) -> tuple[list[CopyBlock], dict]:
+    """The parts of a set that print as copies at the nozzle offsets: identical parts, and
+    parts whose layers mostly agree (:func:`layers_alike`), in blocks of as many as fit at
+    once. Returns the blocks and each blocked part's one-nozzle plan (by source index)."""
     from mnslice.slicer.layers import slice_part
 
-    groups: list[list[int]] = []
+    if cfg.head.nozzles < 2 or len(sources) < 2:
+        return [], {}
+    one = copy_config(cfg)
+    sliced, tps, fps = {}, {}, {}
     for i, s in enumerate(sources):
-        g = next((g for g in groups if _same_mesh(sources[g[0]].part, s.part)), None)
-        if g is None:
-            groups.append([i])
-        else:
-            g.append(i)
-    best = max(groups, key=lambda g: (len(g), -g[0]))
-    if len(best) < 2 or cfg.head.nozzles < 2:
-        return None
-    fit = copy_fit(slice_part(sources[best[0]].part, copy_config(cfg).print), cfg)
-    for k in range(min(len(best), cfg.head.nozzles), 1, -1):
-        lay = fit.best(k)
-        if lay is not None:
-            return best[:k], lay, fit.fp
-    return None
+        twin = next((j for j in tps if _same_mesh(sources[j].part, s.part)), None)
+        if twin is not None:
+            sliced[i], tps[i], fps[i] = sliced[twin], tps[twin], fps[twin]
+            continue
+        sliced[i] = slice_part(s.part, one.print)
+        fps[i] = footprint(sliced[i])
+        tps[i] = one_nozzle_toolpaths(sliced[i], one)
+    blocks = []
+    for cluster in _alike_clusters(list(range(len(sources))), tps):
+        if len(cluster) < 2:
+            continue
+        fp = shapely.union_all([fps[i] for i in cluster])
+        fit = CopyFit(fp, cfg.head.offset_array(), cfg.print.copy_gap,
+                      cfg.machine.platform_radius - copy_margin(cfg))
+        most = fit.most()
+        k = min(len(cluster), most.count if most else 1)
+        if k < 2:
+            continue
+        for lo in range(0, len(cluster), k):
+            chunk = cluster[lo:lo + k]
+            lay = fit.best(len(chunk)) if len(chunk) >= 2 else None
+            if lay is not None:
+                blocks.append(CopyBlock(tuple(chunk), lay, fp))
+    used = {i for b in blocks for i in b.members}
+    return blocks, {i: tps[i] for i in used}
+
+
+def block_toolpaths(block: CopyBlock, tps: dict, shift, n: int) -> list:
+    """Every layer of ``block`` shifted by ``shift`` (part frame) on a head of ``n`` nozzles:
+    the members that lay a layer alike share one motion (their nozzles together), the others
+    follow, each by its own nozzle."""
+    lay = replace(block.layout, shifts=block.layout.shifts + shift,
+                  head_shift=block.layout.head_shift + rotate(np.asarray(shift, float), block.layout.u0))
+    plans = [tps[i] for i in block.members]
+    out = []
+    for li in range(len(plans[0])):
+        classes: list[list[int]] = []
+        for j, plan in enumerate(plans):
+            c = next((c for c in classes if _same_layer(plans[c[0]][li], plan[li])), None)
+            (classes.append([j]) if c is None else c.append(j))
+        parts = [copy_toolpath(plans[c[0]][li], replace(lay, nozzles=tuple(lay.nozzles[j] for j in c)), n)
+                 for c in classes]
+        layer = parts[0]
+        for more in parts[1:]:
+            layer = _joined(layer, more)
+        out.append(layer)
+    return out
 
 
 def _joined(a, b):
@@ -498,12 +589,36 @@ def _merged_layers(first: list, second: list) -> list:
     return out
 
 
-def _grouped_candidate(sources, cfg: Config, group, rest_shifts: np.ndarray, rest_fps) -> tuple:
-    """Shifts of every source when the copy group sits left of the packed rest (the rest's
-    skirt runs around the rest's hull, so the group keeps that much more room)."""
-    idx, lay, fp = group
-    block = shapely.union_all([_translated(fp, t) for t in lay.shifts])
+def _blocks_candidates(blocks: list[CopyBlock], cfg: Config, rest_fps) -> list[tuple[str, list, np.ndarray]]:
+    """``(name, [block shift], rest shifts)``: the blocks packed (rows, one row) and the rest
+    packed (:func:`plate_arrangements`) left of them, apart by the gap and both skirts (the
+    rest's skirt runs around the rest's hull)."""
+    gap = cfg.print.copy_gap
+    bfps = [b.footprint() for b in blocks]
+    b = _bboxes(bfps)
+    area = float(((b[:, 2] - b[:, 0] + gap) * (b[:, 3] - b[:, 1] + gap)).sum())
+    packs = [("rows", shelf_shifts(bfps, gap, math.sqrt(area))), ("row", shelf_shifts(bfps, gap, math.inf))]
+    rests = plate_arrangements(rest_fps, cfg) if rest_fps else [("", np.zeros((0, 2)))]
+    out, seen = [], set()
+    for bn, bsh in packs:
+        key = np.round(bsh, 6).tobytes()
+        if key in seen:
+            continue
+        seen.add(key)
+        block = shapely.union_all([_translated(f, t) for f, t in zip(bfps, bsh)])
+        for rn, rsh in rests:
+            s_b, s_r = _beside(block, rsh, rest_fps, cfg)
+            name = "copies+" + (rn or "none") + ("" if len(blocks) == 1 else f" (blocks in {bn})")
+            out.append((name, [t + s_b for t in bsh], s_r))
+    return out
+
+
+def _beside(block, rest_shifts: np.ndarray, rest_fps, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
+    """Shifts of the copy blocks and of the packed rest when the blocks sit left of the rest,
+    the whole set centred on the axis."""
     bx0, by0, bx1, by1 = block.bounds
+    if not rest_fps:
+        return -np.array([(bx0 + bx1) / 2.0, (by0 + by1) / 2.0]), rest_shifts
     rest = shapely.union_all([_translated(f, t) for f, t in zip(rest_fps, rest_shifts)])
     rx0, ry0, rx1, ry1 = rest.bounds
     sep = cfg.print.copy_gap + copy_margin(cfg) + copy_margin_plate(cfg)
@@ -516,24 +631,25 @@ def plate_program(sources: list[PlateSource], cfg: Config, *, keep_placement: bo
                   jobs: int = 1, extra: dict | None = None) -> PlateResult:
     """The program of a plate of different parts (each once): the fastest candidate
     arrangement (:func:`plate_arrangements`; with ``keep_placement`` the parts as given).
-    Where several parts are the same mesh, the candidates also hold them as copies at the
-    nozzle offsets (one motion, :func:`copy_group`) beside the others packed and planned
-    normally, each layer the copies' moves then the others'."""
+    Where several parts are the same mesh or lay most layers alike, the candidates also hold
+    them as copies at the nozzle offsets (:func:`copy_blocks`, one motion where their layers
+    agree) beside the others packed and planned normally, each layer the copies' moves then
+    the others'."""
     from mnslice.slicer.layers import slice_part
 
     names = [s.name for s in sources]
-    cands: list[tuple[str, np.ndarray, object]] = []
+    cands: list[tuple[str, object, object]] = []
     if keep_placement:
         cands = [("as placed", np.zeros((len(sources), 2)), None)]
     else:
         fps = [footprint(slice_part(s.part, cfg.print)) for s in sources]
         cands = [(n, sh, None) for n, sh in plate_arrangements(fps, cfg)]
-        group = copy_group(sources, cfg)
-        rest = [i for i in range(len(sources)) if group is None or i not in group[0]]
-        if group is not None and rest:
-            for n, sh in plate_arrangements([fps[i] for i in rest], cfg):
-                s_g, rest_sh = _grouped_candidate(sources, cfg, group, sh, [fps[i] for i in rest])
-                cands.append((f"copies+{n}", (s_g, rest_sh), group))
+        blocks, tps = copy_blocks(sources, cfg)
+        if blocks:
+            used = {i for b in blocks for i in b.members}
+            rest = [i for i in range(len(sources)) if i not in used]
+            for n, b_sh, r_sh in _blocks_candidates(blocks, cfg, [fps[i] for i in rest]):
+                cands.append((n, (b_sh, r_sh), (blocks, tps, rest)))
         if not cands:
             raise PlateError(f"the {len(sources)} parts ({', '.join(names)}) do not fit the "
                              f"platform {cfg.machine.platform_radius:g} mm with [print] copy_gap "
@@ -541,7 +657,7 @@ def plate_program(sources: list[PlateSource], cfg: Config, *, keep_placement: bo
     best = None
     for name, shifts, group in cands:
         text, parts, n_layers = (_plain_plate(sources, shifts, cfg, jobs, name, extra) if group is None
-                                 else _grouped_plate(sources, shifts, group, cfg, name, extra))
+                                 else _blocked_plate(sources, shifts, group, cfg, name, extra))
         if not _on_platform(parts, sources, cfg):
             continue
         secs = _program_seconds(text, cfg) if len(cands) > 1 else 0.0
@@ -586,29 +702,28 @@ def _plain_plate(sources, shifts, cfg: Config, jobs: int, name: str, extra) -> t
     return text, parts, len(layers)
 
 
-def _grouped_plate(sources, shifts, group, cfg: Config, name: str, extra) -> tuple:
+def _blocked_plate(sources, shifts, group, cfg: Config, name: str, extra) -> tuple:
     from mnslice.planner.choose import LayerChooser
     from mnslice.pipeline import write_toolpaths
     from mnslice.slicer.layers import slice_part
     from mnslice.slicer.regions import make_regions
 
-    idx, lay, _ = group
-    s_g, rest_shifts = shifts
-    lay = replace(lay, shifts=lay.shifts + s_g, head_shift=lay.head_shift + rotate(s_g, lay.u0))
-    one = copy_config(cfg)
+    blocks, tps, rest_idx = group
+    block_shifts, rest_shifts = shifts
     n = cfg.head.nozzles
-    src = sources[idx[0]]
-    copies = [copy_toolpath(tp, lay, n) for tp in one_nozzle_toolpaths(slice_part(src.part, one.print), one)]
-    rest = [s for i, s in enumerate(sources) if i not in idx]
-    layers = slice_part(combined_part(rest, rest_shifts), cfg.print)
-    chooser = LayerChooser(cfg)
-    others = [chooser.choose(reg).toolpath for reg in make_regions(layers, cfg.print)]
-    parts, r = [], iter(rest_shifts)
-    j = iter(lay.shifts)
-    for i, s in enumerate(sources):
-        parts.append((s.name, shifted_transform(s.part.transform, next(j) if i in idx else next(r))))
-    parts = tuple(parts)
-    merged = _merged_layers(copies, others)
+    merged: list = []
+    at = {}
+    for block, shift in zip(blocks, block_shifts):
+        merged = _merged_layers(merged, block_toolpaths(block, tps, shift, n))
+        at.update({i: t + shift for i, t in zip(block.members, block.layout.shifts)})
+    if rest_idx:
+        rest = [sources[i] for i in rest_idx]
+        layers = slice_part(combined_part(rest, rest_shifts), cfg.print)
+        chooser = LayerChooser(cfg)
+        merged = _merged_layers(merged, [chooser.choose(reg).toolpath
+                                         for reg in make_regions(layers, cfg.print)])
+        at.update(dict(zip(rest_idx, rest_shifts)))
+    parts = tuple((s.name, shifted_transform(s.part.transform, at[i])) for i, s in enumerate(sources))
     text = write_toolpaths(merged, cfg, _info(sources, parts, name, extra))
     return text, parts, len(merged)
 
