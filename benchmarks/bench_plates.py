@@ -10,7 +10,6 @@ Run: ``python benchmarks/bench_plates.py [--quick] [--out benchmarks/results/pla
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import tempfile
@@ -50,13 +49,7 @@ def plate_figures(result, cfg, meshes, tmp: Path) -> dict:
     prog = read_program(tmp / "plate.gcode", text=result.text)
     sim = simulate(prog)
     chk = plate_check(sim, meshes)
-    from mnslice.plates import CopyLayout
-
-    k = result.layout.count if isinstance(result.layout, CopyLayout) else 1
-    lim = {**prog.machine_limits, "retract_acceleration": k * cfg.machine.accel_e}
-    per_drive = float(estimate(dataclasses.replace(prog, machine_limits=lim), cfg.machine).time.sum())
     return {"time_s": float(estimate(prog, cfg.machine).time.sum()), "concurrency": sim.concurrency,
-            "time_s_per_drive_retraction": per_drive,
             "outside_share": chk["outside_share"], "overlap_max": chk["overlap_max"],
             "coverage_min_by_part": [p["coverage_min"] for p in chk["parts"]],
             "touching": chk["touching"], "min_distance_mm": chk["min_distance_mm"]}
@@ -75,7 +68,6 @@ def copies_case(name, mesh: Path, preset: str, k: int, target: float, tmp: Path)
     t1, chk1 = single_time(src, cfg, tmp)
     ratio = fig["time_s"] / (k * t1)
     return {"case": name, "preset": preset, "parts": k, "layout": res.report, **fig,
-            "ratio_per_drive_retraction": fig["time_s_per_drive_retraction"] / (k * t1),
             "single_s": t1, "single_coverage_min": chk1["coverage_min"],
             "sequential_single_s": k * t1, "ratio": ratio, "target": target,
             "met": ratio <= target, "plan_wall_s": wall}
@@ -94,14 +86,16 @@ def pyramids_case(tmp: Path, target: float = 0.75) -> dict:
         if obj.startswith("Pyramid") and obj not in seen:
             seen.add(obj)
             five.append(s)
+    t0 = time.perf_counter()
     res = plate_program(five, cfg, jobs=2)
+    wall = time.perf_counter() - t0
     fig = plate_figures(res, cfg, [mesh], tmp)
     singles = [single_time(s, cfg, tmp) for s in five]
     seq = sum(t for t, _ in singles)
     return {"case": "pyramids x0.5, 5 objects", "preset": "square4", "parts": len(five),
             "layout": res.report, **fig, "single_coverage_min": [c["coverage_min"] for _, c in singles],
             "sequential_single_s": seq, "ratio": fig["time_s"] / seq, "target": target,
-            "met": fig["time_s"] / seq <= target}
+            "met": fig["time_s"] / seq <= target, "plan_wall_s": wall}
 
 
 def batch_case(cases: dict, target: float = 0.40) -> dict:
@@ -140,14 +134,12 @@ def main(argv=None) -> int:
             print(json.dumps(rows[-1]), flush=True)
     a.out.mkdir(parents=True, exist_ok=True)
     (a.out / "plates.json").write_text(json.dumps(rows, indent=1) + "\n")
-    lines = ["| case | preset | parts | plate s | one after another with single s | ratio | target | met "
-             "| ratio, per-drive retraction accel. |",
-             "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| case | preset | parts | plate s | one after another with single s | ratio | target | met |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
-        alt = r.get("ratio_per_drive_retraction")
         lines.append(f"| {r['case']} | {r['preset']} | {r['parts']} | {r['time_s']:.1f} | "
                      f"{r['sequential_single_s']:.1f} | {r['ratio']:.3f} | {r['target']} | "
-                     f"{'yes' if r['met'] else 'no'} | {'-' if alt is None else f'{alt:.3f}'} |")
+                     f"{'yes' if r['met'] else 'no'} |")
     (a.out / "plates.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
     return 0

@@ -179,3 +179,66 @@ def test_the_reader_checks_the_plate_lines():
     assert prog.header.parts[1][1][0, 3] == -5.0 and "part:1" not in prog.header.extra
     with pytest.raises(GcodeError, match="3 parts but 2 .; mnslice:part. lines"):
         read_program("p.gcode", text=head.format(n=3))
+
+
+def _hull(tmp_path, name, points):
+    import trimesh
+
+    path = tmp_path / name
+    trimesh.convex.convex_hull(np.asarray(points, float)).export(path)
+    return path
+
+
+def _slab(x, y, z):
+    return [(sx * x / 2, sy * y / 2, z) for sx in (-1, 1) for sy in (-1, 1)]
+
+
+def test_parts_alike_but_at_the_bottom_print_as_copies_layer_by_layer(tmp_path):
+    from mnslice.plates import copy_blocks
+
+    cfg = load_config("square4")
+    meshes = [_hull(tmp_path, "box.stl", _slab(8, 6, 0) + _slab(8, 6, 3)),       # a box
+              _hull(tmp_path, "chamfered.stl", _slab(6, 4, 0) + _slab(8, 6, 1) + _slab(8, 6, 3))]
+    srcs = [s for m in meshes for s in load_sources(m, machine=cfg.machine)]
+    blocks, tps = copy_blocks(srcs, cfg)
+    assert [b.members for b in blocks] == [(0, 1)]
+    res = plate_program(srcs, cfg)
+    assert "copies+none" in res.report
+    prog, sim = _plate(res.text)
+    singles = [slice_to_text(m, one_nozzle_config(cfg))[0] for m in meshes]
+    t_alone = sum(_seconds(t, cfg) for t in singles)
+    assert _seconds(res.text, cfg) <= 0.75 * t_alone    # most layers one motion for both
+    chk = plate_check(sim, meshes)
+    assert chk["outside_share"] == 0.0 and chk["touching"] == []
+    assert chk["overlap_max"] <= 0.0301
+    for part, single, mesh in zip(chk["parts"], singles, meshes):
+        assert part["coverage_min"] >= plate_single_coverage(single, mesh) - 0.005
+
+
+@pytest.mark.slow
+def test_pyramids_plate_against_one_after_another():
+    """The five pyramid objects of pyramids.3mf at x0.5 (the labelled ones differ from the plain
+    one on two layers): <= 0.75x of the five printed one after another with single."""
+    cfg = load_config("square4")
+    mesh = shared_model("pyramids.3mf")
+    seen, five = set(), []
+    for s in load_sources(mesh, scale=0.5, machine=cfg.machine):
+        obj = s.name.split(":", 1)[1]
+        if obj.startswith("Pyramid") and obj not in seen:
+            seen.add(obj)
+            five.append(s)
+    res = plate_program(five, cfg, jobs=2)
+    one = one_nozzle_config(cfg)
+    from mnslice.gcode.writer import program_text
+    from mnslice.pipeline import plan_and_write, program_info
+    from mnslice.slicer.layers import slice_part
+
+    alone = 0.0
+    for s in five:
+        layers = slice_part(s.part, one.print)
+        text = program_text(one, program_info(s.name, s.part, "mm", 1.0, 0.0),
+                            plan_and_write(layers, one, 2), layers[-1].z)
+        alone += _seconds(text, one)
+    assert _seconds(res.text, cfg) <= 0.75 * alone
+    chk = plate_check(_plate(res.text)[1], [mesh])
+    assert chk["outside_share"] == 0.0 and chk["touching"] == [] and chk["overlap_max"] <= 0.0301

@@ -14,6 +14,10 @@ copies off the nozzles). Which nozzles and which ``U0``: every subset of the noz
 apart by the gap in a few candidate arrangements (:func:`plate_arrangements`); each is sliced
 as one part (the union of the placed meshes) and planned by the normal planner (which lays its
 bands across islands), and the fastest by the trapezoidal estimate of its program wins.
+Parts that are the same mesh, or whose one-nozzle plans agree on most layers (the pyramids of a
+3MF that differ by a label on two layers), are also tried as copy blocks (:func:`copy_blocks`)
+beside the packed rest: a layer they lay alike is one motion for all, a layer where they
+differ is each part's own motion by its own nozzle.
 
 Both write contract 2's plate header: one ``; mnslice:part`` line per copy or part with the
 transform that takes its mesh into the shared part frame.
