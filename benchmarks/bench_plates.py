@@ -98,13 +98,20 @@ def pyramids_case(tmp: Path, target: float = 0.75) -> dict:
             "met": fig["time_s"] / seq <= target, "plan_wall_s": wall}
 
 
-def batch_case(cases: dict, target: float = 0.40) -> dict:
-    """8 bolts, 4 balls, 2 cubes with square4 on plates of copies (``batch --plates``: 2 plates
-    of 4 bolts, 1 of 4 balls, 1 of 2 cubes), from the copy cases' programs."""
-    plates = [("bolt", 2), ("ballA", 1), ("cube", 1)]
-    total = sum(cases[k]["time_s"] * n for k, n in plates)
+def batch_case(cases: dict, tmp: Path, target: float = 0.40) -> dict:
+    """``batch --plates`` of 8 bolts, 4 balls, 2 cubes with square4 (:func:`run_plate_batch`:
+    2 plates of 4 bolts, 1 of 4 balls, 1 of 2 cubes), against each part alone with single
+    (the copy cases' single times)."""
+    from mnslice.config import load_config
+    from mnslice.plates import run_plate_batch
+
+    specs = [f"{SHARED / 'bolt_25x8_socket.stl'}:8", f"{SHARED / 'ballA.off'}:4",
+             f"{SHARED / '20mm-xyz-cube.stl'}:2"]
+    rows = run_plate_batch(specs, load_config("square4"), tmp / "batch")
+    total = sum(r["time_s"] for r in rows)
     alone = 8 * cases["bolt"]["single_s"] + 4 * cases["ballA"]["single_s"] + 2 * cases["cube"]["single_s"]
     return {"case": "batch --plates: 8 bolts, 4 balls, 2 cubes", "preset": "square4", "parts": 14,
+            "plates": [f"{r['part']} x{r['copies']}: {r['time_s']:.1f} s" for r in rows],
             "time_s": total, "sequential_single_s": alone, "ratio": total / alone, "target": target,
             "met": total / alone <= target}
 
@@ -128,7 +135,7 @@ def main(argv=None) -> int:
             rows.append(row)
             print(json.dumps(row), flush=True)
         if not a.quick:
-            rows.append(batch_case(by))
+            rows.append(batch_case(by, tmp))
             print(json.dumps(rows[-1]), flush=True)
             rows.append(pyramids_case(tmp))
             print(json.dumps(rows[-1]), flush=True)
