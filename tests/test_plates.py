@@ -242,3 +242,19 @@ def test_pyramids_plate_against_one_after_another():
     assert _seconds(res.text, cfg) <= 0.75 * alone
     chk = plate_check(_plate(res.text)[1], [mesh])
     assert chk["outside_share"] == 0.0 and chk["touching"] == [] and chk["overlap_max"] <= 0.0301
+
+
+def test_a_copy_block_that_leaves_a_small_platform_is_not_tried(tmp_path):
+    from mnslice.config import config_from_dict
+
+    data = load_config("square4").model_dump()
+    data["machine"]["platform_radius"] = 22.0
+    cfg = config_from_dict(data, "square4")
+    meshes = [_hull(tmp_path, "box.stl", _slab(8, 6, 0) + _slab(8, 6, 1)),
+              _hull(tmp_path, "box2.stl", _slab(8, 6, 0) + _slab(8, 6, 1)),
+              _hull(tmp_path, "other.stl", _slab(5, 5, 0) + _slab(5, 5, 1))]
+    srcs = [s for m in meshes for s in load_sources(m, machine=cfg.machine)]
+    res = plate_program(srcs, cfg)       # the block beside the rest would leave the platform
+    assert "copies+" not in res.report
+    chk = plate_check(_plate(res.text)[1], meshes)
+    assert chk["outside_share"] == 0.0 and chk["touching"] == []

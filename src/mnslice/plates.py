@@ -34,7 +34,7 @@ import numpy as np
 import shapely
 
 from mnslice.config import Config, config_from_dict, one_nozzle_config
-from mnslice.errors import MnsliceError
+from mnslice.errors import MnsliceError, PlanError
 from mnslice.frames import rotate
 
 ANGLE_STEP = 1.0        # degrees between the platform angles U0 tried for copies
@@ -468,7 +468,8 @@ def _same_layer(a, b) -> bool:
     return (np.array_equal(a.kind, b.kind) and np.array_equal(a.words, b.words)
             and np.allclose(a.xy, b.xy, atol=LAYER_MATCH_TOL, equal_nan=True)
             and np.allclose(a.u, b.u, atol=LAYER_MATCH_TOL, equal_nan=True)
-            and np.allclose(a.e, b.e, atol=LAYER_MATCH_TOL) and np.allclose(a.feed, b.feed))
+            and np.allclose(a.e, b.e, atol=LAYER_MATCH_TOL) and np.allclose(a.feed, b.feed)
+            and np.array_equal(a.feature, b.feature) and np.allclose(a.width, b.width))
 
 
 def layers_alike(a: list, b: list) -> np.ndarray:
@@ -603,6 +604,7 @@ def _blocks_candidates(blocks: list[CopyBlock], cfg: Config, rest_fps) -> list[t
     area = float(((b[:, 2] - b[:, 0] + gap) * (b[:, 3] - b[:, 1] + gap)).sum())
     packs = [("rows", shelf_shifts(bfps, gap, math.sqrt(area))), ("row", shelf_shifts(bfps, gap, math.inf))]
     rests = plate_arrangements(rest_fps, cfg) if rest_fps else [("", np.zeros((0, 2)))]
+    reach = cfg.machine.platform_radius - max(copy_margin(cfg), copy_margin_plate(cfg))
     out, seen = [], set()
     for bn, bsh in packs:
         key = np.round(bsh, 6).tobytes()
@@ -612,9 +614,18 @@ def _blocks_candidates(blocks: list[CopyBlock], cfg: Config, rest_fps) -> list[t
         block = shapely.union_all([_translated(f, t) for f, t in zip(bfps, bsh)])
         for rn, rsh in rests:
             s_b, s_r = _beside(block, rsh, rest_fps, cfg)
+            placed = [_translated(block, s_b)] + [_translated(f, t) for f, t in zip(rest_fps, s_r)]
+            if _reach(placed) > reach:
+                continue
             name = "copies+" + (rn or "none") + ("" if len(blocks) == 1 else f" (blocks in {bn})")
             out.append((name, [t + s_b for t in bsh], s_r))
     return out
+
+
+def _reach(fps) -> float:
+    """The largest distance of these footprints (part frame) from the platform axis."""
+    xy = np.vstack([shapely.get_coordinates(f) for f in fps])
+    return float(np.hypot(xy[:, 0], xy[:, 1]).max())
 
 
 def _beside(block, rest_shifts: np.ndarray, rest_fps, cfg: Config) -> tuple[np.ndarray, np.ndarray]:
@@ -658,15 +669,21 @@ def plate_program(sources: list[PlateSource], cfg: Config, *, keep_placement: bo
             raise PlateError(f"the {len(sources)} parts ({', '.join(names)}) do not fit the "
                              f"platform {cfg.machine.platform_radius:g} mm with [print] copy_gap "
                              f"{cfg.print.copy_gap:g} mm")
-    best = None
+    best, refused = None, None
     for name, shifts, group in cands:
-        text, parts, n_layers = (_plain_plate(sources, shifts, cfg, jobs, name, extra) if group is None
-                                 else _blocked_plate(sources, shifts, group, cfg, name, extra))
+        try:
+            text, parts, n_layers = (_plain_plate(sources, shifts, cfg, jobs, name, extra) if group is None
+                                     else _blocked_plate(sources, shifts, group, cfg, name, extra))
+        except PlanError as err:  # this arrangement breaks a machine limit (a nozzle off the platform)
+            refused = refused or err
+            continue
         if not _on_platform(parts, sources, cfg):
             continue
         secs = _program_seconds(text, cfg) if len(cands) > 1 else 0.0
         if best is None or secs < best[0]:
             best = (secs, name, text, parts, n_layers)
+    if best is None and refused is not None:
+        raise refused
     if best is None:
         raise PlateError(f"the {len(sources)} parts ({', '.join(names)}) do not fit the platform")
     secs, name, text, parts, n_layers = best
