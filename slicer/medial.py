@@ -1,7 +1,7 @@
 """Medial axis of narrow areas -> centre polylines with the width the area has along them.
 
 Shapely 2 has no medial axis; this approximates it from the Voronoi diagram of the areas'
-boundaries sampled densely (``shapely.voronoi_polygons``): the Voronoi edges that lie inside an
+boundaries sampled densely (from Qhull's Delaunay triangulation): the Voronoi edges that lie inside an
 area are (up to the sampling step) its medial axis. Branches that only run into a corner (a leaf
 shorter than the area is wide) are pruned, free ends are extended to the boundary, and each
 segment gets the width ``2 r`` of the clearance ``r`` there, clamped to ``[w_min, w_max]``.
@@ -28,14 +28,52 @@ class ThickLine:
     widths: np.ndarray
 
 
+def _unique_rows(pts: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray]:
+    """``pts (k, 2)`` rounded, without repeats (sorted by x, then y), and each row's index
+    into them (``np.unique(axis=0)``, faster through a complex view)."""
+    r = np.round(pts, decimals)
+    z, inv = np.unique(r[:, 0] + 1j * r[:, 1], return_inverse=True)
+    return np.column_stack([z.real, z.imag]), inv.ravel()
+
+
+def _circumcentres(tri: np.ndarray) -> np.ndarray:
+    """``(t, 2)`` circumcentres of the triangles ``tri (t, 3, 2)`` (degenerate ones: NaN)."""
+    a, b, c = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    d = 2.0 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
+    bb, cc = (b * b).sum(axis=1), (c * c).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (c[:, 1] * bb - b[:, 1] * cc) / d
+        uy = (b[:, 0] * cc - c[:, 0] * bb) / d
+    return a + np.column_stack([ux, uy])
+
+
 def _axis_edges(area, step: float):
-    """The Voronoi edges of the sampled boundary that lie inside ``area``: LineStrings."""
+    """The Voronoi edges of the sampled boundary that lie inside ``area``: LineStrings, and the
+    sites ``(s, 2)``. The diagram is the dual of Qhull's Delaunay triangulation
+    (``scipy.spatial.Delaunay``: ~10x faster than GEOS' diagram): one vertex per triangle (its
+    circumcentre, those closer than 1e-9 mm merged: cocircular sites), one edge per pair of
+    neighbouring triangles, so the edges share exact ends."""
+    from scipy.spatial import Delaunay
+
     boundary = shapely.segmentize(shapely.boundary(area), step)
-    sites = np.unique(np.round(shapely.get_coordinates(boundary), 9), axis=0)
-    if len(sites) < 3:
+    sites, _ = _unique_rows(shapely.get_coordinates(boundary), 9)
+    if len(sites) < 4:
         return np.array([], dtype=object), sites
-    edges = shapely.get_parts(shapely.voronoi_polygons(shapely.multipoints(sites), only_edges=True))
+    tri = Delaunay(sites)
+    centres = _circumcentres(sites[tri.simplices])
     shapely.prepare(area)
+    inside = np.isfinite(centres).all(axis=1)
+    inside[inside] = shapely.contains_xy(area, centres[inside, 0], centres[inside, 1])
+    verts, vid = _unique_rows(np.where(inside[:, None], centres, 0.0), 9)
+    t = np.repeat(np.arange(len(centres)), 3)
+    nb = tri.neighbors.ravel()
+    pair = (nb > t) & inside[t] & inside[np.maximum(nb, 0)]   # each inner edge once
+    ridges = np.column_stack([vid[t[pair]], vid[nb[pair]]])
+    ridges = ridges[ridges[:, 0] != ridges[:, 1]]
+    ridges = np.unique(np.sort(ridges, axis=1), axis=0) if len(ridges) else ridges
+    if len(ridges) == 0:
+        return np.array([], dtype=object), sites
+    edges = shapely.linestrings(verts[ridges])
     return edges[shapely.contains_properly(area, edges)], sites
 
 
@@ -43,13 +81,14 @@ class _Clearance:
     """Distance from points to the nearest boundary site (the clearance of the area there)."""
 
     def __init__(self, sites: np.ndarray):
-        self.tree = shapely.STRtree(shapely.points(sites))
+        from scipy.spatial import cKDTree
+
+        self.tree = cKDTree(sites)
 
     def __call__(self, pts: np.ndarray) -> np.ndarray:
         if len(pts) == 0:
             return np.zeros(0)
-        _, dist = self.tree.query_nearest(shapely.points(pts), return_distance=True, all_matches=False)
-        return dist
+        return self.tree.query(np.asarray(pts, float).reshape(-1, 2))[0]
 
 
 def _end_keys(lines) -> tuple[np.ndarray, np.ndarray]:
