@@ -120,26 +120,48 @@ def _prune(lines, clearance: _Clearance, r_min: float):
     return lines
 
 
-def _extend_ends(pts: np.ndarray, area, reach: float) -> np.ndarray:
-    """``pts (k, 2)`` with each end moved outwards along its last segment to the boundary of
-    ``area`` (at most ``reach``)."""
-    pts = pts.copy()
-    for end, prev in ((0, 1), (-1, -2)):
-        d = pts[end] - pts[prev]
-        n = float(np.hypot(*d))
-        if n < 1e-9:
-            continue
-        far = pts[end] + d / n * reach
-        seg = shapely.intersection(shapely.linestrings([pts[end], far]), area)
-        inside = shapely.get_parts(seg)
-        if len(inside) == 0:
-            continue
-        # the piece that starts at the end point
-        start = shapely.points(pts[end])
-        piece = inside[np.argmin(shapely.distance(inside, start))]
-        ext = float(shapely.length(piece)) if shapely.distance(piece, start) < 1e-7 else 0.0
-        pts[end] = pts[end] + d / n * ext
-    return pts
+def _ray_reach(origins: np.ndarray, ends: np.ndarray, area) -> np.ndarray:
+    """``(k,)`` share of each segment ``origins (k, 2) -> ends (k, 2)`` (each starting inside
+    ``area``) before it first meets the boundary of ``area`` (1 where it does not)."""
+    rings = shapely.get_rings(shapely.get_parts(area))
+    pts, ring = shapely.get_coordinates(rings, return_index=True)
+    same = ring[1:] == ring[:-1]
+    a, e = pts[:-1][same], (pts[1:] - pts[:-1])[same]            # boundary edges a -> a + e
+    tree = shapely.STRtree(shapely.linestrings(np.stack([a, a + e], axis=1)))
+    ray, edge = tree.query(shapely.linestrings(np.stack([origins, ends], axis=1)),
+                           predicate="intersects")
+    v, q = (ends - origins)[ray], a[edge] - origins[ray]
+    ee = e[edge]
+    den = v[:, 0] * ee[:, 1] - v[:, 1] * ee[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (q[:, 0] * ee[:, 1] - q[:, 1] * ee[:, 0]) / den
+    t = np.where(np.abs(den) > 1e-300, np.clip(t, 0.0, 1.0), 1.0)  # parallel: touching only
+    share = np.ones(len(origins))
+    np.minimum.at(share, ray, t)
+    return share
+
+
+def _extend_ends(lines: list[np.ndarray], free: np.ndarray, reach: np.ndarray, area) -> None:
+    """Each free end (``free (2, k)``: first, last point of line k) of the open polylines
+    ``lines`` (each ``(m, 2)``, changed in place) moved outwards along its end segment to the
+    boundary of ``area``, at most ``reach (k,)`` far."""
+    rows = []
+    for end, prev, f in ((0, 1, free[0]), (-1, -2, free[1])):
+        for i in np.flatnonzero(f):
+            d = lines[i][end] - lines[i][prev]
+            n = float(np.hypot(*d))
+            if n >= 1e-9:
+                rows.append((i, end, *lines[i][end], *(d / n)))
+    if not rows:
+        return
+    rows_a = np.array(rows, float)
+    line, end = rows_a[:, 0].astype(int), rows_a[:, 1].astype(int)
+    origin, unit = rows_a[:, 2:4], rows_a[:, 4:6]
+    far = reach[line][:, None]
+    share = _ray_reach(origin, origin + unit * far, area)
+    moved = origin + unit * far * share[:, None]
+    for i, k, p in zip(line.tolist(), end.tolist(), moved):
+        lines[i][k] = p
 
 
 def thick_lines(area, w_min: float, w_max: float) -> list[ThickLine]:
@@ -167,18 +189,26 @@ def thick_lines(area, w_min: float, w_max: float) -> list[ThickLine]:
     ends = np.concatenate([first, last])
     _, inv, counts = np.unique(ends, axis=0, return_inverse=True, return_counts=True)
     free = (counts[inv.ravel()] == 1).reshape(2, -1)
-    out = []
-    for i, line in enumerate(lines):
-        pts = shapely.get_coordinates(line)
-        pts = pts[np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-6]]
-        if len(pts) < 2:
-            continue
-        rv = clearance(pts)
-        rm = clearance(0.5 * (pts[:-1] + pts[1:]))
-        width = np.clip(2.0 * (rv[:-1] + 4.0 * rm + rv[1:]) / 6.0, w_min, w_max)
-        if free[0, i] or free[1, i]:
-            ext = _extend_ends(pts, area, 2.0 * float(rv[[0, -1]].max()))
-            pts[0] = ext[0] if free[0, i] else pts[0]
-            pts[-1] = ext[-1] if free[1, i] else pts[-1]
-        out.append(ThickLine(np.ascontiguousarray(pts), np.ascontiguousarray(width)))
-    return out
+    pts, li = shapely.get_coordinates(lines, return_index=True)
+    if len(pts) < 2:
+        return []
+    step = np.hypot(*np.diff(pts, axis=0).T) > 1e-6
+    same = li[1:] == li[:-1]
+    kept = np.r_[True, ~same | step]                  # no repeated vertex within a line
+    pts, li = pts[kept], li[kept]
+    seg = li[1:] == li[:-1]                           # consecutive vertices of one line
+    rv = clearance(pts)
+    rm = clearance(0.5 * (pts[:-1][seg] + pts[1:][seg]))
+    width = np.clip(2.0 * (rv[:-1][seg] + 4.0 * rm + rv[1:][seg]) / 6.0, w_min, w_max)
+    starts = np.flatnonzero(np.r_[True, ~seg])        # each line's first vertex
+    counts = np.diff(np.r_[starts, len(pts)])
+    good = counts >= 2
+    if not good.any():
+        return []
+    pieces = [p.copy() for p, g in zip(np.split(pts, starts[1:]), good) if g]
+    seg_of = np.cumsum(np.r_[0, counts - 1])          # each line's first segment
+    widths = [width[seg_of[k]:seg_of[k + 1]] for k in np.flatnonzero(good)]
+    first, last = starts[good], starts[good] + counts[good] - 1
+    reach = 2.0 * np.maximum(rv[first], rv[last])
+    _extend_ends(pieces, free[:, li[first]], reach, area)
+    return [ThickLine(np.ascontiguousarray(p), np.ascontiguousarray(w)) for p, w in zip(pieces, widths)]

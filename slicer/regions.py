@@ -82,14 +82,12 @@ def _perimeters(region: shapely.MultiPolygon, cfg: PrintConfig
         off = next_loop_polygons(prev, w / 2.0 if d == 0 else w, w, MITRE_LIMIT)
         off = shapely.orient_polygons(shapely.simplify(off, SIMPLIFY_TOL))
         outer = prev if d == 0 else _inset(prev, w / 2.0)
-        between = gap_area(outer, off, w, w / 4.0, MITRE_LIMIT)
+        between, covered = gap_area(outer, off, w, w / 4.0, MITRE_LIMIT)
         if d == 0:
             thin = between
         else:
             gap = shapely.union(gap, between)
         if d == cfg.perimeters:
-            covered = shapely.union_all(shapely.buffer(off, w / 2.0, join_style="mitre",
-                                                       mitre_limit=MITRE_LIMIT))
             fill = _clean(shapely.intersection(shapely.union_all(outer), covered))
             break
         if shapely.is_empty(off).all():
@@ -98,6 +96,30 @@ def _perimeters(region: shapely.MultiPolygon, cfg: PrintConfig
         prev = off
     loops.sort(key=lambda t: t[:5])
     return tuple(t[5] for t in loops), fill, WallGaps(gap_beads(thin, w), gap_beads(gap, w))
+
+
+class _PerimeterCache:
+    """:func:`_perimeters` of the last few distinct regions (a prismatic part's layers repeat
+    the same section: its walls are offset and medialised once). Keyed by the region's exact
+    WKB and the two settings they depend on, so a hit is what the computation gives."""
+
+    SIZE = 16
+
+    def __init__(self):
+        self.entries: dict[tuple, tuple] = {}
+
+    def get(self, region: shapely.MultiPolygon, cfg: PrintConfig):
+        key = (shapely.to_wkb(region), cfg.line_width, cfg.perimeters)
+        hit = self.entries.pop(key, None)
+        if hit is None:
+            hit = _perimeters(region, cfg)
+            if len(self.entries) >= self.SIZE:
+                self.entries.pop(next(iter(self.entries)))
+        self.entries[key] = hit   # most recently used last
+        return hit
+
+
+_PERIMETER_CACHE = _PerimeterCache()   # one per process (the pipeline's chunks run in forks)
 
 
 def _append_rings(off: np.ndarray, d: int, loops: list[tuple]) -> None:
@@ -236,7 +258,7 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
         layer = layers[i]
         region = layer.region
         work = _simplified(region)
-        loops, fill, gaps = _perimeters(work, cfg)
+        loops, fill, gaps = _PERIMETER_CACHE.get(work, cfg)
         empty = shapely.MultiPolygon()
         if fill.is_empty:
             solid = top = sparse = empty

@@ -50,18 +50,23 @@ def next_loop_polygons(prev, step: float, w: float, mitre_limit: float):
 
 def gap_area(outer, loops, w: float, w_min: float, mitre_limit: float):
     """``outer`` (the area up to the previous beads' inner edge) minus the beads of ``loops``
-    (their centreline polygons), without the parts narrower than ``w_min``."""
+    (their centreline polygons), without the parts narrower than ``w_min``; and the beads'
+    area (``covered``, the union of the loops' beads: the fill area's bound at the last depth).
+
+    Where the beads cover all of ``outer`` but less than ``w_min * w`` (a gap a quarter of a
+    bead wide and one bead long; what mitred corners leave is smaller) nothing is subtracted:
+    the difference of two outlines that nearly coincide is the costly step here."""
     outer = shapely.union_all(outer)
-    if outer.is_empty:
-        return outer
     covered = shapely.union_all(_buffer(loops, w / 2.0, mitre_limit))
-    if outer.area - covered.area < w_min * w_min:   # no gap worth a bead: skip the costly difference
-        return shapely.MultiPolygon()
+    if outer.is_empty:
+        return outer, covered
+    if outer.area - covered.area < w_min * w:   # no gap worth a bead: skip the costly difference
+        return shapely.MultiPolygon(), covered
     rest = shapely.difference(outer, covered) if not covered.is_empty else outer
     if rest.is_empty:
-        return rest
+        return rest, covered
     r = w_min / 2.0
-    return _buffer(_buffer(rest, -r, mitre_limit), r, mitre_limit)
+    return _buffer(_buffer(rest, -r, mitre_limit), r, mitre_limit), covered
 
 
 def gap_beads(area, w: float) -> tuple[ThickLine, ...]:
