@@ -1,7 +1,7 @@
 """Medial axis of narrow areas -> centre polylines with the width the area has along them.
 
 Shapely 2 has no medial axis; this approximates it from the Voronoi diagram of the areas'
-boundaries sampled densely (from Qhull's Delaunay triangulation): the Voronoi edges that lie inside an
+boundaries sampled densely (the dual of ``shapely.delaunay_triangles``): the Voronoi edges that lie inside an
 area are (up to the sampling step) its medial axis. Branches that only run into a corner (a leaf
 shorter than the area is wide) are pruned, free ends are extended to the boundary, and each
 segment gets the width ``2 r`` of the clearance ``r`` there, clamped to ``[w_min, w_max]``.
@@ -48,47 +48,57 @@ def _circumcentres(tri: np.ndarray) -> np.ndarray:
 
 
 def _axis_edges(area, step: float):
-    """The Voronoi edges of the sampled boundary that lie inside ``area``: LineStrings, and the
-    sites ``(s, 2)``. The diagram is the dual of Qhull's Delaunay triangulation
-    (``scipy.spatial.Delaunay``: ~10x faster than GEOS' diagram): one vertex per triangle (its
-    circumcentre, those closer than 1e-9 mm merged: cocircular sites), one edge per pair of
-    neighbouring triangles, so the edges share exact ends."""
-    from scipy.spatial import Delaunay
-
+    """The Voronoi edges of the sampled boundary that lie inside ``area``: LineStrings, the
+    clearance at their ends ``(k, 2)`` (a Voronoi vertex is its triangle's circumcentre: no site
+    is nearer than the circumradius) and the sites ``(s, 2)``. The diagram is the dual of GEOS' Delaunay triangulation of the sites
+    (``shapely.delaunay_triangles``; GEOS' own diagram is ~20x slower to build): one vertex per
+    triangle (its circumcentre; those closer than 1e-9 mm are one, cocircular sites), one edge
+    per pair of triangles sharing a side, so the edges share exact ends."""
     boundary = shapely.segmentize(shapely.boundary(area), step)
     sites, _ = _unique_rows(shapely.get_coordinates(boundary), 9)
+    none = np.array([], dtype=object), np.zeros((0, 2))
     if len(sites) < 4:
-        return np.array([], dtype=object), sites
-    tri = Delaunay(sites)
-    centres = _circumcentres(sites[tri.simplices])
+        return *none, sites
+    tris = shapely.get_parts(shapely.delaunay_triangles(shapely.multipoints(sites)))
+    corners = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3]          # (t, 3, 2)
+    centres = _circumcentres(corners)
+    radius = np.hypot(*(corners[:, 0] - centres).T)
     shapely.prepare(area)
     inside = np.isfinite(centres).all(axis=1)
     inside[inside] = shapely.contains_xy(area, centres[inside, 0], centres[inside, 1])
+    # the triangles' sides by their sites' indices: a side inside the diagram has two triangles
+    key = sites[:, 0] + 1j * sites[:, 1]
+    ids = np.searchsorted(key, corners[..., 0] + 1j * corners[..., 1])         # (t, 3)
+    side = np.sort(np.stack([ids, np.roll(ids, -1, axis=1)], axis=2), axis=2).reshape(-1, 2)
+    code = side[:, 0] * len(sites) + side[:, 1]
+    order = np.argsort(code, kind="stable")
+    twin = np.flatnonzero(code[order][1:] == code[order][:-1])
+    t1, t2 = order[twin] // 3, order[twin + 1] // 3
+    both = inside[t1] & inside[t2]
     verts, vid = _unique_rows(np.where(inside[:, None], centres, 0.0), 9)
-    t = np.repeat(np.arange(len(centres)), 3)
-    nb = tri.neighbors.ravel()
-    pair = (nb > t) & inside[t] & inside[np.maximum(nb, 0)]   # each inner edge once
-    ridges = np.column_stack([vid[t[pair]], vid[nb[pair]]])
+    r = np.zeros(len(verts))
+    r[vid] = radius
+    ridges = np.column_stack([vid[t1[both]], vid[t2[both]]])
     ridges = ridges[ridges[:, 0] != ridges[:, 1]]
-    ridges = np.unique(np.sort(ridges, axis=1), axis=0) if len(ridges) else ridges
     if len(ridges) == 0:
-        return np.array([], dtype=object), sites
+        return *none, sites
+    ridges = np.unique(np.sort(ridges, axis=1), axis=0)
     edges = shapely.linestrings(verts[ridges])
-    return edges[shapely.contains_properly(area, edges)], sites
+    inner = shapely.contains_properly(area, edges)
+    return edges[inner], r[ridges[inner]], sites
 
 
 class _Clearance:
     """Distance from points to the nearest boundary site (the clearance of the area there)."""
 
     def __init__(self, sites: np.ndarray):
-        from scipy.spatial import cKDTree
-
-        self.tree = cKDTree(sites)
+        self.tree = shapely.STRtree(shapely.points(sites))
 
     def __call__(self, pts: np.ndarray) -> np.ndarray:
         if len(pts) == 0:
             return np.zeros(0)
-        return self.tree.query(np.asarray(pts, float).reshape(-1, 2))[0]
+        _, dist = self.tree.query_nearest(shapely.points(pts), return_distance=True, all_matches=False)
+        return dist
 
 
 def _end_keys(lines) -> tuple[np.ndarray, np.ndarray]:
@@ -171,13 +181,11 @@ def thick_lines(area, w_min: float, w_max: float) -> list[ThickLine]:
     clamped to ``w_max``. Ordered as the axis pieces come (deterministic for equal input)."""
     if area is None or area.is_empty:
         return []
-    edges, sites = _axis_edges(area, SAMPLE_STEP)
+    edges, r, sites = _axis_edges(area, SAMPLE_STEP)
     if len(edges) == 0:
         return []
     clearance = _Clearance(sites)
     r_min = w_min / 2.0
-    coords = shapely.get_coordinates(edges).reshape(-1, 2, 2)
-    r = clearance(coords.reshape(-1, 2)).reshape(-1, 2)
     edges = edges[(r >= r_min).all(axis=1)]
     if len(edges) == 0:
         return []
