@@ -49,11 +49,13 @@ def _circumcentres(tri: np.ndarray) -> np.ndarray:
 
 def _axis_edges(area, step: float):
     """The Voronoi edges of the sampled boundary that lie inside ``area``: LineStrings, the
-    clearance at their ends ``(k, 2)`` (a Voronoi vertex is its triangle's circumcentre: no site
-    is nearer than the circumradius) and the sites ``(s, 2)``. The diagram is the dual of GEOS' Delaunay triangulation of the sites
+    clearance at their ends ``(k, 2)`` and the sites ``(s, 2)``.
+
+    The diagram is the dual of GEOS' Delaunay triangulation of the sites
     (``shapely.delaunay_triangles``; GEOS' own diagram is ~20x slower to build): one vertex per
-    triangle (its circumcentre; those closer than 1e-9 mm are one, cocircular sites), one edge
-    per pair of triangles sharing a side, so the edges share exact ends."""
+    triangle, its circumcentre (no site is nearer than the circumradius: the clearance there;
+    vertices closer than 1e-9 mm are one, cocircular sites), and one edge per pair of triangles
+    sharing a side, so the edges share exact ends."""
     boundary = shapely.segmentize(shapely.boundary(area), step)
     sites, _ = _unique_rows(shapely.get_coordinates(boundary), 9)
     none = np.array([], dtype=object), np.zeros((0, 2))
