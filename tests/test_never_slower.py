@@ -44,7 +44,10 @@ def _ratios(parts, overrides: dict) -> list[tuple[str, str, float, float | None]
              results[pr.key]["outside_share"]) for pr in pairs]
 
 
+@pytest.mark.slow
 def test_shipped_models_at_coarse_layers_are_never_slower_than_one_nozzle():
+    """24 programs with the deposition check (4 min of the 35 of the suite on a loaded 2-core
+    machine); the per-layer choice and the guard are held by the tests below at every run."""
     parts = [p for p in load_manifest(MANIFEST) if p.entry.group == "models"]
     assert {p.entry.name for p in parts} == {"star", "spear", "ring", "two_islands",
                                               "overhang_step", "sphere"}
