@@ -60,7 +60,7 @@ def gap_area(outer, loops, w: float, w_min: float, mitre_limit: float):
     covered = shapely.union_all(_buffer(loops, w / 2.0, mitre_limit))
     if outer.is_empty:
         return outer, covered
-    if outer.area - covered.area < w_min * w:   # no gap worth a bead: skip the costly difference
+    if outer.area - covered.area < w_min * w_min:   # no gap worth a bead: skip the costly difference
         return shapely.MultiPolygon(), covered
     rest = shapely.difference(outer, covered) if not covered.is_empty else outer
     if rest.is_empty:
