@@ -53,9 +53,8 @@ def gap_area(outer, loops, w: float, w_min: float, mitre_limit: float):
     (their centreline polygons), without the parts narrower than ``w_min``; and the beads'
     area (``covered``, the union of the loops' beads: the fill area's bound at the last depth).
 
-    Where the beads cover all of ``outer`` but less than ``w_min * w`` (a gap a quarter of a
-    bead wide and one bead long; what mitred corners leave is smaller) nothing is subtracted:
-    the difference of two outlines that nearly coincide is the costly step here."""
+    Where the beads cover all of ``outer`` but less than ``w_min^2`` nothing is subtracted: the
+    difference of two outlines that nearly coincide is the costly step here."""
     outer = shapely.union_all(outer)
     covered = shapely.union_all(_buffer(loops, w / 2.0, mitre_limit))
     if outer.is_empty:
