@@ -61,7 +61,10 @@ def _axis_edges(area, step: float):
     none = np.array([], dtype=object), np.zeros((0, 2))
     if len(sites) < 4:
         return *none, sites
-    tris = shapely.get_parts(shapely.delaunay_triangles(shapely.multipoints(sites)))
+    try:
+        tris = shapely.get_parts(shapely.delaunay_triangles(shapely.multipoints(sites)))
+    except shapely.errors.GEOSException:   # near-degenerate sites (a tiny part): GEOS' diagram
+        return _voronoi_edges(area, sites)
     corners = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3]          # (t, 3, 2)
     centres = _circumcentres(corners)
     radius = np.hypot(*(corners[:, 0] - centres).T)
@@ -88,6 +91,15 @@ def _axis_edges(area, step: float):
     edges = shapely.linestrings(verts[ridges])
     inner = shapely.contains_properly(area, edges)
     return edges[inner], r[ridges[inner]], sites
+
+
+def _voronoi_edges(area, sites: np.ndarray):
+    """:func:`_axis_edges` by GEOS' own (slower, sturdier) Voronoi diagram of ``sites``."""
+    edges = shapely.get_parts(shapely.voronoi_polygons(shapely.multipoints(sites), only_edges=True))
+    shapely.prepare(area)
+    edges = edges[shapely.contains_properly(area, edges)]
+    r = _Clearance(sites)(shapely.get_coordinates(edges)).reshape(-1, 2)
+    return edges, r, sites
 
 
 class _Clearance:
