@@ -1,7 +1,7 @@
 """Medial axis of narrow areas -> centre polylines with the width the area has along them.
 
 Shapely 2 has no medial axis; this approximates it from the Voronoi diagram of the areas'
-boundaries sampled densely (``shapely.voronoi_polygons``): the Voronoi edges that lie inside an
+boundaries sampled densely (the dual of ``shapely.delaunay_triangles``): the Voronoi edges that lie inside an
 area are (up to the sampling step) its medial axis. Branches that only run into a corner (a leaf
 shorter than the area is wide) are pruned, free ends are extended to the boundary, and each
 segment gets the width ``2 r`` of the clearance ``r`` there, clamped to ``[w_min, w_max]``.
@@ -28,15 +28,78 @@ class ThickLine:
     widths: np.ndarray
 
 
+def _unique_rows(pts: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray]:
+    """``pts (k, 2)`` rounded, without repeats (sorted by x, then y), and each row's index
+    into them (``np.unique(axis=0)``, faster through a complex view)."""
+    r = np.round(pts, decimals)
+    z, inv = np.unique(r[:, 0] + 1j * r[:, 1], return_inverse=True)
+    return np.column_stack([z.real, z.imag]), inv.ravel()
+
+
+def _circumcentres(tri: np.ndarray) -> np.ndarray:
+    """``(t, 2)`` circumcentres of the triangles ``tri (t, 3, 2)`` (degenerate ones: NaN)."""
+    a, b, c = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    d = 2.0 * (b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0])
+    bb, cc = (b * b).sum(axis=1), (c * c).sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ux = (c[:, 1] * bb - b[:, 1] * cc) / d
+        uy = (b[:, 0] * cc - c[:, 0] * bb) / d
+    return a + np.column_stack([ux, uy])
+
+
 def _axis_edges(area, step: float):
-    """The Voronoi edges of the sampled boundary that lie inside ``area``: LineStrings."""
+    """The Voronoi edges of the sampled boundary that lie inside ``area``: LineStrings, the
+    clearance at their ends ``(k, 2)`` and the sites ``(s, 2)``.
+
+    The diagram is the dual of GEOS' Delaunay triangulation of the sites
+    (``shapely.delaunay_triangles``; GEOS' own diagram is ~20x slower to build): one vertex per
+    triangle, its circumcentre (no site is nearer than the circumradius: the clearance there;
+    vertices closer than 1e-9 mm are one, cocircular sites), and one edge per pair of triangles
+    sharing a side, so the edges share exact ends."""
     boundary = shapely.segmentize(shapely.boundary(area), step)
-    sites = np.unique(np.round(shapely.get_coordinates(boundary), 9), axis=0)
-    if len(sites) < 3:
-        return np.array([], dtype=object), sites
+    sites, _ = _unique_rows(shapely.get_coordinates(boundary), 9)
+    none = np.array([], dtype=object), np.zeros((0, 2))
+    if len(sites) < 4:
+        return *none, sites
+    try:
+        tris = shapely.get_parts(shapely.delaunay_triangles(shapely.multipoints(sites)))
+    except shapely.errors.GEOSException:   # near-degenerate sites (a tiny part): GEOS' diagram
+        return _voronoi_edges(area, sites)
+    corners = shapely.get_coordinates(tris).reshape(-1, 4, 2)[:, :3]          # (t, 3, 2)
+    centres = _circumcentres(corners)
+    radius = np.hypot(*(corners[:, 0] - centres).T)
+    shapely.prepare(area)
+    inside = np.isfinite(centres).all(axis=1)
+    inside[inside] = shapely.contains_xy(area, centres[inside, 0], centres[inside, 1])
+    # the triangles' sides by their sites' indices: a side inside the diagram has two triangles
+    key = sites[:, 0] + 1j * sites[:, 1]
+    ids = np.searchsorted(key, corners[..., 0] + 1j * corners[..., 1])         # (t, 3)
+    side = np.sort(np.stack([ids, np.roll(ids, -1, axis=1)], axis=2), axis=2).reshape(-1, 2)
+    code = side[:, 0] * len(sites) + side[:, 1]
+    order = np.argsort(code, kind="stable")
+    twin = np.flatnonzero(code[order][1:] == code[order][:-1])
+    t1, t2 = order[twin] // 3, order[twin + 1] // 3
+    both = inside[t1] & inside[t2]
+    verts, vid = _unique_rows(np.where(inside[:, None], centres, 0.0), 9)
+    r = np.zeros(len(verts))
+    r[vid] = radius
+    ridges = np.column_stack([vid[t1[both]], vid[t2[both]]])
+    ridges = ridges[ridges[:, 0] != ridges[:, 1]]
+    if len(ridges) == 0:
+        return *none, sites
+    ridges = np.unique(np.sort(ridges, axis=1), axis=0)
+    edges = shapely.linestrings(verts[ridges])
+    inner = shapely.contains_properly(area, edges)
+    return edges[inner], r[ridges[inner]], sites
+
+
+def _voronoi_edges(area, sites: np.ndarray):
+    """:func:`_axis_edges` by GEOS' own (slower, sturdier) Voronoi diagram of ``sites``."""
     edges = shapely.get_parts(shapely.voronoi_polygons(shapely.multipoints(sites), only_edges=True))
     shapely.prepare(area)
-    return edges[shapely.contains_properly(area, edges)], sites
+    edges = edges[shapely.contains_properly(area, edges)]
+    r = _Clearance(sites)(shapely.get_coordinates(edges)).reshape(-1, 2)
+    return edges, r, sites
 
 
 class _Clearance:
@@ -81,26 +144,48 @@ def _prune(lines, clearance: _Clearance, r_min: float):
     return lines
 
 
-def _extend_ends(pts: np.ndarray, area, reach: float) -> np.ndarray:
-    """``pts (k, 2)`` with each end moved outwards along its last segment to the boundary of
-    ``area`` (at most ``reach``)."""
-    pts = pts.copy()
-    for end, prev in ((0, 1), (-1, -2)):
-        d = pts[end] - pts[prev]
-        n = float(np.hypot(*d))
-        if n < 1e-9:
-            continue
-        far = pts[end] + d / n * reach
-        seg = shapely.intersection(shapely.linestrings([pts[end], far]), area)
-        inside = shapely.get_parts(seg)
-        if len(inside) == 0:
-            continue
-        # the piece that starts at the end point
-        start = shapely.points(pts[end])
-        piece = inside[np.argmin(shapely.distance(inside, start))]
-        ext = float(shapely.length(piece)) if shapely.distance(piece, start) < 1e-7 else 0.0
-        pts[end] = pts[end] + d / n * ext
-    return pts
+def _ray_reach(origins: np.ndarray, ends: np.ndarray, area) -> np.ndarray:
+    """``(k,)`` share of each segment ``origins (k, 2) -> ends (k, 2)`` (each starting inside
+    ``area``) before it first meets the boundary of ``area`` (1 where it does not)."""
+    rings = shapely.get_rings(shapely.get_parts(area))
+    pts, ring = shapely.get_coordinates(rings, return_index=True)
+    same = ring[1:] == ring[:-1]
+    a, e = pts[:-1][same], (pts[1:] - pts[:-1])[same]            # boundary edges a -> a + e
+    tree = shapely.STRtree(shapely.linestrings(np.stack([a, a + e], axis=1)))
+    ray, edge = tree.query(shapely.linestrings(np.stack([origins, ends], axis=1)),
+                           predicate="intersects")
+    v, q = (ends - origins)[ray], a[edge] - origins[ray]
+    ee = e[edge]
+    den = v[:, 0] * ee[:, 1] - v[:, 1] * ee[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = (q[:, 0] * ee[:, 1] - q[:, 1] * ee[:, 0]) / den
+    t = np.where(np.abs(den) > 1e-300, np.clip(t, 0.0, 1.0), 1.0)  # parallel: touching only
+    share = np.ones(len(origins))
+    np.minimum.at(share, ray, t)
+    return share
+
+
+def _extend_ends(lines: list[np.ndarray], free: np.ndarray, reach: np.ndarray, area) -> None:
+    """Each free end (``free (2, k)``: first, last point of line k) of the open polylines
+    ``lines`` (each ``(m, 2)``, changed in place) moved outwards along its end segment to the
+    boundary of ``area``, at most ``reach (k,)`` far."""
+    rows = []
+    for end, prev, f in ((0, 1, free[0]), (-1, -2, free[1])):
+        for i in np.flatnonzero(f):
+            d = lines[i][end] - lines[i][prev]
+            n = float(np.hypot(*d))
+            if n >= 1e-9:
+                rows.append((i, end, *lines[i][end], *(d / n)))
+    if not rows:
+        return
+    rows_a = np.array(rows, float)
+    line, end = rows_a[:, 0].astype(int), rows_a[:, 1].astype(int)
+    origin, unit = rows_a[:, 2:4], rows_a[:, 4:6]
+    far = reach[line][:, None]
+    share = _ray_reach(origin, origin + unit * far, area)
+    moved = origin + unit * far * share[:, None]
+    for i, k, p in zip(line.tolist(), end.tolist(), moved):
+        lines[i][k] = p
 
 
 def thick_lines(area, w_min: float, w_max: float) -> list[ThickLine]:
@@ -110,13 +195,11 @@ def thick_lines(area, w_min: float, w_max: float) -> list[ThickLine]:
     clamped to ``w_max``. Ordered as the axis pieces come (deterministic for equal input)."""
     if area is None or area.is_empty:
         return []
-    edges, sites = _axis_edges(area, SAMPLE_STEP)
+    edges, r, sites = _axis_edges(area, SAMPLE_STEP)
     if len(edges) == 0:
         return []
     clearance = _Clearance(sites)
     r_min = w_min / 2.0
-    coords = shapely.get_coordinates(edges).reshape(-1, 2, 2)
-    r = clearance(coords.reshape(-1, 2)).reshape(-1, 2)
     edges = edges[(r >= r_min).all(axis=1)]
     if len(edges) == 0:
         return []
@@ -128,18 +211,26 @@ def thick_lines(area, w_min: float, w_max: float) -> list[ThickLine]:
     ends = np.concatenate([first, last])
     _, inv, counts = np.unique(ends, axis=0, return_inverse=True, return_counts=True)
     free = (counts[inv.ravel()] == 1).reshape(2, -1)
-    out = []
-    for i, line in enumerate(lines):
-        pts = shapely.get_coordinates(line)
-        pts = pts[np.r_[True, np.hypot(*np.diff(pts, axis=0).T) > 1e-6]]
-        if len(pts) < 2:
-            continue
-        rv = clearance(pts)
-        rm = clearance(0.5 * (pts[:-1] + pts[1:]))
-        width = np.clip(2.0 * (rv[:-1] + 4.0 * rm + rv[1:]) / 6.0, w_min, w_max)
-        if free[0, i] or free[1, i]:
-            ext = _extend_ends(pts, area, 2.0 * float(rv[[0, -1]].max()))
-            pts[0] = ext[0] if free[0, i] else pts[0]
-            pts[-1] = ext[-1] if free[1, i] else pts[-1]
-        out.append(ThickLine(np.ascontiguousarray(pts), np.ascontiguousarray(width)))
-    return out
+    pts, li = shapely.get_coordinates(lines, return_index=True)
+    if len(pts) < 2:
+        return []
+    step = np.hypot(*np.diff(pts, axis=0).T) > 1e-6
+    same = li[1:] == li[:-1]
+    kept = np.r_[True, ~same | step]                  # no repeated vertex within a line
+    pts, li = pts[kept], li[kept]
+    seg = li[1:] == li[:-1]                           # consecutive vertices of one line
+    rv = clearance(pts)
+    rm = clearance(0.5 * (pts[:-1][seg] + pts[1:][seg]))
+    width = np.clip(2.0 * (rv[:-1][seg] + 4.0 * rm + rv[1:][seg]) / 6.0, w_min, w_max)
+    starts = np.flatnonzero(np.r_[True, ~seg])        # each line's first vertex
+    counts = np.diff(np.r_[starts, len(pts)])
+    good = counts >= 2
+    if not good.any():
+        return []
+    pieces = [p.copy() for p, g in zip(np.split(pts, starts[1:]), good) if g]
+    seg_of = np.cumsum(np.r_[0, counts - 1])          # each line's first segment
+    widths = [width[seg_of[k]:seg_of[k + 1]] for k in np.flatnonzero(good)]
+    first, last = starts[good], starts[good] + counts[good] - 1
+    reach = 2.0 * np.maximum(rv[first], rv[last])
+    _extend_ends(pieces, free[:, li[first]], reach, area)
+    return [ThickLine(np.ascontiguousarray(p), np.ascontiguousarray(w)) for p, w in zip(pieces, widths)]
