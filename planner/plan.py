@@ -23,7 +23,7 @@ from mnslice.slicer.model import LayerRegions, Loop
 
 from .bridges import air_fill_jobs, overhang_perimeters
 from .gapfill import thick_line_passes
-from .solidgaps import solid_gap_passes
+from .solidgaps import MIN_LENGTH_W, solid_gap_passes
 from .head import Band, Head, tiling_bands
 from .infill import Raster, band_passes, band_tiling, flatten_segments, line_segments
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
@@ -197,7 +197,8 @@ def _raster(area, angle: float, spacing: float, y0: float, bead_width: float) ->
 def _hugging(area, angle: float, line: np.ndarray, ends: np.ndarray, spacing: float, y0: float,
              w: float) -> np.ndarray:
     """``(k,) bool``: the pieces (``line``, ``ends`` of a raster) whose centre lies within
-    ``HUG_DEPTH * w`` of the area's edge over more than ``1 - HUG_SHARE`` of their length."""
+    ``HUG_DEPTH * w`` of the area's edge over more than ``1 - HUG_SHARE`` of their length, of
+    those long enough that the gap fill takes their strip over."""
     deep = shapely.buffer(area, -HUG_DEPTH * w, join_style="mitre")
     y = y0 + line * spacing
     a = rotate(np.column_stack([ends[:, 0], y]), angle)
@@ -206,8 +207,10 @@ def _hugging(area, angle: float, line: np.ndarray, ends: np.ndarray, spacing: fl
     if deep.is_empty:
         return np.ones(len(line), bool)
     shapely.prepare(deep)
+    length = ends[:, 1] - ends[:, 0]
     inside = shapely.length(shapely.intersection(pieces, deep))
-    return inside < HUG_SHARE * (ends[:, 1] - ends[:, 0])
+    # a short piece's strip would be too short for the gap fill (solidgaps.MIN_LENGTH_W): kept
+    return (inside < HUG_SHARE * length) & (length >= (MIN_LENGTH_W + 1.0) * w)
 
 
 def _unreached(area, raster: Raster):
@@ -385,7 +388,8 @@ class LayerPlanner:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
             out += passes
-            if solid and pc.solid_gap_fill:
+            if solid and pc.solid_gap_fill and pc.perimeters > 0:   # (without perimeters the
+                # area's edge is the part's own: a gap line's end there would leave the part)
                 gaps = solid_gap_passes(area, passes, head.offsets, pc.line_width, self.u,
                                         self._speed("gap_fill_speed", idx), self.cursor)
                 if gaps:

@@ -187,7 +187,7 @@ class PrintConfig(_Section):
     top_solid_infill_speed: Speed = 30.0
     skirt_speed: Speed = 30.0
     gap_fill_speed: Speed = 20.0   # thin walls go at external_perimeter_speed
-    solid_gap_fill: bool = True    # gap fill in the strips solid infill lines leave (planner.solidgaps)
+    solid_gap_fill: bool = True    # gap fill in the strips solid lines leave, inside perimeters (planner.solidgaps)
     first_layer_speed: Speed = 20.0
     # planner: "thesis" = Mhatre 2019 as published (uni-directional passes, perimeter pairs
     # turning at every vertex); "fast" = bi-directional serpentine bands, one-nozzle perimeters
