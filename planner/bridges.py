@@ -29,7 +29,7 @@ _PERIMETERS = tuple(int(f) for f in PERIMETER_FEATURES)
 def _air_intervals(line, air) -> list[tuple[float, float]]:
     """``[s0, s1]`` track positions of ``line``'s pieces over ``air`` (merged, sorted)."""
     pieces = shapely.get_parts(shapely.intersection(line, air))
-    pieces = pieces[shapely.get_type_id(pieces) == 1]
+    pieces = pieces[(shapely.get_type_id(pieces) == 1) & ~shapely.is_empty(pieces)]
     if len(pieces) == 0:
         return []
     start = np.asarray(line.coords[0])

@@ -275,3 +275,17 @@ def test_square4_support_layers_print_concurrently(tmp_path):
     t = np.where(on, tm.time, 0.0)
     assert (t * sim.depositing.sum(axis=1)).sum() / t.sum() >= 2.0
     assert deposition_check(sim, stl)["air_share"] <= 0.005
+
+
+def test_air_intervals_skip_empty_pieces(monkeypatch):
+    """GEOS may return an empty LineString among a perimeter pass's pieces over the air (the
+    shared box's layer 331 with square4 did: `ValueError: zero-size array` in every
+    multi-nozzle program); such a piece is no interval."""
+    import shapely
+
+    from mnslice.planner import bridges
+
+    line = shapely.LineString([(0, 0), (10, 0)])
+    hit = shapely.GeometryCollection([shapely.LineString([(2, 0), (4, 0)]), shapely.LineString()])
+    monkeypatch.setattr(bridges.shapely, "intersection", lambda a, b: hit)
+    assert [tuple(iv) for iv in bridges._air_intervals(line, shapely.box(2, -1, 4, 1))] == [(2.0, 4.0)]
