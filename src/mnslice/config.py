@@ -311,6 +311,9 @@ def one_nozzle_config(cfg: Config) -> Config:
     (the ``single`` twin every preset is measured against, and the one-nozzle layer plans)."""
     data = cfg.model_dump()
     data["head"].update(layout="linear", nozzles=1, offsets=None)
+    for key in ("line_widths", "materials"):   # per-nozzle lists: nozzle 1's
+        if data["head"].get(key) is not None:
+            data["head"][key] = data["head"][key][:1]
     return config_from_dict(data, "single")
 
 

@@ -34,11 +34,30 @@ def _missing(parts: list[Path]) -> None:
             raise ConfigError(f"part not found: {p}" + ("" if p.exists() else " (no such file)"))
 
 
+def run_materials(specs: list, cfg, out: Path, copies: int | None | str, *, keep_placement: bool,
+                  units: str, scale: float, jobs: int):
+    """Parts that name their nozzles (``A.stl@1``): :mod:`mnslice.materials`."""
+    from .. import materials, plates
+
+    if copies != "absent" or keep_placement:
+        raise ConfigError(f"{'--copies' if copies != 'absent' else '--keep-placement'}: not with "
+                          "parts that name their nozzle (A.stl@1): those keep their placement")
+    sources = materials.load_material_sources(specs, cfg, units=units, scale=scale)
+    result = materials.materials_program(sources, cfg, jobs=jobs,
+                                         extra={"units": units, "scale": f"{scale:g}"})
+    return result, plates.write_plate(result, out, cfg)
+
+
 def run_plate(parts: list[Path], cfg, out: Path, copies: int | None | str, *, keep_placement: bool,
               units: str, scale: float, jobs: int):
-    """Load, arrange, plan, write and read back; returns ``(PlateResult, stats)``."""
-    from .. import plates
+    """Load, arrange, plan, write and read back; returns ``(PlateResult, stats)``. Parts
+    named ``A.stl@N`` are laid by nozzle N's material group (:func:`run_materials`)."""
+    from .. import materials, plates
 
+    specs = [materials.parse_part_spec(str(p)) for p in parts]
+    if any(k is not None for _, k in specs):
+        return run_materials(specs, cfg, out, copies, keep_placement=keep_placement, units=units,
+                             scale=scale, jobs=jobs)
     sources = []
     for p in parts:
         sources += plates.load_sources(p, units=units, scale=scale, machine=cfg.machine,
@@ -73,7 +92,8 @@ def report(result, stats: dict, out: Path, quiet: bool) -> None:
 
 @app.command("plate")
 def plate_command(
-    parts: List[Path] = typer.Argument(..., help="mesh files (a 3MF of several objects is a plate of them)"),
+    parts: List[Path] = typer.Argument(..., help="mesh files (a 3MF of several objects is a plate of them); "
+                                       "PART@N: nozzle N's material lays PART (several materials)"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML config or preset name"),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="G-code file (default: FIRST.plate.gcode)"),
     copies: Optional[str] = typer.Option(None, "--copies", help="copies of each part: N, or auto (one part)"),
@@ -84,19 +104,23 @@ def plate_command(
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
     """Several parts, or copies of one, on one platform: copies at the nozzle offsets print at
-    once; other sets are packed and planned together."""
+    once; other sets are packed and planned together. Parts named PART@N (several materials)
+    keep their placement and each is laid only by nozzle N and the nozzles of its [head]
+    materials name."""
     from ..config import load_config
     from ..files import check_outputs
+    from ..materials import parse_part_spec
     from ..pipeline import available_cores
 
     check_transform(scale, 0.0)
     if jobs < 0:
         raise ConfigError(f"--jobs: {jobs} is negative (0: one process per core)")
     n = parse_copies(copies)
-    _missing(parts)
+    files = [parse_part_spec(str(p))[0] for p in parts]
+    _missing(files)
     cfg = load_config(config)
-    out = output if output is not None else parts[0].with_suffix(".plate.gcode")
-    check_outputs([("G-code output", out)], [*(("mesh", p) for p in parts), ("config", config)])
+    out = output if output is not None else files[0].with_suffix(".plate.gcode")
+    check_outputs([("G-code output", out)], [*(("mesh", p) for p in files), ("config", config)])
     result, stats = run_plate(list(parts), cfg, out, n, keep_placement=keep_placement,
                               units=units.value, scale=scale, jobs=jobs or available_cores())
     report(result, stats, out, quiet)

@@ -1,0 +1,227 @@
+"""Several materials (thesis 5.2.6): a part set whose parts each name the nozzle that lays them.
+
+``mnslice plate A.stl@1 B.stl@3`` (or a 3MF whose objects / volumes carry PrusaSlicer's or
+Orca's ``extruder``): each part is laid by its nozzle's **group**, the nozzles of the same
+``[head] materials`` name (without ``materials``: the nozzle alone). The parts keep their
+placement relative to each other (an inlay stays in its part), the whole set centred on the
+platform. Per layer, each group's regions are planned by the group as a head of its own (its
+own never-slower choice: :mod:`mnslice.planner.groups`), lifted onto the whole head and laid
+one group after the other; no nozzle ever lays another group's region. The pipeline's guard
+compares the program with each group laid by its first nozzle alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from .config import Config
+from .errors import ConfigError
+
+
+@dataclass(frozen=True)
+class MaterialSource:
+    """A placed part (:class:`mnslice.plates.PlateSource`) and its nozzle (0-based)."""
+
+    source: object
+    nozzle: int
+
+
+def parse_part_spec(text: str) -> tuple[Path, int | None]:
+    """``A.stl@2`` -> ``(A.stl, 1)`` (0-based nozzle); ``A.stl`` -> ``(A.stl, None)``. A file
+    that exists under the whole name is taken as it is."""
+    if "@" not in Path(text).name or Path(text).is_file():
+        return Path(text), None
+    head, _, tail = text.rpartition("@")
+    if not tail.isdigit() or int(tail) < 1:
+        raise ConfigError(f"{text}: @{tail} is not a nozzle number (write e.g. {head}@1)")
+    return Path(head), int(tail) - 1
+
+
+def check_nozzle(name: str, nozzle: int, cfg: Config) -> None:
+    if not 0 <= nozzle < cfg.head.nozzles:
+        raise ConfigError(f"{name}: nozzle {nozzle + 1} is beyond the head's {cfg.head.nozzles} "
+                          f"nozzle{'s' if cfg.head.nozzles > 1 else ''}")
+
+
+def nozzle_group(cfg: Config, nozzle: int) -> tuple[int, ...]:
+    """The nozzles (0-based) that share ``nozzle``'s material (``[head] materials``)."""
+    mats = cfg.head.materials
+    if mats is None:
+        return (nozzle,)
+    return tuple(k for k in range(cfg.head.nozzles) if mats[k] == mats[nozzle])
+
+
+def placed_together(parts: list) -> list:
+    """``Part``s loaded one by one (each centred on its own) moved back to where their files
+    put them relative to each other, the whole set centred on the axis, lowest point on Z = 0
+    (every part was loaded with the same units, scale and rotation: only the placement
+    differs)."""
+    from mnslice.slicer.model import Part
+
+    raw = [p.vertices - p.transform[:, 3] for p in parts]
+    allv = np.vstack(raw)
+    lo, hi = allv.min(axis=0), allv.max(axis=0)
+    b = -np.array([(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, lo[2]])
+    out = []
+    for p, v in zip(parts, raw):
+        move = b - p.transform[:, 3]
+        solid = p.solid.translate(tuple(move.tolist())) if p.solid is not None else None
+        tf = np.hstack([p.transform[:, :3], b[:, None]])
+        out.append(Part(v + b, p.faces, tf, p.source, p.warnings, solid))
+    return out
+
+
+def _aligned(layers: list, z_all: np.ndarray, h_all: np.ndarray) -> list:
+    """``layers`` of one group (from ``slice_part``) on the set's layer grid: one Layer per
+    grid index, empty where the group has no section, each indexed by its grid index."""
+    from mnslice.slicer.model import Layer
+
+    out = [Layer(i, float(z), float(h), shapely.MultiPolygon())
+           for i, (z, h) in enumerate(zip(z_all, h_all))]
+    for la in layers:
+        i = int(np.argmin(np.abs(z_all - la.z)))
+        out[i] = replace(la, index=i)
+    return out
+
+
+class MaterialLayers(list):
+    """The set's layers as the pipeline's ``layers`` (each the union of the groups' sections,
+    for the chunk costs); :meth:`choose_chunk` plans each group's regions by the group."""
+
+    def __init__(self, groups: list[tuple[tuple[int, ...], list]], cfg: Config):
+        from mnslice.slicer.layers import layer_heights
+        from mnslice.slicer.model import Layer
+
+        top = max(la.z for _, layers in groups for la in layers)
+        z_all, h_all = layer_heights(top, cfg.print)
+        z_all, h_all = z_all[z_all <= top + 1e-9], h_all[z_all <= top + 1e-9]
+        self.cfg = cfg
+        self.groups = [(members, _aligned(layers, z_all, h_all)) for members, layers in groups]
+        first = min(next(i for i, la in enumerate(g) if not la.region.is_empty) for _, g in self.groups)
+        self.groups = [(m, [replace(la, index=la.index - first) for la in g[first:]])
+                       for m, g in self.groups]
+        self._choosers: dict = {}
+        super().__init__(Layer(i, g0.z, g0.height,
+                               shapely.union_all([g[i].region for _, g in self.groups]))
+                         for i, g0 in enumerate(self.groups[0][1]))
+
+    def chooser(self, members: tuple[int, ...], one_nozzle_only: bool):
+        from mnslice.planner.choose import LayerChooser
+        from mnslice.planner.groups import subset_config
+
+        key = (members, one_nozzle_only)
+        if key not in self._choosers:
+            self._choosers[key] = LayerChooser(subset_config(self.cfg, members), one_nozzle_only)
+        return self._choosers[key]
+
+    def choose_chunk(self, lo: int, hi: int, chooser) -> list:
+        """Per layer ``lo..hi-1``: each group's choice, lifted and laid one after the other
+        (``planner.choose.LayerChoice``; its one-nozzle plan: each group's first nozzle)."""
+        from mnslice.planner.choose import LayerChoice
+        from mnslice.planner.groups import lift_toolpath as lift
+        from mnslice.slicer.regions import make_regions, skirt_loops
+
+        per_group = [make_regions(layers, self.cfg.print, lo, hi) for _, layers in self.groups]
+        offsets = self.cfg.head.offset_array()
+        out = []
+        for i in range(lo, hi):
+            chosen, singles, chosen_s, single_s = [], [], 0.0, 0.0
+            skirt = skirt_loops(self[i].region, self.cfg.print) if i == 0 else ()
+            for (members, _), regs in zip(self.groups, per_group):
+                reg = regs[i - lo]
+                if reg.layer.region.is_empty:
+                    continue
+                reg, skirt = replace(reg, skirt=skirt), ()   # the set's skirt, by the first group
+                sub = self.chooser(members, chooser.one_nozzle_only)
+                ch = sub.choose(reg)
+                single = ch.single if sub.choosing else ch.toolpath
+                chosen.append(lift(ch.toolpath, members, offsets))
+                singles.append(None if single is None else lift(single, members, offsets))
+                chosen_s += ch.chosen_s
+                single_s += ch.single_s
+            out.append(self._choice(i, chosen, singles, chosen_s, single_s, LayerChoice))
+        return out
+
+    def _choice(self, i: int, chosen: list, singles: list, chosen_s: float, single_s: float,
+                choice_type):
+        from mnslice.planner.emit import emit_layer
+        from mnslice.planner.groups import joined_layer
+        from mnslice.planner.model import LayerPlan
+
+        if not chosen:
+            empty = emit_layer(LayerPlan(self[i], ()), self.cfg)
+            return choice_type(empty, empty, 0.0, 0.0)
+        tp = joined_layer(chosen)
+        single = None if any(s is None for s in singles) else joined_layer(singles)
+        return choice_type(tp, single, chosen_s, single_s)
+
+
+def material_layers(sources: list[MaterialSource], cfg: Config) -> MaterialLayers:
+    """Slice each group's parts together and put them on one layer grid."""
+    from .plates import combined_part
+    from mnslice.slicer.layers import slice_part
+
+    by_group: dict[tuple[int, ...], list] = {}
+    for s in sources:
+        check_nozzle(s.source.name, s.nozzle, cfg)
+        by_group.setdefault(nozzle_group(cfg, s.nozzle), []).append(s.source)
+    groups = []
+    for members in sorted(by_group):
+        srcs = by_group[members]
+        part = combined_part(srcs, np.zeros((len(srcs), 2))) if len(srcs) > 1 else srcs[0].part
+        groups.append((members, slice_part(part, cfg.print)))
+    return MaterialLayers(groups, cfg)
+
+
+def materials_program(sources: list[MaterialSource], cfg: Config, *, jobs: int = 1,
+                      extra: dict | None = None):
+    """The program of a part set whose parts name their nozzles (``plates.PlateResult``)."""
+    from mnslice.gcode.writer import ProgramInfo, program_text
+    from mnslice.pipeline import plan_and_write
+
+    from .plates import PlateResult
+
+    layers = material_layers(sources, cfg)
+    body = plan_and_write(layers, cfg, jobs)
+    parts = tuple((s.source.name, s.source.part.transform) for s in sources)
+    info = ProgramInfo(source=sources[0].source.name, transform=sources[0].source.part.transform,
+                       extra={**(extra or {}),
+                              "part_nozzles": " ".join(str(s.nozzle + 1) for s in sources)},
+                       parts=parts)
+    text = program_text(cfg, info, body, layers[-1].z if len(layers) else 0.0)
+    groups = sorted({nozzle_group(cfg, s.nozzle) for s in sources})
+    report = ("materials: " + ", ".join(
+        f"nozzles {' '.join(str(k + 1) for k in g)}"
+        + (f" ({cfg.head.materials[g[0]]})" if cfg.head.materials else "") for g in groups)
+        + f"; {len(sources)} parts")
+    warnings = [w for s in sources for w in s.source.part.warnings]
+    return PlateResult(text, parts, len(layers), warnings, report, "materials")
+
+
+def load_material_sources(specs: list[tuple[Path, int | None]], cfg: Config, *, units: str = "mm",
+                          scale: float = 1.0) -> list[MaterialSource]:
+    """Each ``(path, nozzle)``: the file's part (a 3MF: its objects / volumes, each with its
+    own extruder where the file names one), placed together (:func:`placed_together`)."""
+    from .plates import PlateSource, contract_name
+    from mnslice.slicer.mesh import load_part
+
+    named = []
+    for path, nozzle in specs:
+        if nozzle is None:
+            raise ConfigError(f"{path}: names no nozzle (write {path}@1) while other parts do")
+        part = load_part(path, units=units, scale=scale)
+        named.append((contract_name(Path(path).name), part, nozzle))
+    placed = placed_together([p for _, p, _ in named])
+    out = [MaterialSource(PlateSource(name, part), nozzle)
+           for (name, _, nozzle), part in zip(named, placed)]
+    for s in out:
+        check_nozzle(s.source.name, s.nozzle, cfg)
+    return out
+
+
+__all__ = ["MaterialLayers", "MaterialSource", "check_nozzle", "load_material_sources",
+           "materials_program", "nozzle_group", "parse_part_spec", "placed_together"]
