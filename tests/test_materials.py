@@ -110,3 +110,80 @@ def test_two_material_inlay_beats_one_nozzle_per_material(tmp_path):
         assert all(np.isnan(v) or v == 0.0 for v in own.values()), own
         times[key] = float(estimate(prog, cfg.machine).time.sum())
     assert times["groups"] <= 0.8 * times["one_each"], times
+
+
+def _mesh_xml(oid: int, v: np.ndarray, f: np.ndarray, name: str) -> str:
+    verts = "".join(f'<vertex x="{a:.6f}" y="{b:.6f}" z="{c:.6f}"/>' for a, b, c in v)
+    tris = "".join(f'<triangle v1="{a}" v2="{b}" v3="{c}"/>' for a, b, c in f)
+    return (f'<object id="{oid}" name="{name}" type="model"><mesh><vertices>{verts}</vertices>'
+            f'<triangles>{tris}</triangles></mesh></object>')
+
+
+def _model(resources: str, items: str) -> str:
+    return ('<?xml version="1.0" encoding="UTF-8"?><model unit="millimeter" '
+            'xmlns="http://schemas.microsoft.com/3dmanufacturing/core/2015/02">'
+            f'<resources>{resources}</resources><build>{items}</build></model>')
+
+
+def _write_3mf(path, model: str, config_name: str, config: str) -> None:
+    import zipfile
+
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("3D/3dmodel.model", model)
+        z.writestr(config_name, config)
+
+
+def _meshes(paths):
+    import trimesh
+
+    return [trimesh.load(p) for p in paths]
+
+
+def test_prusaslicer_3mf_volumes_name_their_extruders(tmp_path):
+    """One object, two volumes (triangle ranges), the star's volume on extruder 3."""
+    from mnslice.materials import PRUSA_CONFIG
+
+    disc, star = _meshes(_inlay(tmp_path, 0.8))
+    v = np.vstack([disc.vertices, star.vertices])
+    f = np.vstack([disc.faces, star.faces + len(disc.vertices)])
+    nd = len(disc.faces)
+    config = ('<?xml version="1.0" encoding="UTF-8"?><config><object id="1" instances_count="1">'
+              '<metadata type="object" key="extruder" value="1"/>'
+              f'<volume firstid="0" lastid="{nd - 1}"><metadata type="volume" key="extruder" value="1"/></volume>'
+              f'<volume firstid="{nd}" lastid="{len(f) - 1}"><metadata type="volume" key="extruder" value="3"/>'
+              '</volume></object></config>')
+    path = tmp_path / "inlay.3mf"
+    _write_3mf(path, _model(_mesh_xml(1, v, f, "inlay"), '<item objectid="1" transform="1 0 0 0 1 0 0 0 1 50 40 0"/>'),
+               PRUSA_CONFIG, config)
+    cfg = _cfg(MATERIALS)
+    sources = load_material_sources([(path, None)], cfg)
+    assert [s.nozzle for s in sources] == [0, 2]
+    out = tmp_path / "inlay.gcode"     # the CLI, no [head] materials: nozzles 1 and 3 alone
+    r = subprocess.run([str(MNSLICE), "plate", str(path), "--config", "square4", "-o", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    prog = read_program(out)
+    disc_s, star_s = _sections(prog, sources)
+    sim = simulate(prog)
+    own = outside_by_nozzle(sim, {0: disc_s, 2: star_s})
+    assert own == {0: 0.0, 1: own[1], 2: 0.0, 3: own[3]} and np.isnan(own[1]) and np.isnan(own[3])
+    assert abs(star_s[0].centroid.x) < 0.5 and abs(star_s[0].centroid.y) < 1.0   # placed together
+
+
+def test_orca_3mf_parts_name_their_extruders(tmp_path):
+    """An object of two component parts (model_settings.config ``part`` ids), part 2 on 4."""
+    from mnslice.materials import ORCA_CONFIG, threemf_volumes
+
+    disc, star = _meshes(_inlay(tmp_path, 0.8))
+    res = (_mesh_xml(1, disc.vertices, disc.faces, "disc") + _mesh_xml(2, star.vertices, star.faces, "star")
+           + '<object id="3" name="inlay" type="model"><components><component objectid="1"/>'
+             '<component objectid="2" transform="1 0 0 0 1 0 0 0 1 0 0 0"/></components></object>')
+    config = ('<?xml version="1.0" encoding="UTF-8"?><config><object id="3">'
+              '<metadata key="extruder" value="1"/><part id="1" subtype="normal_part"/>'
+              '<part id="2" subtype="normal_part"><metadata key="extruder" value="4"/></part>'
+              '</object></config>')
+    path = tmp_path / "orca.3mf"
+    _write_3mf(path, _model(res, '<item objectid="3"/>'), ORCA_CONFIG, config)
+    vols = threemf_volumes(path)
+    assert [e for *_, e in vols] == [0, 3]
+    assert len(vols[1][2]) == len(star.faces)

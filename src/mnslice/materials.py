@@ -209,19 +209,162 @@ def load_material_sources(specs: list[tuple[Path, int | None]], cfg: Config, *, 
     from .plates import PlateSource, contract_name
     from mnslice.slicer.mesh import load_part
 
-    named = []
+    named, from_3mf = [], []
     for path, nozzle in specs:
+        if Path(path).suffix.lower() == ".3mf" and threemf_volumes(Path(path)):
+            from_3mf += threemf_material_sources(Path(path), nozzle, cfg, scale=scale)
+            continue
         if nozzle is None:
             raise ConfigError(f"{path}: names no nozzle (write {path}@1) while other parts do")
         part = load_part(path, units=units, scale=scale)
         named.append((contract_name(Path(path).name), part, nozzle))
-    placed = placed_together([p for _, p, _ in named])
+    placed = placed_together([p for _, p, _ in named]) if named else []
     out = [MaterialSource(PlateSource(name, part), nozzle)
            for (name, _, nozzle), part in zip(named, placed)]
     for s in out:
         check_nozzle(s.source.name, s.nozzle, cfg)
+    if from_3mf and out:
+        raise ConfigError("several materials: give either one 3MF whose volumes name their "
+                          "extruders or mesh files named PART@N, not both")
+    return out or from_3mf
+
+
+# ----------------------------------------------------------------------------- 3MF extruders
+_NS = {"m": "http://schemas.microsoft.com/3dmanufacturing/core/2015/02"}
+PRUSA_CONFIG = "Metadata/Slic3r_PE_model.config"     # PrusaSlicer: objects and volumes
+ORCA_CONFIG = "Metadata/model_settings.config"       # Orca / Bambu: objects and parts
+
+
+def _matrix(text: str | None) -> np.ndarray:
+    """A 3MF ``transform`` (12 numbers, row vectors) as a ``(4, 4)`` column-vector matrix."""
+    T = np.eye(4)
+    if text:
+        m = np.array([float(v) for v in text.split()], float).reshape(4, 3)
+        T[:3, :3], T[:3, 3] = m[:3].T, m[3]
+    return T
+
+
+def _config_extruders(z) -> tuple[dict, dict, dict]:
+    """``({object id: extruder}, {object id: [(first, last, extruder)]} (PrusaSlicer volumes as
+    triangle ranges), {component object id: extruder} (Orca parts))``, 0-based extruders."""
+    import xml.etree.ElementTree as ET
+
+    def extruder(node) -> int | None:
+        for md in node.findall("metadata"):
+            if md.get("key") == "extruder" and md.get("value", "").strip().isdigit():
+                v = int(md.get("value"))
+                return v - 1 if v >= 1 else None
+        return None
+
+    objects, volumes, parts = {}, {}, {}
+    names = set(z.namelist())
+    for name in (PRUSA_CONFIG, ORCA_CONFIG):
+        if name not in names:
+            continue
+        root = ET.fromstring(z.read(name))
+        for obj in root.findall("object"):
+            oid, e = obj.get("id"), extruder(obj)
+            if e is not None:
+                objects[oid] = e
+            for vol in obj.findall("volume"):
+                ev = extruder(vol)
+                if ev is not None:
+                    volumes.setdefault(oid, []).append((int(vol.get("firstid")), int(vol.get("lastid")), ev))
+            for part in obj.findall("part"):
+                ep = extruder(part)
+                if ep is not None:
+                    parts[part.get("id")] = ep
+    return objects, volumes, parts
+
+
+def threemf_volumes(path: Path) -> list[tuple[str, np.ndarray, np.ndarray, int | None]]:
+    """``(name, vertices (placed, file units), faces, extruder 0-based or None)`` of every
+    volume of a 3MF's build items, where its PrusaSlicer / Orca config names an extruder
+    (a volume's own, else its object's); ``[]`` when the file names no extruder at all."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            objects_e, volumes_e, parts_e = _config_extruders(z)
+            if not (objects_e or volumes_e or parts_e):
+                return []
+            model = next(n for n in z.namelist() if n.lower().endswith("3d/3dmodel.model"))
+            root = ET.fromstring(z.read(model))
+    except (zipfile.BadZipFile, StopIteration, ET.ParseError, KeyError, OSError):
+        return []
+    objs = {o.get("id"): o for o in root.iterfind("m:resources/m:object", _NS)}
+    out = []
+
+    def mesh_of(obj):
+        mesh = obj.find("m:mesh", _NS)
+        if mesh is None:
+            return None
+        v = np.array([[float(x.get(c)) for c in "xyz"] for x in mesh.iterfind("m:vertices/m:vertex", _NS)])
+        f = np.array([[int(t.get(c)) for c in ("v1", "v2", "v3")]
+                      for t in mesh.iterfind("m:triangles/m:triangle", _NS)], np.int64)
+        return v.reshape(-1, 3), f.reshape(-1, 3)
+
+    def add(oid: str, T: np.ndarray, inherited: int | None, label: str):
+        obj = objs.get(oid)
+        if obj is None:
+            return
+        own = parts_e.get(oid, objects_e.get(oid, inherited))
+        got = mesh_of(obj)
+        if got is not None:
+            v, f = got
+            v = v @ T[:3, :3].T + T[:3, 3]
+            ranges = volumes_e.get(oid) or [(0, len(f) - 1, own)]
+            for i, (a, b, e) in enumerate(ranges):
+                out.append((label + (f":{i + 1}" if len(ranges) > 1 else ""), v, f[a:b + 1],
+                            own if e is None else e))
+        for j, comp in enumerate(obj.iterfind("m:components/m:component", _NS)):
+            add(comp.get("objectid"), T @ _matrix(comp.get("transform")), own, f"{label}:{j + 1}")
+
+    for item in root.iterfind("m:build/m:item", _NS):
+        oid = item.get("objectid")
+        obj = objs.get(oid)
+        name = (obj.get("name") if obj is not None else None) or f"object{oid}"
+        add(oid, _matrix(item.get("transform")), None, name)
+    return out
+
+
+def threemf_material_sources(path: Path, nozzle: int | None, cfg: Config, *, scale: float = 1.0
+                             ) -> list[MaterialSource]:
+    """The volumes of a 3MF (:func:`threemf_volumes`) as placed parts, each with its extruder
+    (``nozzle``, when given, for all; a volume naming none: nozzle 1), the whole set placed
+    together."""
+    import xml.etree.ElementTree as ET
+    import zipfile
+
+    from mnslice.errors import MeshError
+    from mnslice.slicer.mesh import THREEMF_UNITS, closed_manifold, placement_transform
+    from mnslice.slicer.model import Part
+
+    from .plates import PlateSource, contract_name
+
+    vols = threemf_volumes(path)
+    with zipfile.ZipFile(path) as z:
+        model = next(n for n in z.namelist() if n.lower().endswith("3d/3dmodel.model"))
+        unit = ET.fromstring(z.read(model)).get("unit", "millimeter")
+    tf = placement_transform(np.vstack([v for _, v, _, _ in vols]), THREEMF_UNITS.get(unit, 1.0) * scale, 0.0)
+    out = []
+    for name, v, f, e in vols:
+        used = np.unique(f)
+        remap = np.zeros(len(v), np.int64)
+        remap[used] = np.arange(len(used))
+        verts = v[used] @ tf[:, :3].T + tf[:, 3]
+        faces = remap[f]
+        solid = closed_manifold(verts, faces)
+        label = f"{contract_name(path.name)}:{contract_name(name)}"
+        if solid is None:
+            raise MeshError(f"{path.name}: volume {name} is not a closed volume")
+        k = nozzle if nozzle is not None else (e if e is not None else 0)
+        check_nozzle(label, k, cfg)
+        out.append(MaterialSource(PlateSource(label, Part(verts, faces, tf, str(path), (), solid)), k))
     return out
 
 
 __all__ = ["MaterialLayers", "MaterialSource", "check_nozzle", "load_material_sources",
+           "threemf_material_sources", "threemf_volumes",
            "materials_program", "nozzle_group", "parse_part_spec", "placed_together"]

@@ -55,7 +55,9 @@ def run_plate(parts: list[Path], cfg, out: Path, copies: int | None | str, *, ke
     from .. import materials, plates
 
     specs = [materials.parse_part_spec(str(p)) for p in parts]
-    if any(k is not None for _, k in specs):
+    if any(k is not None for _, k in specs) or any(
+            path.suffix.lower() == ".3mf" and len({e for *_, e in materials.threemf_volumes(path)}) > 1
+            for path, _ in specs):
         return run_materials(specs, cfg, out, copies, keep_placement=keep_placement, units=units,
                              scale=scale, jobs=jobs)
     sources = []
