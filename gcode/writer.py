@@ -82,8 +82,9 @@ def _per_nozzle_lines(cfg: Config) -> list[str]:
     """Contract 2's optional ``line_widths`` / ``materials`` lines, where the config sets them."""
     h = cfg.head
     out = []
-    if h.line_widths is not None:
-        out.append("; mnslice:line_widths = " + " ".join(_num(w, 4) for w in h.line_widths))
+    widths = h.bead_widths()
+    if widths is not None:
+        out.append("; mnslice:line_widths = " + " ".join(_num(w, 4) for w in widths))
     if h.materials is not None:
         out.append("; mnslice:materials = " + " ".join(h.materials))
     return out
@@ -97,7 +98,7 @@ def header_lines(cfg: Config, offsets: np.ndarray, info: ProgramInfo) -> list[st
         f"; mnslice:contract = {CONTRACT_VERSION}",
         f"; mnslice:nozzles = {n}",
         f"; mnslice:offsets = {_pairs(offsets)}",
-        "; mnslice:nozzle_diameters = " + " ".join(_num(h.nozzle_diameter, 4) for _ in range(n)),
+        "; mnslice:nozzle_diameters = " + " ".join(_num(d, 4) for d in h.diameters()),
         f"; mnslice:filament_diameter = {_num(h.filament_diameter, 4)}",
         f"; mnslice:line_width = {_num(p.line_width, 4)}",
         f"; mnslice:layer_height = {_num(p.layer_height, 4)}",

@@ -35,9 +35,13 @@ def subset_config(cfg: Config, members) -> Config:
         rel = offsets[members] - offsets[members[0]]
         head.update(layout="custom", nozzles=len(members),
                     offsets=[(float(x), float(y)) for x, y in rel])
-    for key in ("line_widths", "materials"):
+    widths = cfg.head.bead_widths()
+    for key in ("line_widths", "materials", "nozzle_diameters"):
         if head.get(key) is not None:
             head[key] = [head[key][k] for k in members]
+    if cfg.head.nozzle_diameters is not None:   # nozzles of their own sizes: the group's own
+        head["nozzle_diameter"] = cfg.head.nozzle_diameters[members[0]]
+        data["print"]["line_width"] = widths[members[0]]
     return config_from_dict(data, f"nozzles {' '.join(str(k + 1) for k in members)}")
 
 

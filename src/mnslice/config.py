@@ -73,6 +73,8 @@ NOZZLE_BOUNDS: dict[str, tuple[float | None, float | None]] = {
     "line_width": (1.0, 3.0),
 }
 
+WIDTH_PER_DIAMETER = 1.125   # PrusaSlicer's default extrusion width: 1.125 x the nozzle diameter
+
 RANGE_ERRORS = {"greater_than", "greater_than_equal", "less_than", "less_than_equal"}
 
 
@@ -131,18 +133,37 @@ class HeadConfig(_Section):
     filament_diameter: FilamentDiameter = 1.75
     temperature: Temperature = 210.0
     bed_temperature: BedTemperature = 0.0
-    # contract 2's optional per-nozzle header lines (one value per nozzle; the planner still
-    # lays print.line_width: only the header states line_widths, for readers)
+    # contract 2's optional per-nozzle header lines (one value per nozzle). With uniform
+    # nozzles the planner lays print.line_width and line_widths is only stated, for readers;
+    # with nozzle_diameters of different sizes each nozzle lays its own width (planner.sizes),
+    # line_widths defaulting to 1.125 x each diameter (PrusaSlicer's default extrusion width)
     line_widths: list[LineWidth] | None = None
     materials: list[MaterialName] | None = None
+    nozzle_diameters: list[NozzleDiameter] | None = None
 
     @model_validator(mode="after")
     def _per_nozzle(self) -> "HeadConfig":
-        for name in ("line_widths", "materials"):
+        for name in ("line_widths", "materials", "nozzle_diameters"):
             values = getattr(self, name)
             if values is not None and len(values) != self.nozzles:
                 raise ValueError(f"{name}: {len(values)} values given for {self.nozzles} nozzles")
+        if self.nozzle_diameters is not None and self.nozzle_diameters[0] != self.nozzle_diameter:
+            raise ValueError(f"nozzle_diameters: nozzle 1's {self.nozzle_diameters[0]:g} mm differs "
+                             f"from nozzle_diameter {self.nozzle_diameter:g} mm")
         return self
+
+    def diameters(self) -> list[float]:
+        """Each nozzle's diameter (mm): ``nozzle_diameters``, else ``nozzle_diameter`` for all."""
+        return list(self.nozzle_diameters or [self.nozzle_diameter] * self.nozzles)
+
+    def bead_widths(self) -> list[float] | None:
+        """Each nozzle's line width where the head states them (``line_widths``, else with
+        ``nozzle_diameters`` 1.125 x each diameter); None: every nozzle lays print.line_width."""
+        if self.line_widths is not None:
+            return list(self.line_widths)
+        if self.nozzle_diameters is not None:
+            return [round(WIDTH_PER_DIAMETER * d, 4) for d in self.nozzle_diameters]
+        return None
 
     @model_validator(mode="after")
     def _offsets(self) -> "HeadConfig":
@@ -187,6 +208,7 @@ class PrintConfig(_Section):
     top_solid_infill_speed: Speed = 30.0
     skirt_speed: Speed = 30.0
     gap_fill_speed: Speed = 20.0   # thin walls go at external_perimeter_speed
+    coarse_solid_infill: bool = False  # nozzles of different sizes: the coarse ones lay the solid infill (planner.sizes)
     solid_gap_fill: bool = True    # gap fill in the strips solid lines leave, inside perimeters (planner.solidgaps)
     first_layer_speed: Speed = 20.0
     # planner: "thesis" = Mhatre 2019 as published (uni-directional passes, perimeter pairs
@@ -311,7 +333,7 @@ def one_nozzle_config(cfg: Config) -> Config:
     (the ``single`` twin every preset is measured against, and the one-nozzle layer plans)."""
     data = cfg.model_dump()
     data["head"].update(layout="linear", nozzles=1, offsets=None)
-    for key in ("line_widths", "materials"):   # per-nozzle lists: nozzle 1's
+    for key in ("line_widths", "materials", "nozzle_diameters"):   # per-nozzle lists: nozzle 1's
         if data["head"].get(key) is not None:
             data["head"][key] = data["head"][key][:1]
     return config_from_dict(data, "single")

@@ -310,7 +310,9 @@ def part_to_text(part, mesh_path: str | Path, cfg: Config, *, units: str, scale:
     unsupported = support_warning(layers, cfg.print, Path(mesh_path).name)
     if progress:
         progress("sliced", len(layers), len(layers))
-    body = plan_and_write(layers, cfg, jobs, progress)
+    from mnslice.planner.sizes import sized_layers  # nozzles of different sizes: their roles
+
+    body = plan_and_write(sized_layers(layers, cfg), cfg, jobs, progress)
     info = program_info(mesh_path, part, units, scale, rotate_deg, orient)
     text = program_text(cfg, info, body, layers[-1].z if layers else 0.0)
     return text, len(layers), (list(part.warnings) + ([thin] if thin else [])
