@@ -7,7 +7,8 @@ of its own, :mod:`.groups`) lays everything but the sparse infill (skirt, perime
 solid, top and bridge infill, support); then the whole head lays the sparse infill as one mixed
 band: its lines ``mean width / density`` apart (so the band's beads, each nozzle's own width,
 fill the density's share of the area on average), each nozzle's E from its own width
-(:func:`own_widths`). With ``[print] coarse_solid_infill`` the coarse group (the other
+(:func:`own_widths`; a band that only fine nozzles would lay is the fine group's plan of the
+sparse area instead, at the fine spacing). With ``[print] coarse_solid_infill`` the coarse group (the other
 nozzles) lays the solid infill at its own width, lines that width apart. The layer is timed against nozzle 1 laying all of it alone (the
 ``single`` twin) and the faster wins, as :mod:`.choose` does.
 """
@@ -105,7 +106,11 @@ class SizedLayers(list):
             if _has_fill(sparse):
                 planner = self.sparse_planner()
                 band = emit_layer(planner.plan(sparse), planner.cfg)
-                parts.append(own_widths(band, self.cfg.head.bead_widths(), self.mean_width))
+                if band.deposits()[:, list(self.coarse)].any():
+                    parts.append(own_widths(band, self.cfg.head.bead_widths(), self.mean_width))
+                else:   # the fine nozzles alone after all: their own spacing, not the band's
+                    parts.append(lift_toolpath(self.chooser(self.fine, False).choose(sparse).toolpath,
+                                               self.fine, offsets))
             tp = joined_layer(parts)
             start = np.array([*_first_point(single), reg.layer.z - reg.layer.height, 0.0])
             t_single, t_mixed = chooser.cycle_time(single, start), chooser.cycle_time(tp, start)

@@ -14,7 +14,7 @@ from mnslice.errors import ConfigError
 
 from _paths import CONFIGS, MODELS
 
-NAMES = ["linear2", "single", "square4", "triangle3",
+NAMES = ["linear2", "mixed4", "single", "square4", "triangle3",
          "rip/linear2", "rip/single", "rip/square4", "rip/triangle3"]
 
 
@@ -48,7 +48,7 @@ def test_neither_a_file_nor_a_preset(given, capsys):
         config_path(given)
     assert main(["firmware", "--config", given]) == 2
     err = capsys.readouterr().err
-    assert err == (f"error: config file not found: {given} (nor a preset: linear2, single, square4, "
+    assert err == (f"error: config file not found: {given} (nor a preset: linear2, mixed4, single, square4, "
                    "triangle3, rip/linear2, rip/single, rip/square4, rip/triangle3)\n")
 
 
