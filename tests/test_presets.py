@@ -62,7 +62,7 @@ def test_presets_command(capsys):
         head = tomllib.loads((CONFIGS / f"{name}.toml").read_text())["head"]
         assert (int(nozzles), layout) == (head["nozzles"], head["layout"])
         assert (CONFIGS / f"{name}.toml").read_text().startswith(f"# {description}")
-    assert rows[2][3].startswith("E3D Kraken")
+    assert rows[NAMES.index("square4")][3].startswith("E3D Kraken")
 
 
 def test_every_config_option_takes_a_name(tmp_path, capsys):
