@@ -71,3 +71,19 @@ def test_bad_nozzle_diameters_are_one_line(tmp_path):
         assert r.stderr.count("\n") == 1
     with pytest.raises(ConfigError):
         load_config(str(cfg))
+
+
+@pytest.mark.parametrize("head, printing, why", [
+    ("nozzle_diameters = [0.4, 0.4, 0.8, 0.8]", "line_width = 0.5",
+     "nozzle 1's width 0.45 mm differs from print.line_width 0.5 mm"),
+    ("nozzle_diameters = [0.4, 0.4, 0.8, 0.8]\nline_widths = [0.45, 0.45, 0.5, 0.9]", "",
+     "line_widths[2]: 0.5 mm is outside the sane range [0.8, 2.4] mm"),
+    ("nozzle_diameters = [0.4, 0.4, 0.8, 0.8]", 'strategy = "thesis"', "need strategy = 'fast'"),
+])
+def test_widths_that_do_not_fit_their_nozzles_are_refused(head, printing, why):
+    from mnslice.config import config_from_dict
+    import tomllib
+
+    data = tomllib.loads(f'[head]\nlayout = "polygon"\nnozzles = 4\n{head}\n[print]\n{printing}\n')
+    with pytest.raises(ConfigError, match=why.replace("[", r"\[").replace("]", r"\]").replace(".", r"\.")):
+        config_from_dict(data)

@@ -240,6 +240,8 @@ class Config(_Section):
     def _cross(self) -> "Config":
         for key, relative in NOZZLE_BOUNDS.items():
             _check_nozzle_bound(key, getattr(self.print, key), relative, self.head.nozzle_diameter)
+        if self.head.nozzle_diameters is not None:
+            _check_nozzle_sizes(self)
         if self.head.nozzles > 1:
             offs = self.head.offset_array()
             d = np.linalg.norm(offs[:, None, :] - offs[None, :, :], axis=-1)
@@ -257,6 +259,24 @@ class Config(_Section):
     def e_per_mm(self, height: float) -> float:
         """Filament length per mm of track at layer height ``height`` (contract bead model)."""
         return self.print.line_width * height / self.filament_area
+
+
+def _check_nozzle_sizes(cfg: "Config") -> None:
+    """With ``nozzle_diameters``: nozzle 1's width is ``print.line_width`` (the header's
+    ``line_width``), each nozzle's within PrusaSlicer's 1..3 diameters, and nozzles of
+    different sizes need the ``fast`` planner (:mod:`mnslice.planner.sizes`)."""
+    h = cfg.head
+    widths = h.bead_widths()
+    if abs(widths[0] - cfg.print.line_width) > 1e-9:
+        raise ValueError(f"head.line_widths: nozzle 1's width {widths[0]:g} mm differs from "
+                         f"print.line_width {cfg.print.line_width:g} mm")
+    lo, hi = NOZZLE_BOUNDS["line_width"]
+    for k, (w, d) in enumerate(zip(widths, h.nozzle_diameters)):
+        if not lo * d - 1e-9 <= w <= hi * d + 1e-9:
+            raise ValueError(f"head.line_widths[{k}]: {w:g} mm is outside the sane range "
+                             f"[{lo * d:g}, {hi * d:g}] mm for nozzle {k + 1}'s {d:g} mm")
+    if len(set(h.nozzle_diameters)) > 1 and cfg.print.strategy != "fast":
+        raise ValueError("head.nozzle_diameters: nozzles of different sizes need strategy = 'fast'")
 
 
 def _bounds(field: FieldInfo) -> tuple[float, float, bool, str]:

@@ -170,7 +170,11 @@ def material_layers(sources: list[MaterialSource], cfg: Config) -> MaterialLayer
         check_nozzle(s.source.name, s.nozzle, cfg)
         by_group.setdefault(nozzle_group(cfg, s.nozzle), []).append(s.source)
     groups = []
+    sizes = cfg.head.diameters()
     for members in sorted(by_group):
+        if len({sizes[k] for k in members}) > 1:
+            raise ConfigError(f"several materials: nozzles {' '.join(str(k + 1) for k in members)} "
+                              "share a material but differ in size (not supported)")
         srcs = by_group[members]
         part = combined_part(srcs, np.zeros((len(srcs), 2))) if len(srcs) > 1 else srcs[0].part
         groups.append((members, slice_part(part, cfg.print)))
