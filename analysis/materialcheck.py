@@ -48,4 +48,22 @@ def outside_by_nozzle(sim, regions: dict[int, list], tol: float = 0.1) -> dict[i
     return out
 
 
-__all__ = ["outside_by_nozzle"]
+def nozzle_regions(header, part_regions: list) -> dict[int, list] | None:
+    """Each nozzle's material section per layer from a plate's ``part_regions`` (per part, per
+    layer) and the header's ``; mnslice:part_nozzles`` (the nozzle each part names; its group:
+    the nozzles of its ``materials`` name); None when the header names no part nozzles."""
+    named = header.extra.get("part_nozzles") if header.extra else None
+    if not named:
+        return None
+    nozzles = [int(v) - 1 for v in named.split()]
+    mats = header.materials
+    out: dict[int, list] = {}
+    for k_part, regs in zip(nozzles, part_regions):
+        group = [k for k in range(int(header.nozzles))
+                 if (k == k_part if mats is None else mats[k] == mats[k_part])]
+        for k in group:
+            out[k] = regs if k not in out else [shapely.union(a, b) for a, b in zip(out[k], regs)]
+    return out
+
+
+__all__ = ["nozzle_regions", "outside_by_nozzle"]

@@ -19,6 +19,7 @@ from mnslice.errors import GcodeError
 from mnslice.slicer.layers import section_polygons
 
 from .check import PartMesh, _bead_lines, _EXCLUDED, deposition_check, load_part_mesh
+from .materialcheck import nozzle_regions, outside_by_nozzle
 
 
 def _source_meshes(sources: list[str], meshes: list[Path]) -> dict[str, tuple]:
@@ -110,4 +111,6 @@ def plate_check(sim, meshes, tol: float = 0.1) -> dict:
                 if beads is not None and shapely.intersection(beads, other[li]).area > 1e-6 \
                         and [i + 1, j + 1] not in touching:
                     touching.append([i + 1, j + 1])
-    return {**whole, "parts": per_part, "touching": touching, "min_distance_mm": min_gap}
+    own = nozzle_regions(prog.header, regions)   # several materials: each nozzle's own volume
+    by_nozzle = {} if own is None else {"outside_by_nozzle": list(outside_by_nozzle(sim, own, tol).values())}
+    return {**whole, "parts": per_part, "touching": touching, "min_distance_mm": min_gap, **by_nozzle}

@@ -157,4 +157,6 @@ def _plate_figures(out: dict, program_path, program, meshes: list, jobs: int) ->
                           for r in chk["parts"]]
     out["touching"] = chk["touching"]
     out["min_part_distance_mm"] = _num(chk["min_distance_mm"])
+    if "outside_by_nozzle" in chk:   # several materials: each nozzle against its own volume
+        out["outside_by_nozzle"] = [_num(v) for v in chk["outside_by_nozzle"]]
     return chk

@@ -96,6 +96,27 @@ def test_material_index_beyond_the_head_and_bad_nozzles_are_one_line(tmp_path):
     assert r.returncode == 2 and r.stderr.startswith("error: --copies: not with parts")
 
 
+def test_simulate_checks_each_nozzle_against_its_own_volume(tmp_path):
+    import json
+
+    paths = _inlay(tmp_path, 0.6)
+    cfg = tmp_path / "m.toml"
+    cfg.write_text('[head]\nlayout = "polygon"\nnozzles = 4\nside = 20.0\n'
+                   'materials = ["PLA", "PLA", "TPU", "TPU"]\n')
+    out = tmp_path / "m.gcode"
+    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@2", f"{paths[1]}@4", "--config", str(cfg),
+                        "-o", str(out), "-q"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(paths[0]), "--mesh",
+                        str(paths[1]), "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    assert got["outside_share"] == 0.0
+    laid = [v for v in got["outside_by_nozzle"] if v is not None]   # None: lays nothing
+    assert len(got["outside_by_nozzle"]) == 4 and len(laid) >= 2 and all(v == 0.0 for v in laid)
+    assert "; mnslice:part_nozzles = 2 4" in out.read_text()
+
+
 @pytest.mark.slow
 def test_two_material_inlay_beats_one_nozzle_per_material(tmp_path):
     """<= 0.8x the time of each material laid by one nozzle (the same head and settings)."""
