@@ -63,7 +63,7 @@ def _sections(prog, sources):
 
 
 def test_each_nozzle_lays_only_its_own_material(tmp_path):
-    paths = _inlay(tmp_path, 1.6)
+    paths = _inlay(tmp_path, 1.2)
     cfg = _cfg(MATERIALS)
     res, prog, sources = _program(paths, cfg)
     assert prog.header.materials == tuple(MATERIALS) or list(prog.header.materials) == MATERIALS
