@@ -94,6 +94,10 @@ def test_material_index_beyond_the_head_and_bad_nozzles_are_one_line(tmp_path):
                         "--config", "square4", "-o", str(tmp_path / "c.gcode")],
                        capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.startswith("error: --copies: not with parts")
+    r = subprocess.run([str(MNSLICE), "batch", f"{paths[0]}@1:2", "-c", "square4", "--out",
+                        str(tmp_path / "b"), "--plates", "-q"], capture_output=True, text=True)
+    assert r.returncode == 2 and "parts that name their nozzle (PART@N)" in r.stderr
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "b").exists()
 
 
 def test_simulate_checks_each_nozzle_against_its_own_volume(tmp_path):

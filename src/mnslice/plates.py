@@ -766,11 +766,13 @@ def write_plate(result: PlateResult, out: str | Path, cfg: Config) -> dict:
 def parse_counted(spec: str) -> tuple[Path, int]:
     """``bolt.stl:8`` -> (bolt.stl, 8); ``bolt.stl`` -> (bolt.stl, 1)."""
     head, sep, tail = spec.rpartition(":")
-    if sep and tail.isdigit() and head:
-        if int(tail) < 1:
-            raise PlateError(f"{spec}: a count must be 1 or more")
-        return Path(head), int(tail)
-    return Path(spec), 1
+    path, count = (Path(head), int(tail)) if sep and tail.isdigit() and head else (Path(spec), 1)
+    if sep and tail.isdigit() and head and count < 1:
+        raise PlateError(f"{spec}: a count must be 1 or more")
+    if "@" in path.name and not path.is_file():
+        raise PlateError(f"{spec}: parts that name their nozzle (PART@N) are one plate of several "
+                         "materials: mnslice plate PART@N ... (batch --plates lays copies)")
+    return path, count
 
 
 def batch_plates(sources: list[tuple[PlateSource, int]], cfg: Config) -> list[tuple[PlateSource, int]]:
