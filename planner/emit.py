@@ -480,10 +480,14 @@ class _Emitter:
             keep = [True] * self.n
         return keep
 
-    def write_coupled(self, p: CoupledPass) -> None:
+    def write_coupled(self, p: CoupledPass, keep_end: list[bool] | None = None) -> None:
         """A coordinated pass: retract, travel to its first state, prime its two nozzles, one
-        ``G1 U X Y E`` row per move (each nozzle's E from its own path length), retract."""
-        self.retract([True] * self.n)
+        ``G1 U X Y E`` row per move (each nozzle's E from its own path length), retract (but
+        ``keep_end``: the nozzles the next pass continues with). A pass that starts where the
+        head stands keeps its primed nozzles primed."""
+        here = (abs(float(p.xy[0, 0]) - self.pos[0]) <= EPS and abs(float(p.xy[0, 1]) - self.pos[1]) <= EPS
+                and abs(float(p.u_path[0]) - self.u) <= 1e-6 and not self.fresh)
+        self.retract([not (here and k in p.nozzles) for k in range(self.n)])
         self.travel(p.xy[0], float(p.u_path[0]))
         self._set_feature(p)
         self.prime([k in p.nozzles for k in range(self.n)])
@@ -502,7 +506,7 @@ class _Emitter:
             self.e_val += (p.e_mm[:, j] * self.e_per_mm).tolist()
         self.u = p.u
         self.pos = (float(p.xy[-1, 0]), float(p.xy[-1, 1]))
-        self.retract([True] * self.n)
+        self.retract([not (keep_end and keep_end[k]) for k in range(self.n)])
 
     def emit(self, plan: LayerPlan, cfg: Config) -> None:
         self._row(_LAYER, WORD_Z | WORD_F, *self.pos, cfg.machine.z_speed * 60.0)
@@ -510,18 +514,23 @@ class _Emitter:
         bounds = [-1, *coupled, len(plan.passes)]
         for a, b in zip(bounds[:-1], bounds[1:]):
             if a >= 0:
-                self.write_coupled(plan.passes[a])
+                self.write_coupled(plan.passes[a], _continued(plan.passes, a, self.n))
             if b > a + 1:
-                self.emit_passes(plan.passes[a + 1:b], cfg)
+                self.emit_passes(plan.passes[a + 1:b], cfg,
+                                 _continued(plan.passes, b - 1, self.n))
 
-    def emit_passes(self, passes: tuple[Pass, ...], cfg: Config) -> None:
-        """Straight passes (between coordinated ones): grouped into runs and written."""
+    def emit_passes(self, passes: tuple[Pass, ...], cfg: Config,
+                    keep_last: list[bool] | None = None) -> None:
+        """Straight passes (between coordinated ones): grouped into runs and written;
+        ``keep_last``: the nozzles primed after the last (a coupled pass goes on with them)."""
         hops_allowed = not (self.n > 1 and self.thesis)
         lp = _LayerPasses(passes, cfg.machine.retract_min_travel, hops_allowed, self.e_per_mm,
                           cfg.print.line_width)
         for i, j, chained in lp.groups(chains=not self.thesis and self.n > 1):
             short_hop = bool(lp.hop[i] and not lp.chain[i])
             keep = self._keep_at_end(lp, j - 1)
+            if j == len(passes) and keep_last:
+                keep = keep_last
             if chained:
                 self.write_chain(lp, i, j, keep, short_hop)
                 continue
@@ -551,6 +560,26 @@ class _Emitter:
                         u=np.array(self.u_col, float), z=np.full(m, layer.z),
                         feed=np.array(self.feed, float), e=e, feature=feature,
                         width=width)
+
+
+def _continued(passes, i: int, n: int) -> list[bool] | None:
+    """Which nozzles pass ``i`` leaves primed for pass ``i + 1`` where one of them is coupled
+    (:class:`CoupledPass`) and nozzle 1 goes on from where it stands (a one-nozzle pass of
+    nozzle 1 chained to a coupled pass; a coupled pass of nozzle 1 starting where a one-nozzle
+    pass of it ends, at the same U); None otherwise."""
+    if i + 1 >= len(passes) or i < 0:
+        return None
+    p, q = passes[i], passes[i + 1]
+    if isinstance(p, CoupledPass) and isinstance(q, Pass):
+        go_on = q.chain and 0 in p.nozzles and len(q.spans) and int(q.spans[0, 0]) == 0 \
+            and abs(float(q.u) - float(p.u)) <= 1e-6
+    elif isinstance(q, CoupledPass) and isinstance(p, Pass):
+        go_on = 0 in q.nozzles and len(p.spans) and bool((p.spans[:, 0] == 0).all()) \
+            and abs(float(q.u_path[0]) - float(p.u)) <= 1e-6 \
+            and float(np.hypot(*(q.origin - p.end))) <= EPS
+    else:
+        return None
+    return [k == 0 for k in range(n)] if go_on else None
 
 
 def emit_layer(plan: LayerPlan, cfg: Config) -> Toolpath:

@@ -4,13 +4,17 @@ one loop) at once while the platform turns (:mod:`.coupled`), the rest of each l
 For a group of perimeter loops (an island's outer and inner loop, or a loop alone) the outer
 loop is coupled with the inner one and with itself (opposite walls) at each distinct nozzle
 distance of the head; the longest coupling becomes one :class:`~.model.CoupledPass`, and what
-it leaves of each loop is laid by nozzle 1 at the platform angle it ends at. That plan replaces
+it leaves of each loop is laid by nozzle 1 at the platform angle it ends at; where no coupling
+lays both loops whole, several disjoint ones may go together (:func:`_greedy`: opposite walls
+of a cube, one after the other, each kept where it pays). That plan replaces
 the group's straight plan only where the project's estimator
 (:func:`mnslice.analysis.timing.estimate`) times its toolpath faster and it keeps the machine's
 travel limits. Every bead is still laid exactly once.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -24,7 +28,7 @@ from .coupled import CoupledMoves, Ring, _program, coupled_moves, find_couplings
 from .emit import emit_layer
 from .head import Head
 from .limits import limit_violation
-from .loops import polyline_passes
+from .loops import polyline_passes, rotate_to_start
 from .model import CoupledPass, LayerPlan, Pass
 from .toolpath import MoveKind, Toolpath
 
@@ -38,6 +42,16 @@ CANDIDATES = 2
 CACHE_SIZE = 256
 #: mm: pieces of a loop left over shorter than this are dropped (they round to no motion)
 MIN_PIECE = 1e-3
+#: several couplings in one plan (:func:`_greedy`): each at least this many nozzle distances
+#: long on loop a (a cube's opposite walls: the wall less nozzle b's stagger behind nozzle a),
+#: at most this many tried, and none after this many in a row that did not pay
+MIN_GREEDY, GREEDY_TRIES, GREEDY_FAILS = 0.4, 6, 3
+#: groups of more vertices than this (curved outlines: the one coupling above, or none)
+#: are not searched for several (the search would cost more than it finds)
+GREEDY_MAX_VERTICES = 256
+#: mm: a leftover piece that ends this near where a coupled pass starts (or starts where it
+#: ends) is laid on from it by nozzle 1
+JOIN = 0.02
 
 
 def toolpath_seconds(tp: Toolpath, cfg: Config) -> float:
@@ -124,10 +138,11 @@ def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
     yield from (row[2:] for row in sorted(found, key=lambda r: r[:2])[:most])
 
 
-def _candidate(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, int], head: Head,
-               cfg: Config, u_now: float):
-    """The group's plan with coupling ``c`` of ``rings[ia]`` (nozzle ``pair[0]``) and
-    ``rings[ib]`` (nozzle ``pair[1]``), or None where its moves miss ``w / 20``."""
+def _coupled_moves(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, int],
+                   head: Head, cfg: Config, u_now: float):
+    """Coupling ``c`` of ``rings[ia]`` (nozzle ``pair[0]``) and ``rings[ib]`` (``pair[1]``) as a
+    :class:`~.model.CoupledPass` starting near ``u_now``, with the arcs it lays
+    ``{ring: [(lo, hi)]}``; None where its moves miss ``w / 20``."""
     o = head.offsets
     speed = min(speeds[ia], speeds[ib])
     w = cfg.print.line_width
@@ -139,15 +154,236 @@ def _candidate(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, int],
     laid = {ia: [(float(moves.s[0]), float(moves.s[-1]))]}
     t0, t1 = sorted((float(moves.t[0]), float(moves.t[-1])))
     laid.setdefault(ib, []).append((t0, t1))
-    passes: list = [cp]
-    if not c.closed:
-        for k in sorted(laid):
-            for piece in _rest(Ring(rings[k]), laid[k]):
-                passes += polyline_passes(piece, 0, cp.u, o, feats[k], speeds[k], closed=False)
+    return cp, laid
+
+
+def _with_rest(coupled: list[CoupledPass], laid: dict, rings, feats, speeds, head: Head,
+               closed: bool = False, tour: bool = False) -> list:
+    """The coupled passes and what they leave of each ring, by nozzle 1: the pass first, then
+    the leftovers; with ``tour`` (:func:`_greedy`) in runs that nozzle 1 lays on round its
+    loops (:func:`_tour`). ``closed``: they lay their rings whole."""
+    o = head.offsets
+    pieces = [] if closed else [(k, piece) for k in sorted(laid)
+                                for piece in _rest(Ring(rings[k]), laid[k])]
+    if not tour:
+        runs = [[coupled[0]] + [(k, piece) for k, piece in pieces]]
+    else:
+        runs = _tour(coupled, pieces, np.asarray(rings[0][0], float))
+    passes: list = []
+    u = float(coupled[0].u)
+    for run in runs:
+        cps = [item for item in run if isinstance(item, CoupledPass)]
+        u = float(cps[0].u) if cps else u
+        for item in run:
+            if isinstance(item, CoupledPass):
+                passes.append(item)
+                u = float(item.u)
+                continue
+            k, piece = item
+            laid_piece = polyline_passes(piece, 0, u, o, feats[k], speeds[k], closed=False)
+            if tour and laid_piece and passes and isinstance(passes[-1], CoupledPass) \
+                    and np.hypot(*(passes[-1].end - piece[0])) < JOIN:
+                laid_piece[0] = replace(laid_piece[0], chain=True)   # nozzle 1 runs on
+            passes += laid_piece
     for k in range(len(rings)):
         if k not in laid:
-            passes += polyline_passes(rings[k], 0, cp.u, o, feats[k], speeds[k], closed=True)
+            ring = rotate_to_start(rings[k], passes[-1].end) if tour else rings[k]
+            passes += polyline_passes(ring, 0, u, o, feats[k], speeds[k], closed=True)
     return passes
+
+
+def _tour(coupled: list[CoupledPass], pieces: list[tuple[int, np.ndarray]],
+          start: np.ndarray) -> list[list]:
+    """Runs that nozzle 1 lays without a travel: each coupled pass with the leftover pieces
+    ``(ring, (m, 2) polyline)`` that end where it starts (before it) and start where it ends
+    (after it), each turned round as needed; two passes that one piece joins are one run.
+    The runs and the pieces left over in nearest-neighbour order from ``start`` (each next the
+    one whose start, or a lone piece's either end, is nearest where nozzle 1 stands)."""
+    free = list(range(len(pieces)))
+
+    def take(point: np.ndarray, at_end: bool):
+        """A free piece with an end at ``point``, turned to end there (``at_end``) or to start
+        there; None when there is none."""
+        for i in free:
+            k, piece = pieces[i]
+            for flip in (False, True):
+                p = piece[::-1] if flip else piece
+                if np.hypot(*((p[-1] if at_end else p[0]) - point)) < JOIN:
+                    free.remove(i)
+                    return (k, p)
+        return None
+
+    runs: list[list] = []
+    for cp in coupled:
+        run = [cp]
+        before = take(cp.origin, at_end=True)
+        if before is not None:
+            run.insert(0, before)
+        after = take(cp.end, at_end=False)
+        if after is not None:
+            run.append(after)
+        runs.append(run)
+    # a run that ends where another starts: one run
+    joined = True
+    while joined and len(runs) > 1:
+        joined = False
+        for i, r in enumerate(runs):
+            for j, q in enumerate(runs):
+                if i != j and np.hypot(*(_run_end(r) - _run_start(q))) < JOIN \
+                        and not (isinstance(r[-1], tuple) and isinstance(q[0], tuple)):
+                    runs[i] = r + q
+                    del runs[j]
+                    joined = True
+                    break
+            if joined:
+                break
+    items = runs + [[pieces[i]] for i in free]
+    out: list[list] = []
+    at = start
+    while items:
+        best = None
+        for i, run in enumerate(items):
+            lone = len(run) == 1 and isinstance(run[0], tuple)
+            for flip in ((False, True) if lone else (False,)):
+                d = float(np.hypot(*((run[0][1][-1] if flip else _run_start(run)) - at)))
+                if best is None or d < best[0] - 1e-9:
+                    best = (d, i, flip)
+        _, i, flip = best
+        run = items.pop(i)
+        if flip:
+            run = [(run[0][0], run[0][1][::-1])]
+        out.append(run)
+        at = _run_end(run)
+    return out
+
+
+def _run_start(run: list) -> np.ndarray:
+    first = run[0]
+    return first.origin if isinstance(first, CoupledPass) else first[1][0]
+
+
+def _run_end(run: list) -> np.ndarray:
+    last = run[-1]
+    return last.end if isinstance(last, CoupledPass) else last[1][-1]
+
+
+def _candidate(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, int], head: Head,
+               cfg: Config, u_now: float):
+    """The group's plan with coupling ``c`` of ``rings[ia]`` (nozzle ``pair[0]``) and
+    ``rings[ib]`` (nozzle ``pair[1]``), or None where its moves miss ``w / 20``."""
+    built = _coupled_moves(rings, feats, speeds, c, ia, ib, pair, head, cfg, u_now)
+    if built is None:
+        return None
+    cp, laid = built
+    return _with_rest([cp], laid, rings, feats, speeds, head, closed=c.closed)
+
+
+def _overlaps(arcs: list[tuple[float, float]], lo: float, hi: float, length: float) -> bool:
+    """Whether arc ``(lo, hi)`` (unwrapped, ``hi >= lo``) shares more than a point with any of
+    ``arcs`` on a ring of ``length``."""
+    for a, b in arcs:
+        # the two arcs as offsets from a: [0, b - a] and [lo - a mod L, + (hi - lo)]
+        start = (lo - a) % length
+        if start < (b - a) - MIN_PIECE or start + (hi - lo) > length + MIN_PIECE:
+            return True
+    return False
+
+
+def pairs_by_distance(head: Head) -> list[list[tuple[int, int]]]:
+    """Every ordered nozzle pair ``(a, b)`` with nozzle 1 in it, grouped by their distance
+    (the perimeter pair's first): a coupling at one distance can be laid by any pair of the
+    group, each at its own platform angle (:func:`_nearest_pair`); nozzle 1 lays the rest of
+    the loops, on from where it leaves the pass."""
+    o = head.offsets
+    groups: list[list[tuple[int, int]]] = []
+    dists: list[float] = []
+    for a, b in nozzle_pairs(head):
+        dists.append(float(np.hypot(*(o[b] - o[a]))))
+        groups.append([])
+    for a in range(head.n):
+        for b in range(head.n):
+            if a == b or 0 not in (a, b):
+                continue
+            dist = float(np.hypot(*(o[b] - o[a])))
+            k = int(np.argmin(np.abs(np.array(dists) - dist)))
+            groups[k].append((a, b))
+    return groups
+
+
+def _nearest_pair(c, ring_a: Ring, ring_b: Ring, group: list[tuple[int, int]], head: Head,
+                  u_now: float) -> tuple[int, int]:
+    """The pair of ``group`` whose platform angle at the coupling's start is nearest ``u_now``
+    (the least turning before the pass)."""
+    o = head.offsets
+    chord = ring_b.at(c.t[:1])[0] - ring_a.at(c.s[:1])[0]
+    d = o[[b for _, b in group]] - o[[a for a, _ in group]]
+    u = np.degrees(np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(chord[1], chord[0]))
+    turn = np.abs((u - u_now + 180.0) % 360.0 - 180.0)
+    return group[int(np.argmin(turn))]
+
+
+def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head):
+    """Every coupling ``(coupling, ia, ib, pairs)`` of any two of the group's rings or of one
+    ring with itself (opposite walls), at each nozzle distance (``pairs``: the ordered nozzle
+    pairs at it), longest first (open ones only: a closed one is :func:`_couplings`' case)."""
+    o = head.offsets
+    found = []
+    for group in groups:
+        a, b = group[0]
+        d = o[b] - o[a]
+        D = float(np.hypot(*d))
+        for ia in range(len(rings)):
+            for ib in range(ia, len(rings)):
+                for c in find_couplings(rings[ia], rings[ib], d, step=STEP,
+                                        min_length=MIN_GREEDY * D):
+                    if not c.closed:
+                        found.append((-c.length_a, len(found), c, ia, ib, group))
+    return [row[2:] for row in sorted(found, key=lambda r: r[:2])]
+
+
+def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, layer: Layer,
+            u_now: float, best_time: float):
+    """Several disjoint couplings in one plan (opposite walls of a cube, the two walls of a
+    frame's side): the longest first, each kept only where the plan with it is faster by the
+    estimate than without it. ``(plan or None, its seconds)``."""
+    coupled: list[CoupledPass] = []
+    laid: dict[int, list[tuple[float, float]]] = {}
+    best = None
+    tries = fails = 0
+    seen: set = set()
+    lengths = [Ring(r).length for r in rings]
+    for c, ia, ib, group in _all_couplings(rings, pairs_by_distance(head), head):
+        if tries >= GREEDY_TRIES or fails >= GREEDY_FAILS:
+            break
+        s0, s1 = float(c.s[0]), float(c.s[-1])
+        t0, t1 = sorted((float(c.t[0]), float(c.t[-1])))
+        if _overlaps(laid.get(ia, []), s0, s1, lengths[ia]) \
+                or _overlaps(laid.get(ib, []), t0, t1, lengths[ib]):
+            continue
+        arcs_key = tuple(sorted(((ia, round(s0 % lengths[ia], 1), round(s1 - s0, 1)),
+                                 (ib, round(t0 % lengths[ib], 1), round(t1 - t0, 1)))))
+        if arcs_key in seen:   # the same two stretches, nozzles a and b swapped
+            continue
+        seen.add(arcs_key)
+        u = float(coupled[-1].u) if coupled else u_now
+        pair = _nearest_pair(c, Ring(rings[ia]), Ring(rings[ib]), group, head, u)
+        built = _coupled_moves(rings, feats, speeds, c, ia, ib, pair, head, cfg, u)
+        if built is None:
+            continue
+        cp, arcs = built
+        if any(_overlaps(laid.get(k, []), lo, hi, lengths[k])
+               for k, v in arcs.items() for lo, hi in v):
+            continue
+        tries += 1
+        trial = {k: laid.get(k, []) + arcs.get(k, []) for k in set(laid) | set(arcs)}
+        cand = _with_rest(coupled + [cp], trial, rings, feats, speeds, head, tour=True)
+        t = _seconds(cand, layer, cfg)
+        if t < best_time - 1e-6:
+            coupled, laid, best, best_time = coupled + [cp], trial, cand, t
+            fails = 0
+        else:
+            fails += 1
+    return best, best_time
 
 
 def _seconds(passes: list, layer: Layer, cfg: Config) -> float:
@@ -170,7 +406,7 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
            float(u_now), float(layer.height))
     if cache is not None and key in cache:
         return cache[key] or passes
-    best, best_time = None, None
+    best, best_time, closed = None, None, False
     for c, ia, ib, pair in _couplings(rings, nozzle_pairs(head), head, CANDIDATES):
         cand = _candidate(rings, feats, speeds, c, ia, ib, pair, head, cfg, u_now)
         if cand is None:
@@ -181,7 +417,14 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
         if t < best_time - 1e-6:
             best, best_time = cand, t
             if c.closed and ia != ib:   # both loops whole and faster: nothing lays more
+                closed = True
                 break
+    if not closed and sum(len(r) for r in rings) <= GREEDY_MAX_VERTICES:
+        # several open couplings together, each where it pays (walls: few vertices)
+        many, t = _greedy(passes, rings, feats, speeds, head, cfg, layer, u_now,
+                          _seconds(passes, layer, cfg))
+        if many is not None and (best is None or t < best_time - 1e-6):
+            best, best_time = many, t
     if cache is not None:
         if len(cache) >= CACHE_SIZE:
             cache.clear()
