@@ -323,9 +323,10 @@ def _nearest_pair(c, ring_a: Ring, ring_b: Ring, group: list[tuple[int, int]], h
 
 
 def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head):
-    """Every coupling ``(coupling, ia, ib, pairs)`` of any two of the group's rings or of one
-    ring with itself (opposite walls), at each nozzle distance (``pairs``: the ordered nozzle
-    pairs at it), longest first (open ones only: a closed one is :func:`_couplings`' case)."""
+    """Every coupling ``(coupling, ia, ia, pairs)`` of one of the group's rings with itself
+    (opposite walls: a group's rings are parallel, so one ring's walls with the other's are
+    the same pairs again), at each nozzle distance (``pairs``: the ordered nozzle pairs at
+    it), longest first."""
     o = head.offsets
     found = []
     for group in groups:
@@ -333,18 +334,16 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head):
         d = o[b] - o[a]
         D = float(np.hypot(*d))
         for ia in range(len(rings)):
-            for ib in range(ia, len(rings)):
-                for c in find_couplings(rings[ia], rings[ib], d, step=STEP,
-                                        min_length=MIN_GREEDY * D):
-                    if not c.closed:
-                        found.append((-c.length_a, len(found), c, ia, ib, group))
+            for c in find_couplings(rings[ia], rings[ia], d, step=STEP,
+                                    min_length=MIN_GREEDY * D):
+                found.append((-c.length_a, len(found), c, ia, ia, group))
     return [row[2:] for row in sorted(found, key=lambda r: r[:2])]
 
 
 def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, layer: Layer,
             u_now: float, best_time: float):
-    """Several disjoint couplings in one plan (opposite walls of a cube, the two walls of a
-    frame's side): the longest first, each kept only where the plan with it is faster by the
+    """Several disjoint couplings in one plan (each of a cube's loops, its opposite walls in
+    turn): the longest first, each kept only where the plan with it is faster by the
     estimate than without it. ``(plan or None, its seconds)``."""
     coupled: list[CoupledPass] = []
     laid: dict[int, list[tuple[float, float]]] = {}
