@@ -21,10 +21,10 @@ from mnslice.analysis.simulate import simulate
 from mnslice.gcode.writer import layer_text, layers_text, program_text
 from mnslice.pipeline import program_info, slice_to_text, write_toolpaths
 from mnslice.planner.crosslayer import layer_u_ends, unwind, unwind_shifts, unwound_end
+from mnslice.planner.choose import LayerChooser
 from mnslice.planner.emit import emit_layers
 from mnslice.planner.limits import check_limits, limit_violation
 from mnslice.planner.model import LayerPlan, Pass
-from mnslice.planner.plan import plan_layers
 from mnslice.planner.toolpath import (WORD_E, WORD_F, WORD_U, WORD_XY, WORD_Z, MoveKind,
                                       Toolpath)
 from mnslice.slicer.layers import slice_part
@@ -41,7 +41,8 @@ def _toolpaths(preset: str, strategy: str):
     cfg = load_config(CONFIGS / f"{preset}.toml", {"print": {"strategy": strategy}})
     part = load_part(STAR, machine=cfg.machine)
     layers = slice_part(part, cfg.print)
-    toolpaths = unwind(emit_layers(plan_layers(make_regions(layers, cfg.print), cfg), cfg))
+    chooser = LayerChooser(cfg)   # what the pipeline writes: each layer's chosen toolpath
+    toolpaths = unwind([chooser.choose(reg).toolpath for reg in make_regions(layers, cfg.print)])
     return cfg, part, layers, toolpaths
 
 
