@@ -290,6 +290,17 @@ def _overlaps(arcs: list[tuple[float, float]], lo: float, hi: float, length: flo
 
 
 def pairs_by_distance(head: Head) -> list[list[tuple[int, int]]]:
+    """:func:`_pairs_by_distance` once per head."""
+    key = head.offsets.tobytes()
+    if key not in _PAIRS:
+        _PAIRS[key] = _pairs_by_distance(head)
+    return _PAIRS[key]
+
+
+_PAIRS: dict = {}
+
+
+def _pairs_by_distance(head: Head) -> list[list[tuple[int, int]]]:
     """Every ordered nozzle pair ``(a, b)`` with nozzle 1 in it, grouped by their distance
     (the perimeter pair's first): a coupling at one distance can be laid by any pair of the
     group, each at its own platform angle (:func:`_nearest_pair`); nozzle 1 lays the rest of
@@ -341,13 +352,14 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head):
 
 
 def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, layer: Layer,
-            u_now: float, best_time: float):
+            u_now: float, straight_s):
     """Several disjoint couplings in one plan (each of a cube's loops, its opposite walls in
     turn): the longest first, each kept only where the plan with it is faster by the
-    estimate than without it. ``(plan or None, its seconds)``."""
+    estimate than without it (``straight_s``: the straight plan's seconds, or a callable that
+    times it, called once a coupling is built). ``(plan or None, its seconds)``."""
     coupled: list[CoupledPass] = []
     laid: dict[int, list[tuple[float, float]]] = {}
-    best = None
+    best = best_time = None
     tries = fails = 0
     seen: set = set()
     lengths = [Ring(r).length for r in rings]
@@ -377,6 +389,8 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
         trial = {k: laid.get(k, []) + arcs.get(k, []) for k in set(laid) | set(arcs)}
         cand = _with_rest(coupled + [cp], trial, rings, feats, speeds, head, tour=True)
         t = _seconds(cand, layer, cfg)
+        if best_time is None:
+            best_time = straight_s() if callable(straight_s) else straight_s
         if t < best_time - 1e-6:
             coupled, laid, best, best_time = coupled + [cp], trial, cand, t
             fails = 0
@@ -420,8 +434,10 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
                 break
     if not closed and sum(len(r) for r in rings) <= GREEDY_MAX_VERTICES:
         # several open couplings together, each where it pays (walls: few vertices)
+        straight_s = best_time if best is None and best_time is not None else None
         many, t = _greedy(passes, rings, feats, speeds, head, cfg, layer, u_now,
-                          _seconds(passes, layer, cfg))
+                          straight_s if straight_s is not None
+                          else (lambda: _seconds(passes, layer, cfg)))
         if many is not None and (best is None or t < best_time - 1e-6):
             best, best_time = many, t
     if cache is not None:
