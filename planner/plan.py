@@ -121,13 +121,14 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     cands = [(head, g) for g in infill_candidates(head, spacing_wanted, layer_index, solid, strategy)]
     if strategy == "fast" and head.n > 1:
         cands.append((alone, InfillGeometry(alone.band_at(0.0), spacing_wanted)))
-    w = cfg.print.line_width if solid else 0.0
+    w = cfg.print.line_width
     rasters: dict[float, Raster] = {}
 
     def raster(spacing: float) -> Raster:
         key = round(spacing, 9)
         if key not in rasters:
-            rasters[key] = _raster(area, angle, spacing, _raster_y0(area, angle, spacing, solid), w)
+            rasters[key] = _raster(area, angle, spacing, _raster_y0(area, angle, spacing, solid), w,
+                                   solid)
         return rasters[key]
 
     def build(h: Head, geo: InfillGeometry, phase: int = 0, r: Raster | None = None,
@@ -161,7 +162,7 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     if missed.is_empty:
         return best
     wanted = _raster(missed, angle, spacing_wanted,
-                     _raster_y0(area, angle, spacing_wanted, solid), w)
+                     _raster_y0(area, angle, spacing_wanted, solid), w, solid)
     return best + build(alone, cands[-1][1], r=wanted, u_at=best[-1].u if best else u_now)
 
 
@@ -178,27 +179,30 @@ def _raster_y0(area, angle: float, spacing: float, solid: bool) -> float:
     return shapely.affinity.rotate(area, -angle, origin=(0, 0)).bounds[1] + spacing / 2.0
 
 
-#: a solid line piece whose centre keeps at least ``HUG_DEPTH * w`` inside its area over less
+#: a line piece whose centre keeps at least ``HUG_DEPTH * w`` inside its area over less
 #: than ``HUG_SHARE`` of its length runs along the area's edge, half on the perimeter bead
 HUG_DEPTH, HUG_SHARE = 0.3, 0.5
 
 
-def _raster(area, angle: float, spacing: float, y0: float, bead_width: float) -> Raster:
-    """The lines of ``area`` ``spacing`` apart at ``angle``, line 0 at lateral ``y0``; with a
-    ``bead_width`` (solid areas) without the pieces that hug the area's edge (their strip is
-    left to :mod:`.solidgaps`' gap fill, as wide as it is)."""
-    line, ends = flatten_segments(line_segments(area, angle, spacing, y0, bead_width))
+def _raster(area, angle: float, spacing: float, y0: float, bead_width: float,
+            solid: bool) -> Raster:
+    """The lines of ``area`` ``spacing`` apart at ``angle``, line 0 at lateral ``y0``, without
+    the pieces that hug the area's edge (``bead_width`` beads): a sparse one would lie on the
+    perimeter bead, a solid one's strip is left to :mod:`.solidgaps`' gap fill, as wide as it
+    is (solid line ends on slanted edges are pulled back by the bead too)."""
+    line, ends = flatten_segments(line_segments(area, angle, spacing, y0,
+                                                bead_width if solid else 0.0))
     if bead_width > 0 and len(line):
-        keep = ~_hugging(area, angle, line, ends, spacing, y0, bead_width)
+        keep = ~_hugging(area, angle, line, ends, spacing, y0, bead_width, solid)
         line, ends = line[keep], ends[keep]
     return Raster(line, ends, spacing, y0, angle)
 
 
 def _hugging(area, angle: float, line: np.ndarray, ends: np.ndarray, spacing: float, y0: float,
-             w: float) -> np.ndarray:
+             w: float, solid: bool) -> np.ndarray:
     """``(k,) bool``: the pieces (``line``, ``ends`` of a raster) whose centre lies within
-    ``HUG_DEPTH * w`` of the area's edge over more than ``1 - HUG_SHARE`` of their length, of
-    those long enough that the gap fill takes their strip over."""
+    ``HUG_DEPTH * w`` of the area's edge over more than ``1 - HUG_SHARE`` of their length; of a
+    ``solid`` raster only those long enough that the gap fill takes their strip over."""
     deep = shapely.buffer(area, -HUG_DEPTH * w, join_style="mitre")
     y = y0 + line * spacing
     a = rotate(np.column_stack([ends[:, 0], y]), angle)
@@ -209,8 +213,8 @@ def _hugging(area, angle: float, line: np.ndarray, ends: np.ndarray, spacing: fl
     shapely.prepare(deep)
     length = ends[:, 1] - ends[:, 0]
     inside = shapely.length(shapely.intersection(pieces, deep))
-    # a short piece's strip would be too short for the gap fill (solidgaps.MIN_LENGTH_W): kept
-    return (inside < HUG_SHARE * length) & (length >= (MIN_LENGTH_W + 1.0) * w)
+    # a short solid piece's strip would be too short for the gap fill (solidgaps.MIN_LENGTH_W): kept
+    return (inside < HUG_SHARE * length) & ((length >= (MIN_LENGTH_W + 1.0) * w) | (not solid))
 
 
 def _unreached(area, raster: Raster):

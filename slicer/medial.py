@@ -18,6 +18,8 @@ SAMPLE_STEP = 0.04   # mm: boundary sampling of the Voronoi sites (the axis' acc
 SEGMENT_MAX = 0.5    # mm: longest bead segment (the width is taken per segment)
 SIMPLIFY = 0.01      # mm: centre lines without vertices closer than this to a straight line
 PRUNE_ROUNDS = 3
+CAP_CORNER = 0.9     # the share of the half width at which a free end's cap corners are traced
+STUB_MIN = 0.1       # mm: shortest narrower stub finishing a rounded free end
 
 
 @dataclass(frozen=True)
@@ -165,27 +167,44 @@ def _ray_reach(origins: np.ndarray, ends: np.ndarray, area) -> np.ndarray:
     return share
 
 
-def _extend_ends(lines: list[np.ndarray], free: np.ndarray, reach: np.ndarray, area) -> None:
+def _extend_ends(lines: list[np.ndarray], widths: list[np.ndarray], free: np.ndarray,
+                 reach: np.ndarray, area, clearance: "_Clearance", w_min: float, w_max: float) -> None:
     """Each free end (``free (2, k)``: first, last point of line k) of the open polylines
-    ``lines`` (each ``(m, 2)``, changed in place) moved outwards along its end segment to the
-    boundary of ``area``, at most ``reach (k,)`` far."""
+    ``lines`` (each ``(m, 2)``, with ``widths`` per segment; both changed in place) moved
+    outwards along its end segment to the boundary of ``area``, at most ``reach (k,)`` far.
+
+    The end bead keeps its width as far as its flat cap fits (the cap's centre or either corner
+    inside the area, traced at ``CAP_CORNER`` of the half width, meets the boundary); where the
+    centre goes on further (a rounded end), a narrower stub as wide as the area there finishes it.
+    A cap square to a wall reaches the wall; none crosses into what bounds the area."""
     rows = []
-    for end, prev, f in ((0, 1, free[0]), (-1, -2, free[1])):
-        for i in np.flatnonzero(f):
+    for end, prev in ((0, 1), (-1, -2)):
+        for i in np.flatnonzero(free[0 if end == 0 else 1]):
             d = lines[i][end] - lines[i][prev]
             n = float(np.hypot(*d))
             if n >= 1e-9:
-                rows.append((i, end, *lines[i][end], *(d / n)))
+                rows.append((i, end, *lines[i][end], *(d / n), widths[i][end] / 2.0))
     if not rows:
         return
     rows_a = np.array(rows, float)
     line, end = rows_a[:, 0].astype(int), rows_a[:, 1].astype(int)
-    origin, unit = rows_a[:, 2:4], rows_a[:, 4:6]
+    origin, unit, half = rows_a[:, 2:4], rows_a[:, 4:6], rows_a[:, 6]
     far = reach[line][:, None]
-    share = _ray_reach(origin, origin + unit * far, area)
-    moved = origin + unit * far * share[:, None]
-    for i, k, p in zip(line.tolist(), end.tolist(), moved):
-        lines[i][k] = p
+    normal = np.stack([-unit[:, 1], unit[:, 0]], axis=1) * (CAP_CORNER * half)[:, None]
+    starts = np.concatenate([origin, origin + normal, origin - normal])
+    share = _ray_reach(starts, starts + np.tile(unit * far, (3, 1)), area).reshape(3, -1)
+    inside = shapely.contains_xy(area, *starts[len(origin):].T).reshape(2, -1)
+    centre = origin + unit * far * share[0][:, None]
+    corner = np.where(inside, share[1:], 1.0).min(axis=0)
+    capped = origin + unit * far * np.minimum(share[0], corner)[:, None]
+    tip = 0.5 * (capped + centre)
+    stub = np.clip(2.0 * clearance(tip), w_min, w_max)
+    longer = np.hypot(*(centre - capped).T) > STUB_MIN
+    for i, k, c, t, w, more in zip(line.tolist(), end.tolist(), capped, centre, stub, longer):
+        lines[i][k] = c
+        if more:
+            lines[i] = np.vstack([t, lines[i]]) if k == 0 else np.vstack([lines[i], t])
+            widths[i] = np.r_[w, widths[i]] if k == 0 else np.r_[widths[i], w]
 
 
 def thick_lines(area, w_min: float, w_max: float) -> list[ThickLine]:
@@ -232,5 +251,5 @@ def thick_lines(area, w_min: float, w_max: float) -> list[ThickLine]:
     widths = [width[seg_of[k]:seg_of[k + 1]] for k in np.flatnonzero(good)]
     first, last = starts[good], starts[good] + counts[good] - 1
     reach = 2.0 * np.maximum(rv[first], rv[last])
-    _extend_ends(pieces, free[:, li[first]], reach, area)
+    _extend_ends(pieces, widths, free[:, li[first]], reach, area, clearance, w_min, w_max)
     return [ThickLine(np.ascontiguousarray(p), np.ascontiguousarray(w)) for p, w in zip(pieces, widths)]

@@ -34,7 +34,7 @@ def test_tiling_bands_lay_every_line_once_on_its_line(preset):
         rank, g, _ = band_tiling(band, s)
         assert len(set(rank.tolist())) == head.n and g >= 1
         for angle in (0.0, 90.0):
-            raster = _raster(area, angle, s, s / 2.0, 0.45)
+            raster = _raster(area, angle, s, s / 2.0, 0.45, True)
             placed, u = _band_for(head, InfillGeometry(band, s), angle, 0.0)
             passes = band_passes(raster, placed, u, Feature.SOLID_INFILL, 40.0, True)
             t = np.array([np.cos(np.radians(angle)), np.sin(np.radians(angle))])

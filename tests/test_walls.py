@@ -140,3 +140,47 @@ def test_brim_surrounds_the_first_layer_outside_the_part(tmp_path_factory):
     assert r.max() == pytest.approx(3.0 + 2.0 + 3.0 + W / 2, abs=0.05)
     assert chk["outside_share"] <= 0.001
     assert not np.any((dep.feature == names.index("Skirt/Brim")) & (dep.layer > 0))
+
+
+@pytest.mark.parametrize("preset", ["single", "square4"])
+def test_sparse_lines_do_not_lie_on_the_inner_perimeter(tmp_path, preset):
+    # a 6.3 x 9.5 mm island, centred: the sparse grid's lines at x = +-2.25 lie on the inner
+    # edge of the inner perimeter's bead (3.15 - 0.9); laid, they put 5.8 % of the layer twice
+    mesh = m3d.Manifold.cube([6.3, 9.5, 3.0]).translate([-3.15, -4.75, 0.0]).to_mesh()
+    path = tmp_path / "island.stl"
+    trimesh.Trimesh(np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts)).export(path)
+    program, sim, chk = _read_back(path, preset)
+    sparse = [r for r in chk["per_layer"] if not r["solid"]]
+    assert len(sparse) >= 5
+    assert max(r["overlap"] for r in sparse) <= 0.01
+    names = program.feature_names
+    infill = sim.deposits.feature == names.index("Internal infill")
+    assert infill.any()                        # the grid's middle line is still laid
+    assert chk["outside_share"] <= 0.001 and chk["flow_error_max"] <= 0.01
+
+
+def test_a_round_gap_gets_a_bead_that_stays_inside_it():
+    # the round gap 0.94 mm across inside the sphere's last loop at its pole (the loop's points
+    # as written): the medial axis runs out to the rim; a full-width flat cap there stuck out of
+    # the gap into the loop's bead (28 % of the gap's area, 3.2 % of the layer laid twice)
+    q = [(0.0, 0.707), (-0.354, 0.604), (-0.457, 0.515), (-0.57, 0.379), (-0.709, 0.0)]
+    q = q + [(x, -y) for x, y in q[-2::-1]]
+    q = q + [(-x, y) for x, y in q[-2:0:-1]]
+    gap = shapely.Polygon(q).buffer(-W / 2.0, join_style="mitre")
+    lines = thick_lines(gap, W / 4, 2 * W)
+    assert lines
+    beads = shapely.union_all([shapely.buffer(shapely.LineString(ln.points[i:i + 2]), w / 2.0,
+                                              cap_style="flat")
+                               for ln in lines for i, w in enumerate(ln.widths)])
+    assert beads.difference(gap).area <= 0.05 * gap.area
+    assert beads.intersection(gap).area >= 0.7 * gap.area
+
+
+def test_a_strip_square_at_its_ends_is_filled_to_its_ends():
+    # a 20 x 0.3 mm strip: the bead keeps its width up to the end walls (the cap fits there)
+    strip = shapely.box(0.0, 0.0, 20.0, 0.3)
+    lines = thick_lines(strip, W / 4, 2 * W)
+    assert len(lines) == 1
+    xs = lines[0].points[:, 0]
+    assert xs.min() <= 0.02 and xs.max() >= 19.98
+    assert np.abs(lines[0].widths - 0.3).max() <= 0.02
