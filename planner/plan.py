@@ -29,9 +29,10 @@ from .infill import Raster, band_passes, band_tiling, flatten_segments, line_seg
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
 from .model import LayerPlan, Pass
-from .pairs import with_coupled_pairs
+from .pairs import _seconds, with_coupled_pairs
 from .passes import pass_time
 from .patterns import WAVY_PATTERNS, fit_pattern, pattern_passes
+from .strips import STRIP_SAVING, lines_within, strip_islands
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,22 @@ def infill_candidates(head: Head, spacing: float, layer_index: int, solid: bool,
     return out
 
 
+def pair_geometries(head: Head, spacing: float, lines: int) -> list[InfillGeometry]:
+    """Two-nozzle bands of the head's closest nozzle pairs laying lines ``j`` apart (``j`` 1
+    or 2, below ``lines``), nozzle b behind or ahead: for areas of a few lines, where a band
+    of all nozzles cannot lay adjacent lines together (a square head's four tracks are never
+    within a few line widths of each other)."""
+    if head.n < 2 or lines < 2:
+        return []
+    a, b = np.triu_indices(head.n, 1)
+    dist = np.hypot(*(head.offsets[b] - head.offsets[a]).T)
+    close = dist <= dist.min() * (1.0 + 1e-6)
+    return [InfillGeometry(head.band_at(head.spacing_angle(int(i), int(k), j * spacing, lead),
+                                        members=np.array([i, k])), spacing)
+            for i, k in zip(a[close], b[close]) for j in (1, 2) if j < lines
+            for lead in (False, True)]
+
+
 SOLID_GAP_TOL = 1e-3     # a solid band's line spacing may exceed the wanted one by this share
 SOLID_TILING_TOL = 3e-3  # and a tiling band's differ from it by this share
 
@@ -102,13 +119,16 @@ def _band_for(head: Head, geo: InfillGeometry, angle: float, u_now: float) -> tu
     t = rotate(np.array([1.0, 0.0]), angle)
     u = _nearest_angle(geo.band.phi_deg - angle, u_now)
     lat, ahead = track_offsets(head.offsets, u, t)
-    return Band(geo.band.phi_deg, geo.band.pitch, lat, ahead), u
+    out = np.isnan(geo.band.lateral)               # nozzles not in the band stay out of it
+    return Band(geo.band.phi_deg, geo.band.pitch, np.where(out, np.nan, lat),
+                np.where(out, np.nan, ahead)), u
 
 
 def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: float, solid: bool,
                       head: Head, cfg: Config, layer_index: int, speed: float,
-                      u_now: float) -> list[Pass]:
-    """The cheapest plan over the candidate bands (and, in ``fast``, one nozzle alone).
+                      u_now: float, extra: tuple = ()) -> list[Pass]:
+    """The cheapest plan over the candidate bands (and ``extra`` ones; in ``fast``, one
+    nozzle alone too).
 
     In ``fast``, a polygon band's spacing (its pitch over a whole number) differs a little from
     the wanted one, so its lines lie elsewhere: the pieces of ``area`` they miss altogether get
@@ -119,6 +139,7 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     serpentine = strategy == "fast"
     alone = Head(head.offsets[:1])
     cands = [(head, g) for g in infill_candidates(head, spacing_wanted, layer_index, solid, strategy)]
+    cands += [(head, g) for g in extra]
     if strategy == "fast" and head.n > 1:
         cands.append((alone, InfillGeometry(alone.band_at(0.0), spacing_wanted)))
     w = cfg.print.line_width
@@ -493,12 +514,56 @@ class LayerPlanner:
             passes += single_loop_passes(ring, 0, self.u, self.head.offsets, Feature.SKIRT_BRIM,
                                          self._speed("skirt_speed", idx))
             self.cursor = passes[-1].end if passes else self.cursor
-        passes += overhang_perimeters(self._loop_passes(reg.loops, idx), reg.air,
-                                      self._speed("overhang_speed", idx))
-        passes += self._gap_passes(reg, idx)
-        passes += self._infill_passes(reg)
+        pc = self.cfg.print
+        strips = strip_islands(reg.layer.region, pc.line_width, pc.perimeters, reg.air) \
+            if pc.strip_walls and pc.perimeters > 0 and pc.strategy == "fast" else {}
+        laid = {}                        # island -> its lines, where they beat its loops
+        for i, (sub, island, angle) in zip(sorted(strips), _split_strips(reg, strips)[1]):
+            lines = self._strip_lines(sub, island, angle, idx)
+            if lines:
+                laid[i] = lines
+        rest, _ = _split_strips(reg, {i: strips[i] for i in laid})
+        passes += self._body_passes(rest, idx)
+        for lines in laid.values():
+            passes += lines
+            self.u, self.cursor = lines[-1].u, lines[-1].end
         passes += self._air_fill_passes(reg)
         return LayerPlan(reg.layer, tuple(passes))
+
+    def _body_passes(self, reg: LayerRegions, idx: int) -> list[Pass]:
+        """Perimeters (overhang ones typed), thin walls and gap fill, infill."""
+        passes = overhang_perimeters(self._loop_passes(reg.loops, idx), reg.air,
+                                     self._speed("overhang_speed", idx))
+        passes += self._gap_passes(reg, idx)
+        return passes + self._infill_passes(reg)
+
+    def _from_cursor(self, passes: list[Pass]) -> float:
+        """Estimated seconds of ``passes`` (trapezoidal, as emitted) and of the travel to them
+        from the cursor."""
+        if not passes:
+            return 0.0
+        to = float(np.hypot(*(passes[0].origin - self.cursor))) if self.cursor is not None else 0.0
+        return to / self.cfg.machine.travel_speed + _seconds(passes, self.layer, self.cfg)
+
+    def _strip_lines(self, sub: LayerRegions, island, angle: float, idx: int) -> list[Pass]:
+        """A strip island (``planner.strips``) as ``Thin wall`` lines along it, as wide as they
+        must be to tile it edge to edge (about the line width; laid by bands or pairs of
+        nozzles), where the trapezoidal estimate of their passes saves ``STRIP_SAVING`` of the
+        time of its loops, gap fill and infill (``sub``), each planned from the layer's start;
+        else ``[]`` (its loops then stay with the rest of the layer's, in their order)."""
+        start = (self.u, self.cursor)
+        walls = self._body_passes(sub, idx)
+        self.u, self.cursor = start
+        across = _width_across(island, angle)
+        count = max(2, int(round(across / self.cfg.print.line_width)))
+        s = across / count
+        lines = _fill_area_passes(island, Feature.THIN_WALL, angle, s, True, self.head, self.cfg,
+                                  idx, self._speed("external_perimeter_speed", idx), self.u,
+                                  extra=tuple(pair_geometries(self.head, s, count)))
+        lines = [replace(p, width=s) for p in lines]
+        if lines and self._from_cursor(lines) < (1.0 - STRIP_SAVING) * self._from_cursor(walls):
+            return lines
+        return []
 
     def _air_fill_passes(self, reg: LayerRegions) -> list[Pass]:
         """Bridges and supports (:func:`.bridges.air_fill_jobs`), laid as infill. The same
@@ -521,6 +586,49 @@ class LayerPlanner:
                 self.cursor = passes[-1].end
             out += passes
         return out
+
+
+def _split_strips(reg: LayerRegions, strips: dict[int, float]):
+    """``reg`` without the strip islands ``strips`` (``{island: angle}``), and for each of them
+    ``(its own regions, the island, its angle)``: its loops, thin walls, gap fill and infill
+    areas (no air: a strip over air is not one)."""
+    if not strips:
+        return reg, []
+    polys = reg.layer.region.geoms
+    empty = shapely.MultiPolygon()
+    thin, gaps = list(reg.thin_walls), list(reg.gap_fill)
+    cut = shapely.union_all([polys[i] for i in strips])
+    islands = []
+    for i, angle in sorted(strips.items()):
+        island = polys[i]
+        own_thin, thin = lines_within(thin, island)
+        own_gaps, gaps = lines_within(gaps, island)
+
+        def inside(area):
+            return empty if area is None or area.is_empty else _multi(area.intersection(island))
+        sub = replace(reg, loops=tuple(lp for lp in reg.loops if lp.island == i),
+                      solid=inside(reg.solid), top=inside(reg.top), sparse=inside(reg.sparse),
+                      thin_walls=tuple(own_thin), gap_fill=tuple(own_gaps), air=None, bridges=())
+        islands.append((sub, island, angle))
+
+    def outside(area):
+        return area if area is None or area.is_empty else _multi(area.difference(cut))
+    rest = replace(reg, loops=tuple(lp for lp in reg.loops if lp.island not in strips),
+                   solid=outside(reg.solid), top=outside(reg.top), sparse=outside(reg.sparse),
+                   thin_walls=tuple(thin), gap_fill=tuple(gaps))
+    return rest, islands
+
+
+def _width_across(area, angle: float) -> float:
+    """The extent of ``area`` across the direction ``angle`` (degrees)."""
+    b = shapely.affinity.rotate(area, -angle, origin=(0, 0)).bounds
+    return b[3] - b[1]
+
+
+def _multi(geom) -> shapely.MultiPolygon:
+    """The polygons of ``geom`` as a MultiPolygon (lines and points left out)."""
+    parts = [g for g in shapely.get_parts(geom) if g.geom_type == "Polygon" and not g.is_empty]
+    return shapely.MultiPolygon(parts)
 
 
 def plan_layers(regions: list[LayerRegions], cfg: Config, progress=None) -> list[LayerPlan]:

@@ -188,6 +188,7 @@ class PrintConfig(_Section):
     skirt_speed: Speed = 30.0
     gap_fill_speed: Speed = 20.0   # thin walls go at external_perimeter_speed
     solid_gap_fill: bool = True    # gap fill in the strips solid lines leave, inside perimeters (planner.solidgaps)
+    strip_walls: bool = True       # narrow straight islands as lines along them where faster (planner.strips)
     first_layer_speed: Speed = 20.0
     # planner: "thesis" = Mhatre 2019 as published (uni-directional passes, perimeter pairs
     # turning at every vertex); "fast" = bi-directional serpentine bands, one-nozzle perimeters

@@ -1,0 +1,71 @@
+"""Narrow straight islands laid as lines along their length (issue 10: a machined box's walls).
+
+An island that is a straight strip about as narrow as its perimeters (the shared box's 2.4 mm walls: two loops each way and a 0.6 mm gap fill at the gap fill speed down the
+middle) can instead be laid as straight lines along its length, ``w`` apart, that tile it from
+edge to edge: bands of nozzles then lay several of them in one head move, as they lay solid
+infill. The lines are the wall (``External perimeter``, at its speed). Each such island is
+laid one way or the other, whichever the trapezoidal estimate of its passes says is faster
+(``planner.plan.LayerPlanner``); ``[print] strip_walls = false`` keeps every island's loops.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import shapely
+
+#: an island is a strip when it fills its minimum rotated rectangle to this share, that
+#: rectangle's long side is this many times its short side, and the short side lies between
+#: ``STRIP_MIN_W`` line widths and its perimeters' beads with two more (at most a sliver of
+#: infill inside the loops)
+STRIP_FILL = 0.97
+STRIP_ASPECT = 8.0
+STRIP_MIN_W = 1.5
+#: the lines replace the loops only where they save this share of their estimated time
+STRIP_SAVING = 0.02
+
+
+def strip_angle(island, w: float, perimeters: int) -> float | None:
+    """The direction (degrees, in [0, 180)) of the long axis of ``island`` (a Polygon) when it
+    is a narrow straight strip (see the module), else ``None``."""
+    if island.is_empty or len(island.interiors):
+        return None
+    rect = shapely.minimum_rotated_rectangle(island)
+    if rect.geom_type != "Polygon" or rect.area <= 0:
+        return None
+    c = np.asarray(rect.exterior.coords)[:3]
+    sides = np.diff(c, axis=0)                       # (2, 2): two adjacent sides
+    lengths = np.hypot(*sides.T)
+    long_i = int(np.argmax(lengths))
+    long_side, short_side = lengths[long_i], lengths[1 - long_i]
+    if not (STRIP_MIN_W * w <= short_side <= (2 * perimeters + 2) * w):
+        return None
+    if long_side < STRIP_ASPECT * short_side or island.area < STRIP_FILL * rect.area:
+        return None
+    dx, dy = sides[long_i]
+    return float(np.degrees(np.arctan2(dy, dx)) % 180.0)
+
+
+def strip_islands(region, w: float, perimeters: int, air=None) -> dict[int, float]:
+    """``{island index: long-axis angle}`` of the islands of ``region`` (a MultiPolygon, in
+    the order ``Loop.island`` indexes) that are strips, leaving out any island over air
+    (its overhang perimeters and bridges are planned as they are)."""
+    out: dict[int, float] = {}
+    for i, island in enumerate(region.geoms):
+        angle = strip_angle(island, w, perimeters)
+        if angle is None:
+            continue
+        if air is not None and not air.is_empty and island.intersection(air).area > 1e-6:
+            continue
+        out[i] = angle
+    return out
+
+
+def lines_within(lines, island) -> tuple[list, list]:
+    """The thick lines (``ThickLine``) of ``lines`` inside ``island`` (their first point
+    covered by it, buffered a little) and the others, each in their order."""
+    if not lines:
+        return [], []
+    grown = island.buffer(1e-3)
+    firsts = shapely.points(np.array([ln.points[0] for ln in lines]))
+    inside = shapely.covered_by(firsts, grown)
+    return ([ln for ln, k in zip(lines, inside) if k], [ln for ln, k in zip(lines, inside) if not k])
