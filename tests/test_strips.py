@@ -1,0 +1,83 @@
+"""Issue 10: narrow straight islands (a machined box's 2.4 mm walls) laid as ``Thin wall``
+lines along them by pairs of nozzles (``planner/strips.py``), read back from written programs."""
+
+from __future__ import annotations
+
+import manifold3d as m3d
+import numpy as np
+import pytest
+import shapely
+import trimesh
+
+from mnslice.analysis.check import deposition_check
+from mnslice.analysis.simulate import bead_widths, simulate
+from mnslice.analysis.timing import estimate
+from mnslice.config import load_config
+from mnslice.gcode.reader import read_program
+from mnslice.pipeline import slice_to_text
+from mnslice.planner.strips import strip_angle
+
+from _paths import CONFIGS
+
+W = 0.45
+
+
+def test_strips_are_narrow_straight_islands():
+    strip = shapely.box(0.0, 0.0, 60.0, 2.4)
+    assert strip_angle(strip, W, 2) == pytest.approx(0.0, abs=1e-6)
+    turned = shapely.affinity.rotate(strip, 30.0)
+    assert strip_angle(turned, W, 2) == pytest.approx(30.0, abs=1e-6)
+    assert strip_angle(shapely.box(0.0, 0.0, 60.0, 5.0), W, 2) is None      # room for infill
+    assert strip_angle(shapely.box(0.0, 0.0, 10.0, 2.4), W, 2) is None      # short
+    ell = shapely.union_all([strip, shapely.box(0.0, 0.0, 2.4, 30.0)])
+    assert strip_angle(ell, W, 2) is None                                    # not straight
+    ring = shapely.box(0.0, 0.0, 60.0, 2.4).difference(shapely.box(10.0, 1.0, 20.0, 1.4))
+    assert strip_angle(ring, W, 2) is None                                   # a hole
+
+
+def _walls(tmp_path, height: float = 1.2):
+    walls = [m3d.Manifold.cube([60.0, 2.4, height]).translate([-30.0, 18.0, 0.0]),
+             m3d.Manifold.cube([60.0, 2.4, height]).translate([-30.0, -20.4, 0.0]),
+             m3d.Manifold.cube([2.4, 34.0, height]).translate([-29.0, -17.0, 0.0])]
+    mesh = (walls[0] + walls[1] + walls[2]).to_mesh()
+    path = tmp_path / "walls.stl"
+    trimesh.Trimesh(np.asarray(mesh.vert_properties)[:, :3], np.asarray(mesh.tri_verts)).export(path)
+    return path
+
+
+def _read_back(stl, preset: str, strips: bool):
+    cfg = load_config(CONFIGS / f"{preset}.toml", {"print": {"strip_walls": strips}})
+    text, _, _ = slice_to_text(stl, cfg)
+    program = read_program(stl.name + ".gcode", text=text)
+    sim = simulate(program)
+    return text, program, sim, deposition_check(sim, stl), estimate(program).total
+
+
+@pytest.mark.parametrize("preset", ["square4", "linear2"])
+def test_strip_walls_are_laid_by_pairs_and_tile_the_walls(tmp_path, preset):
+    stl = _walls(tmp_path)
+    _, _, _, _, loops_s = _read_back(stl, preset, False)
+    _, program, sim, chk, strips_s = _read_back(stl, preset, True)
+    assert strips_s < 0.9 * loops_s, (strips_s, loops_s)
+    dep = sim.deposits
+    thin = dep.feature == program.feature_names.index("Thin wall")
+    skirt = dep.feature == program.feature_names.index("Skirt/Brim")
+    assert dep.length[thin].sum() > 0.7 * dep.length[~skirt].sum()   # the 34 mm wall keeps its loops
+    # two nozzles lay the walls' lines together: both deposit on the same moves
+    per_move = np.bincount(dep.move[thin], minlength=len(program.moves))
+    together = thin & (per_move[dep.move] == 2)
+    # 60 mm lines, the partner 20 mm behind, the fifth line alone: 160 of 300 mm together
+    assert dep.length[together].sum() >= 0.45 * dep.length[thin].sum()
+    widths = bead_widths(program, dep)[thin]
+    assert np.allclose(widths, 2.4 / 5, atol=0.01)           # five lines tile 2.4 mm
+    for r in chk["per_layer"]:
+        assert r["coverage"] >= 0.98, (r["layer"], r["coverage"])
+        assert r["overlap"] <= 0.01, (r["layer"], r["overlap"])
+    assert chk["outside_share"] <= 0.001 and chk["flow_error_max"] <= 0.01
+
+
+def test_one_nozzle_keeps_the_loops_where_the_lines_save_nothing(tmp_path):
+    stl = _walls(tmp_path)
+    loops_text, *_ = _read_back(stl, "single", False)
+    strips_text, *_ = _read_back(stl, "single", True)
+    assert strips_text == loops_text
