@@ -3,7 +3,9 @@
 An island that is a straight strip about as narrow as its perimeters (the shared box's 2.4 mm walls: two loops each way and a 0.6 mm gap fill at the gap fill speed down the
 middle) can instead be laid as straight lines along its length, ``w`` apart, that tile it from
 edge to edge: bands of nozzles then lay several of them in one head move, as they lay solid
-infill. The lines are the wall (``External perimeter``, at its speed). Each such island is
+infill. The lines are the wall (``Thin wall``: each as wide as the strip over their count); a
+pass that lays one of the two edge lines goes at the external perimeter's speed, the others at
+the perimeters'. Each such island is
 laid one way or the other, whichever the trapezoidal estimate of its passes says is faster
 (``planner.plan.LayerPlanner``); ``[print] strip_walls = false`` keeps every island's loops.
 """
@@ -12,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+
+from mnslice.frames import rotate
 
 #: an island is a strip when it fills its minimum rotated rectangle to this share, that
 #: rectangle's long side is this many times its short side, and the short side lies between
@@ -57,6 +61,20 @@ def strip_islands(region, w: float, perimeters: int, air=None) -> dict[int, floa
         if air is not None and not air.is_empty and island.intersection(air).area > 1e-6:
             continue
         out[i] = angle
+    return out
+
+
+def edge_passes(passes, island, offsets: np.ndarray, spacing: float) -> np.ndarray:
+    """``(p,) bool``: the strip passes that lay one of ``island``'s two edge lines (a track
+    within ``spacing`` of its boundary); nozzle k's track is nozzle 1's shifted by
+    ``R(-u) o_k`` (``offsets (n, 2)``, machine frame)."""
+    boundary = island.exterior
+    out = np.zeros(len(passes), bool)
+    for i, p in enumerate(passes):
+        k = p.spans[:, 0].astype(int)
+        mid = 0.5 * (p.spans[:, 1] + p.spans[:, 2])
+        at = p.origin + mid[:, None] * p.direction + rotate(offsets[k], -p.u)
+        out[i] = bool((shapely.distance(shapely.points(at), boundary) < spacing).any())
     return out
 
 

@@ -53,7 +53,7 @@ def _read_back(stl, preset: str, strips: bool):
     return text, program, sim, deposition_check(sim, stl), estimate(program).total
 
 
-@pytest.mark.parametrize("preset", ["square4", "linear2"])
+@pytest.mark.parametrize("preset", ["square4"])
 def test_strip_walls_are_laid_by_pairs_and_tile_the_walls(tmp_path, preset):
     stl = _walls(tmp_path)
     _, _, _, _, loops_s = _read_back(stl, preset, False)
@@ -68,6 +68,8 @@ def test_strip_walls_are_laid_by_pairs_and_tile_the_walls(tmp_path, preset):
     together = thin & (per_move[dep.move] == 2)
     # 60 mm lines, the partner 20 mm behind, the fifth line alone: 160 of 300 mm together
     assert dep.length[together].sum() >= 0.45 * dep.length[thin].sum()
+    feeds = np.round(program.moves.feed[dep.move[thin & (dep.layer > 0)]] / 60.0)
+    assert set(np.unique(feeds).tolist()) == {30.0, 40.0}     # edge lines / inner lines
     widths = bead_widths(program, dep)[thin]
     assert np.allclose(widths, 2.4 / 5, atol=0.01)           # five lines tile 2.4 mm
     for r in chk["per_layer"]:
@@ -76,8 +78,16 @@ def test_strip_walls_are_laid_by_pairs_and_tile_the_walls(tmp_path, preset):
     assert chk["outside_share"] <= 0.001 and chk["flow_error_max"] <= 0.01
 
 
-def test_one_nozzle_keeps_the_loops_where_the_lines_save_nothing(tmp_path):
+@pytest.mark.parametrize("preset", ["single", "linear2"])
+def test_strip_walls_never_cost_time(tmp_path, preset):
+    # one nozzle, or linear2 whose loops pair their own opposite sides (planner.pairs): the
+    # lines are kept only where they save time, and the walls stay covered
     stl = _walls(tmp_path)
-    loops_text, *_ = _read_back(stl, "single", False)
-    strips_text, *_ = _read_back(stl, "single", True)
-    assert strips_text == loops_text
+    _, _, _, _, loops_s = _read_back(stl, preset, False)
+    _, program, sim, chk, strips_s = _read_back(stl, preset, True)
+    assert strips_s <= loops_s + 1e-6
+    thin = sim.deposits.feature == program.feature_names.index("Thin wall")
+    speeds = program.moves.feed[sim.deposits.move[thin]] / 60.0
+    assert set(np.round(np.unique(speeds)).tolist()) <= {20.0, 30.0, 40.0}   # first layer, edge, inner
+    assert chk["coverage_min"] >= 0.98 and chk["overlap_max"] <= 0.01
+    assert chk["outside_share"] <= 0.001 and chk["flow_error_max"] <= 0.01
