@@ -32,7 +32,7 @@ from .model import LayerPlan, Pass
 from .pairs import _seconds, with_coupled_pairs
 from .passes import pass_time
 from .patterns import WAVY_PATTERNS, fit_pattern, pattern_passes
-from .strips import STRIP_SAVING, edge_passes, lines_within, strip_islands
+from .strips import STRIP_SAVING, edge_passes, lines_within, strip_counts, strip_islands
 
 
 @dataclass(frozen=True)
@@ -547,25 +547,29 @@ class LayerPlanner:
 
     def _strip_lines(self, sub: LayerRegions, island, angle: float, idx: int) -> list[Pass]:
         """A strip island (``planner.strips``) as ``Thin wall`` lines along it, as wide as they
-        must be to tile it edge to edge (about the line width; laid by bands or pairs of
-        nozzles; the passes laying an edge line at the external perimeter's speed), where the trapezoidal estimate of their passes saves ``STRIP_SAVING`` of the
+        must be to tile it edge to edge (``strip_counts``: about the line width; laid by bands
+        or pairs of nozzles; the passes laying an edge line at the external perimeter's speed;
+        the fastest count), where the trapezoidal estimate of their passes saves ``STRIP_SAVING`` of the
         time of its loops, gap fill and infill (``sub``), each planned from the layer's start;
         else ``[]`` (its loops then stay with the rest of the layer's, in their order)."""
         start = (self.u, self.cursor)
         walls = self._body_passes(sub, idx)
         self.u, self.cursor = start
         across = _width_across(island, angle)
-        count = max(2, int(round(across / self.cfg.print.line_width)))
-        s = across / count
         outer = self._speed("external_perimeter_speed", idx)
-        lines = _fill_area_passes(island, Feature.THIN_WALL, angle, s, True, self.head, self.cfg,
-                                  idx, outer, self.u, extra=tuple(pair_geometries(self.head, s, count)))
-        edge = edge_passes(lines, island, self.head.offsets, s)
         inner = self._speed("perimeter_speed", idx)
-        lines = [replace(p, width=s, speed=outer if e else inner) for p, e in zip(lines, edge)]
-        if lines and self._from_cursor(lines) < (1.0 - STRIP_SAVING) * self._from_cursor(walls):
-            return lines
-        return []
+        best, best_s = [], (1.0 - STRIP_SAVING) * self._from_cursor(walls)
+        for count in strip_counts(across, self.cfg.print.line_width):
+            s = across / count
+            lines = _fill_area_passes(island, Feature.THIN_WALL, angle, s, True, self.head,
+                                      self.cfg, idx, outer, self.u,
+                                      extra=tuple(pair_geometries(self.head, s, count)))
+            edge = edge_passes(lines, island, self.head.offsets, s)
+            lines = [replace(p, width=s, speed=outer if e else inner) for p, e in zip(lines, edge)]
+            t = self._from_cursor(lines) if lines else float("inf")
+            if t < best_s:
+                best, best_s = lines, t
+        return best
 
     def _air_fill_passes(self, reg: LayerRegions) -> list[Pass]:
         """Bridges and supports (:func:`.bridges.air_fill_jobs`), laid as infill. The same

@@ -26,6 +26,9 @@ STRIP_ASPECT = 8.0
 STRIP_MIN_W = 1.5
 #: the lines replace the loops only where they save this share of their estimated time
 STRIP_SAVING = 0.02
+#: a strip line's width, in line widths (PrusaSlicer's default external perimeter is 1.125
+#: nozzle diameters, its perimeters up to about 1.5 are common)
+STRIP_WIDTHS = (0.9, 1.35)
 
 
 def strip_angle(island, w: float, perimeters: int) -> float | None:
@@ -62,6 +65,16 @@ def strip_islands(region, w: float, perimeters: int, air=None) -> dict[int, floa
             continue
         out[i] = angle
     return out
+
+
+def strip_counts(across: float, w: float) -> list[int]:
+    """How many lines may tile a strip ``across`` wide: each from ``STRIP_WIDTHS[0]`` to
+    ``STRIP_WIDTHS[1]`` line widths wide (at least 2 lines; the nearest count where none fits).
+    An even count lets a pair of nozzles lay every line in pairs."""
+    lo, hi = STRIP_WIDTHS
+    counts = [k for k in range(max(2, int(np.ceil(across / (hi * w)))),
+                               int(np.floor(across / (lo * w))) + 1)]
+    return counts or [max(2, int(round(across / w)))]
 
 
 def edge_passes(passes, island, offsets: np.ndarray, spacing: float) -> np.ndarray:
