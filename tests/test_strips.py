@@ -92,3 +92,12 @@ def test_strip_walls_never_cost_time(tmp_path, preset):
     assert set(np.round(np.unique(speeds)).tolist()) <= {20.0, 30.0, 40.0}   # first layer, edge, inner
     assert chk["coverage_min"] >= 0.98 and chk["overlap_max"] <= 0.01
     assert chk["outside_share"] <= 0.001 and chk["flow_error_max"] <= 0.01
+
+
+def test_strip_line_counts_keep_the_widths_near_the_line_width():
+    from mnslice.planner.strips import strip_counts
+    assert strip_counts(2.4, W) == [4, 5]        # 0.6 and 0.48 mm lines
+    assert strip_counts(2.7, W) == [5, 6]
+    for across in (1.2, 1.5, 2.4, 2.7):
+        for k in strip_counts(across, W):
+            assert 0.9 * W - 1e-9 <= across / k <= 1.35 * W + 1e-9
