@@ -212,7 +212,7 @@ def test_pair_passes_type_their_inner_loop_as_perimeter(pair_program):
 # ---------------------------------------------------------------- line_widths / materials
 def test_line_widths_and_materials_reach_the_header_and_the_check(cfg2, tmp_path):
     cfg = load_config(None, {"head": {**LINEAR2, "line_widths": [0.45, 0.9],
-                                      "materials": ["PLA", "TPU"]}})
+                                      "nozzle_diameters": [0.4, 0.8], "materials": ["PLA", "TPU"]}})
     text = _program(cfg, unwind([_pair_layer(0, [EXT, EXT])]))
     assert "; mnslice:line_widths = 0.45 0.9\n" in text
     assert "; mnslice:materials = PLA TPU\n" in text

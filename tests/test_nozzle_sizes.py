@@ -87,3 +87,18 @@ def test_widths_that_do_not_fit_their_nozzles_are_refused(head, printing, why):
     data = tomllib.loads(f'[head]\nlayout = "polygon"\nnozzles = 4\n{head}\n[print]\n{printing}\n')
     with pytest.raises(ConfigError, match=why.replace("[", r"\[").replace("]", r"\]").replace(".", r"\.")):
         config_from_dict(data)
+
+
+def test_line_widths_without_nozzle_diameters_must_be_the_laid_width(tmp_path):
+    """Without nozzle_diameters every nozzle lays print.line_width: a header stating another
+    width would contradict the program, so it is refused in one line; the laid width is taken."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[head]\nlayout = "polygon"\nnozzles = 4\nline_widths = [0.45, 0.45, 0.9, 0.9]\n')
+    out = tmp_path / "x.gcode"
+    r = subprocess.run([str(MNSLICE), str(PART), "--config", str(cfg), "-o", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith("error: ") and "line_widths[2]: 0.9 mm differs from print.line_width" in r.stderr
+    assert not out.exists()
+    same = load_config(None, {"head": {"layout": "polygon", "nozzles": 4, "line_widths": [0.45] * 4}})
+    assert same.head.bead_widths() == [0.45] * 4

@@ -134,7 +134,7 @@ class HeadConfig(_Section):
     temperature: Temperature = 210.0
     bed_temperature: BedTemperature = 0.0
     # contract 2's optional per-nozzle header lines (one value per nozzle). With uniform
-    # nozzles the planner lays print.line_width and line_widths is only stated, for readers;
+    # nozzles the planner lays print.line_width, so line_widths must state it for every nozzle;
     # with nozzle_diameters of different sizes each nozzle lays its own width (planner.sizes),
     # line_widths defaulting to 1.125 x each diameter (PrusaSlicer's default extrusion width)
     line_widths: list[LineWidth] | None = None
@@ -242,6 +242,8 @@ class Config(_Section):
             _check_nozzle_bound(key, getattr(self.print, key), relative, self.head.nozzle_diameter)
         if self.head.nozzle_diameters is not None:
             _check_nozzle_sizes(self)
+        elif self.head.line_widths is not None:
+            _check_stated_widths(self)
         if self.head.nozzles > 1:
             offs = self.head.offset_array()
             d = np.linalg.norm(offs[:, None, :] - offs[None, :, :], axis=-1)
@@ -277,6 +279,16 @@ def _check_nozzle_sizes(cfg: "Config") -> None:
                              f"[{lo * d:g}, {hi * d:g}] mm for nozzle {k + 1}'s {d:g} mm")
     if len(set(h.nozzle_diameters)) > 1 and cfg.print.strategy != "fast":
         raise ValueError("head.nozzle_diameters: nozzles of different sizes need strategy = 'fast'")
+
+
+def _check_stated_widths(cfg: "Config") -> None:
+    """``line_widths`` without ``nozzle_diameters``: the planner lays ``print.line_width`` with
+    every nozzle, so a stated width that differs would write a header the program contradicts."""
+    for k, w in enumerate(cfg.head.line_widths):
+        if abs(w - cfg.print.line_width) > 1e-9:
+            raise ValueError(f"head.line_widths[{k}]: {w:g} mm differs from print.line_width "
+                             f"{cfg.print.line_width:g} mm, which every nozzle lays without "
+                             "nozzle_diameters (give nozzle_diameters for nozzles of their own widths)")
 
 
 def _bounds(field: FieldInfo) -> tuple[float, float, bool, str]:
