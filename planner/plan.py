@@ -77,18 +77,24 @@ def infill_candidates(head: Head, spacing: float, layer_index: int, solid: bool,
     if strategy == "fast" and solid:  # solid areas: no gaps between the beads
         out = [g for g in out if g.spacing <= spacing * (1.0 + SOLID_GAP_TOL)]
         out += [InfillGeometry(b, s) for b, s in head_tiling_bands(head, spacing)]
+    elif strategy == "fast" and not any(abs(g.spacing / spacing - 1.0) <= SPARSE_SPACING_TOL for g in out):
+        # sparse areas: no band near the wanted spacing (its density off by over a tenth), so
+        # the bands that tile lines within that share of it
+        out += [InfillGeometry(b, s) for b, s in head_tiling_bands(head, spacing, SPARSE_SPACING_TOL)]
     return out
 
 
 SOLID_GAP_TOL = 1e-3     # a solid band's line spacing may exceed the wanted one by this share
 SOLID_TILING_TOL = 3e-3  # and a tiling band's differ from it by this share
+SPARSE_SPACING_TOL = 0.1  # a sparse band's spacing within this share of the wanted (20 % +- 2 points)
 
 
-def head_tiling_bands(head: Head, spacing: float):
-    """:func:`.head.tiling_bands` of ``head`` near ``spacing`` (once per head and spacing)."""
-    key = (head.offsets.tobytes(), round(spacing, 9))
+def head_tiling_bands(head: Head, spacing: float, rel_tol: float = SOLID_TILING_TOL):
+    """:func:`.head.tiling_bands` of ``head`` near ``spacing`` (once per head, spacing and
+    tolerance)."""
+    key = (head.offsets.tobytes(), round(spacing, 9), rel_tol)
     if key not in _TILING_CACHE:
-        _TILING_CACHE[key] = tiling_bands(head, spacing, SOLID_TILING_TOL)
+        _TILING_CACHE[key] = tiling_bands(head, spacing, rel_tol)
     return _TILING_CACHE[key]
 
 
