@@ -48,6 +48,11 @@ def split_roles(reg, coarse_solid: bool = False):
     return fine, sparse, solid
 
 
+#: the coarse group lays a layer's solid infill only where its beads lay at most this share of
+#: the layer's area over the walls (the deposition check's overlap target is 3 % per layer)
+COARSE_SOLID_OVERLAP = 0.025
+
+
 def _has_fill(reg) -> bool:
     return not (reg.sparse.is_empty and reg.solid.is_empty)
 
@@ -81,6 +86,28 @@ class SizedLayers(list):
             self._choosers["sparse"] = LayerPlanner(config_from_dict(data, "mixed band"))
         return self._choosers["sparse"]
 
+    def coarse_overlap(self, solid, reg) -> float:
+        """How much of the layer's area the coarse group's solid beads (its planner's plan of
+        ``solid``, flat ends) lay outside the infill areas of ``reg``, over the walls: wide
+        beads meeting a curved edge at a slant (a thin ring) reach far into them."""
+        from .solidgaps import pass_beads
+
+        from .model import Pass
+
+        planner = self.chooser(self.coarse, False).planner
+        passes = [p for p in planner.plan(solid).passes if isinstance(p, Pass) and len(p.spans)]
+        area = solid.layer.region.area
+        if not passes or area <= 0:
+            return 0.0
+        segs = pass_beads(passes, planner.cfg.head.offset_array())
+        w = planner.cfg.print.line_width
+        widths = np.concatenate([np.full(len(p.spans), p.width or w) for p in passes])  # gap fill: its own
+        beads = shapely.union_all(shapely.buffer(shapely.linestrings(segs), widths / 2.0, cap_style="flat",
+                                                 join_style="mitre"))
+        fills = [reg.solid, reg.top, reg.sparse, *(area for area, _ in reg.bridges)]
+        laid = shapely.union_all([g for g in fills if g is not None])
+        return float(shapely.difference(beads, laid).area / area)
+
     @property
     def mean_width(self) -> float:
         return round(float(np.mean(self.cfg.head.bead_widths())), 4)
@@ -99,6 +126,8 @@ class SizedLayers(list):
                 out.append(LayerChoice(single, single, 0.0, 0.0))
                 continue
             fine, sparse, solid = split_roles(reg, self.cfg.print.coarse_solid_infill)
+            if _has_fill(solid) and self.coarse_overlap(solid, reg) > COARSE_SOLID_OVERLAP:
+                fine, sparse, solid = split_roles(reg, False)   # the fine group's after all
             parts = [lift_toolpath(self.chooser(self.fine, False).choose(fine).toolpath, self.fine, offsets)]
             if _has_fill(solid):
                 parts.append(lift_toolpath(self.chooser(self.coarse, False).choose(solid).toolpath,

@@ -102,3 +102,49 @@ def test_line_widths_without_nozzle_diameters_must_be_the_laid_width(tmp_path):
     assert not out.exists()
     same = load_config(None, {"head": {"layout": "polygon", "nozzles": 4, "line_widths": [0.45] * 4}})
     assert same.head.bead_widths() == [0.45] * 4
+
+
+def _solid_nozzles_and_overlap(path):
+    cfg = load_config("mixed4")
+    text, _, _ = slice_to_text(path, cfg)
+    prog = read_program("x.gcode", text=text)
+    sim = simulate(prog)
+    names = prog.feature_names
+    solid = np.isin(sim.deposits.feature, [names.index("Solid infill"), names.index("Top solid infill")])
+    return set(np.unique(sim.deposits.nozzle[solid]).tolist()), deposition_check(sim, path)
+
+
+def test_coarse_solid_infill_keeps_off_a_thin_rings_walls(tmp_path):
+    """A 4 mm wide ring: the coarse pair's 0.9 mm solid beads would lay 3 % of the layer over
+    the walls (their flat ends meet the curved edges at a slant), so the fine pair lays the
+    solid infill there; a 10 mm wide ring keeps the coarse pair."""
+    import trimesh
+
+    thin = tmp_path / "thin_ring.stl"
+    trimesh.creation.annulus(r_min=16.0, r_max=20.0, height=0.6, sections=128).export(thin)
+    nozzles, check = _solid_nozzles_and_overlap(thin)
+    assert nozzles <= {0, 1} and nozzles
+    assert check["overlap_max"] < 0.03 and check["coverage_min"] > 0.96
+    wide, _ = _solid_nozzles_and_overlap(MODELS / "ring.stl")
+    assert wide <= {2, 3} and wide
+
+
+def test_the_mixed_band_lays_the_density_asked(mixed):
+    """The mixed band's lines (mean width 0.675 mm) are spaced for 20 % within 2 points: the
+    square head's equal-spacing bands give 8.944 / 3 = 2.98 mm (22.6 %), so a tiling band."""
+    cfg, prog, sim = mixed
+    dep = sim.deposits
+    widths = np.asarray(prog.header.nozzle_widths, float)
+    sparse = dep.feature == prog.feature_names.index("Internal infill")
+    layer = np.bincount(dep.layer[sparse]).argmax()
+    sel = sparse & (dep.layer == layer) & (dep.length > 2.0)
+    v = dep.b[sel] - dep.a[sel]
+    theta = np.median(np.arctan2(v[:, 1], v[:, 0]) % np.pi)
+    normal = np.array([-np.sin(theta), np.cos(theta)])
+    along = np.abs(np.sin(np.arctan2(v[:, 1], v[:, 0]) - theta)) < 0.02
+    pos = np.unique(np.round(((dep.a[sel] + dep.b[sel]) / 2.0)[along] @ normal, 2))
+    gaps = np.diff(pos)
+    spacing = float(np.median(gaps[gaps > 0.3]))
+    length = dep.length[sel]
+    mean_width = float((length * widths[dep.nozzle[sel]]).sum() / length.sum())
+    assert abs(mean_width / spacing - cfg.print.infill_density) <= 0.02, (spacing, mean_width)
