@@ -79,8 +79,8 @@ def infill_candidates(head: Head, spacing: float, layer_index: int, solid: bool,
         out += [InfillGeometry(b, s) for b, s in head_tiling_bands(head, spacing)]
     elif strategy == "fast" and not any(abs(g.spacing / spacing - 1.0) <= SPARSE_SPACING_TOL for g in out):
         # sparse areas: no band near the wanted spacing (its density off by over a tenth), so
-        # the bands that tile lines within that share of it
-        out += [InfillGeometry(b, s) for b, s in head_tiling_bands(head, spacing, SPARSE_SPACING_TOL)]
+        # the bands that tile lines within that share of it, where there are some
+        out = [InfillGeometry(b, s) for b, s in head_tiling_bands(head, spacing, SPARSE_SPACING_TOL)] or out
     return out
 
 
