@@ -45,13 +45,14 @@ def make_head(cfg: Config) -> Head:
 
 
 def infill_candidates(head: Head, spacing: float, layer_index: int, solid: bool,
-                      strategy: str) -> list[InfillGeometry]:
+                      strategy: str, sparse_tol: float | None = None) -> list[InfillGeometry]:
     """Bands that can lay lines ``spacing`` apart (eq. 7 / eq. 3-6 with fig. 16's interleave).
 
     ``thesis``: one band — linear heads at adjacent-line spacing, polygon heads alternating
     their equal-spacing directions per layer. ``fast``: every candidate worth costing — linear
     heads may also put nozzle 2 ``j`` lines away (less stagger, interleaved passes), polygon
-    heads any of their directions.
+    heads any of their directions; with ``sparse_tol`` a sparse area whose bands all lie
+    farther than that share from ``spacing`` takes the tiling bands within it instead.
     """
     if head.n == 1:
         return [InfillGeometry(head.band_at(0.0), spacing)]
@@ -77,16 +78,16 @@ def infill_candidates(head: Head, spacing: float, layer_index: int, solid: bool,
     if strategy == "fast" and solid:  # solid areas: no gaps between the beads
         out = [g for g in out if g.spacing <= spacing * (1.0 + SOLID_GAP_TOL)]
         out += [InfillGeometry(b, s) for b, s in head_tiling_bands(head, spacing)]
-    elif strategy == "fast" and not any(abs(g.spacing / spacing - 1.0) <= SPARSE_SPACING_TOL for g in out):
-        # sparse areas: no band near the wanted spacing (its density off by over a tenth), so
-        # the bands that tile lines within that share of it, where there are some
-        out = [InfillGeometry(b, s) for b, s in head_tiling_bands(head, spacing, SPARSE_SPACING_TOL)] or out
+    elif strategy == "fast" and sparse_tol is not None \
+            and not any(abs(g.spacing / spacing - 1.0) <= sparse_tol for g in out):
+        # sparse areas: no band near the wanted spacing (the density off by over that share),
+        # so the bands that tile lines within it, where there are some
+        out = [InfillGeometry(b, s) for b, s in head_tiling_bands(head, spacing, sparse_tol)] or out
     return out
 
 
 SOLID_GAP_TOL = 1e-3     # a solid band's line spacing may exceed the wanted one by this share
 SOLID_TILING_TOL = 3e-3  # and a tiling band's differ from it by this share
-SPARSE_SPACING_TOL = 0.1  # a sparse band's spacing within this share of the wanted (20 % +- 2 points)
 
 
 def head_tiling_bands(head: Head, spacing: float, rel_tol: float = SOLID_TILING_TOL):
@@ -113,7 +114,7 @@ def _band_for(head: Head, geo: InfillGeometry, angle: float, u_now: float) -> tu
 
 def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: float, solid: bool,
                       head: Head, cfg: Config, layer_index: int, speed: float,
-                      u_now: float) -> list[Pass]:
+                      u_now: float, sparse_tol: float | None = None) -> list[Pass]:
     """The cheapest plan over the candidate bands (and, in ``fast``, one nozzle alone).
 
     In ``fast``, a polygon band's spacing (its pitch over a whole number) differs a little from
@@ -124,7 +125,8 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     strategy = cfg.print.strategy
     serpentine = strategy == "fast"
     alone = Head(head.offsets[:1])
-    cands = [(head, g) for g in infill_candidates(head, spacing_wanted, layer_index, solid, strategy)]
+    cands = [(head, g) for g in infill_candidates(head, spacing_wanted, layer_index, solid, strategy,
+                                                  sparse_tol)]
     if strategy == "fast" and head.n > 1:
         cands.append((alone, InfillGeometry(alone.band_at(0.0), spacing_wanted)))
     w = cfg.print.line_width if solid else 0.0
@@ -260,6 +262,10 @@ class LayerPlanner:
     at the rear (``SEAM_HINT``), so a layer's plan depends on its regions alone and layers
     can be planned in parallel; the cross-layer step unwinds U between layers (``planner.crosslayer``)."""
 
+    #: sparse bands farther than this share from the wanted spacing give way to tiling bands
+    #: (:func:`infill_candidates`; None: off, the nearest band's spacing as it is)
+    sparse_spacing_tol: float | None = None
+
     def __init__(self, cfg: Config):
         self.cfg = cfg
         self.head = make_head(cfg)
@@ -389,7 +395,7 @@ class LayerPlanner:
                 passes = self._wavy(area, feature, speed, reg)
             else:
                 passes = _fill_area_passes(area, feature, angle, spacing, solid, head, self.cfg,
-                                           idx, speed, self.u)
+                                           idx, speed, self.u, self.sparse_spacing_tol)
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end

@@ -48,6 +48,10 @@ def split_roles(reg, coarse_solid: bool = False):
     return fine, sparse, solid
 
 
+#: the mixed band's line spacing within this share of the wanted one (20 % +- 2 points): the
+#: square head's equal-spacing bands lay 8.944 / m mm, so where that is off a tiling band
+BAND_SPACING_TOL = 0.1
+
 #: the coarse group lays a layer's solid infill only where its beads lay at most this share of
 #: the layer's area over the walls (the deposition check's overlap target is 3 % per layer)
 COARSE_SOLID_OVERLAP = 0.025
@@ -83,7 +87,9 @@ class SizedLayers(list):
             data = self.cfg.model_dump()
             data["print"]["line_width"] = self.mean_width
             data["head"]["nozzle_diameters"] = None
-            self._choosers["sparse"] = LayerPlanner(config_from_dict(data, "mixed band"))
+            planner = LayerPlanner(config_from_dict(data, "mixed band"))
+            planner.sparse_spacing_tol = BAND_SPACING_TOL
+            self._choosers["sparse"] = planner
         return self._choosers["sparse"]
 
     def coarse_overlap(self, solid, reg) -> float:
