@@ -87,3 +87,64 @@ def test_widths_that_do_not_fit_their_nozzles_are_refused(head, printing, why):
     data = tomllib.loads(f'[head]\nlayout = "polygon"\nnozzles = 4\n{head}\n[print]\n{printing}\n')
     with pytest.raises(ConfigError, match=why.replace("[", r"\[").replace("]", r"\]").replace(".", r"\.")):
         config_from_dict(data)
+
+
+def test_line_widths_without_nozzle_diameters_must_be_the_laid_width(tmp_path):
+    """Without nozzle_diameters every nozzle lays print.line_width: a header stating another
+    width would contradict the program, so it is refused in one line; the laid width is taken."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[head]\nlayout = "polygon"\nnozzles = 4\nline_widths = [0.45, 0.45, 0.9, 0.9]\n')
+    out = tmp_path / "x.gcode"
+    r = subprocess.run([str(MNSLICE), str(PART), "--config", str(cfg), "-o", str(out)],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1, r.stderr
+    assert r.stderr.startswith("error: ") and "line_widths[2]: 0.9 mm differs from print.line_width" in r.stderr
+    assert not out.exists()
+    same = load_config(None, {"head": {"layout": "polygon", "nozzles": 4, "line_widths": [0.45] * 4}})
+    assert same.head.bead_widths() == [0.45] * 4
+
+
+def _solid_nozzles_and_overlap(path):
+    cfg = load_config("mixed4")
+    text, _, _ = slice_to_text(path, cfg)
+    prog = read_program("x.gcode", text=text)
+    sim = simulate(prog)
+    names = prog.feature_names
+    solid = np.isin(sim.deposits.feature, [names.index("Solid infill"), names.index("Top solid infill")])
+    return set(np.unique(sim.deposits.nozzle[solid]).tolist()), deposition_check(sim, path)
+
+
+def test_coarse_solid_infill_keeps_off_a_thin_rings_walls(tmp_path):
+    """A 4 mm wide ring: the coarse pair's 0.9 mm solid beads would lay 3 % of the layer over
+    the walls (their flat ends meet the curved edges at a slant), so the fine pair lays the
+    solid infill there; a 10 mm wide ring keeps the coarse pair."""
+    import trimesh
+
+    thin = tmp_path / "thin_ring.stl"
+    trimesh.creation.annulus(r_min=16.0, r_max=20.0, height=0.6, sections=128).export(thin)
+    nozzles, check = _solid_nozzles_and_overlap(thin)
+    assert nozzles <= {0, 1} and nozzles
+    assert check["overlap_max"] < 0.03 and check["coverage_min"] > 0.96
+    wide, _ = _solid_nozzles_and_overlap(MODELS / "ring.stl")
+    assert wide <= {2, 3} and wide
+
+
+def test_the_mixed_band_lays_the_density_asked(mixed):
+    """The mixed band's lines (mean width 0.675 mm) are spaced for 20 % within 2 points: the
+    square head's equal-spacing bands give 8.944 / 3 = 2.98 mm (22.6 %), so a tiling band."""
+    cfg, prog, sim = mixed
+    dep = sim.deposits
+    widths = np.asarray(prog.header.nozzle_widths, float)
+    sparse = dep.feature == prog.feature_names.index("Internal infill")
+    layer = np.bincount(dep.layer[sparse]).argmax()
+    sel = sparse & (dep.layer == layer) & (dep.length > 2.0)
+    v = dep.b[sel] - dep.a[sel]
+    theta = np.median(np.arctan2(v[:, 1], v[:, 0]) % np.pi)
+    normal = np.array([-np.sin(theta), np.cos(theta)])
+    along = np.abs(np.sin(np.arctan2(v[:, 1], v[:, 0]) - theta)) < 0.02
+    pos = np.unique(np.round(((dep.a[sel] + dep.b[sel]) / 2.0)[along] @ normal, 2))
+    gaps = np.diff(pos)
+    spacing = float(np.median(gaps[gaps > 0.3]))
+    length = dep.length[sel]
+    mean_width = float((length * widths[dep.nozzle[sel]]).sum() / length.sum())
+    assert abs(mean_width / spacing - cfg.print.infill_density) <= 0.02, (spacing, mean_width)
