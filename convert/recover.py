@@ -15,6 +15,7 @@ depositing move is kept as it was (:mod:`.kept`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,7 +30,11 @@ CLOSE_GAP = 2.0      # line widths: a perimeter chain ending this near its start
 SOLID_COVER = 0.6    # share of a fill piece the source's infill beads cover: solid fill
 GRID = 1e-5         # mm: the grid beads are snapped to where GEOS fails on them
 SLIVER = 0.3         # line widths: fill pieces narrower than twice this are dropped
+BRIDGE_CLOSE = 1.0   # line widths: a bridge's area closes over gaps up to twice this between
+                     # its lines and their turns (bridge lines lie wider apart than w)
 _PERIMETERS = (int(Feature.EXTERNAL_PERIMETER), int(Feature.PERIMETER))
+_OVERHANG = int(Feature.OVERHANG_PERIMETER)
+_LOOP_ROLES = (*_PERIMETERS, _OVERHANG)
 _INFILL = (int(Feature.INTERNAL_INFILL), int(Feature.SOLID_INFILL), int(Feature.TOP_SOLID_INFILL))
 
 
@@ -44,10 +49,14 @@ class RecoveredLayer:
 
 
 def _chains(rows: np.ndarray, src: SourceProgram) -> list[np.ndarray]:
-    """Runs of consecutive program rows of one role (indices into the source arrays)."""
+    """Runs of consecutive program rows of one perimeter role (indices into the source
+    arrays); an ``Overhang perimeter`` stretch belongs to the run it interrupts (PrusaSlicer
+    and Slic3r retype a loop's stretches over air)."""
     if len(rows) == 0:
         return []
-    brk = (np.diff(src.row[rows]) != 1) | (np.diff(src.feature[rows]) != 0)
+    f = src.feature[rows]
+    over = f == _OVERHANG
+    brk = (np.diff(src.row[rows]) != 1) | ((np.diff(f) != 0) & ~over[1:] & ~over[:-1])
     return np.split(rows, np.flatnonzero(brk) + 1)
 
 
@@ -83,12 +92,17 @@ def _is_external(chains: list[np.ndarray], rings: list[np.ndarray], src: SourceP
                  w_ext: tuple[float, float] | None, w: float, others: np.ndarray) -> np.ndarray:
     """Per chain: laid as the external perimeter, by role; in Slic3r 1.3 (one role for every
     loop) by its narrower width, or where all loops are as wide by shape (:func:`_outermost`)."""
-    ext = np.array([src.feature[c[0]] == int(Feature.EXTERNAL_PERIMETER) for c in chains], bool)
-    if ext.any() or not chains:
+    ext = np.array([(src.feature[c] == int(Feature.EXTERNAL_PERIMETER)).any() for c in chains], bool)
+    over = np.array([(src.feature[c] == _OVERHANG).all() for c in chains], bool)
+    if not chains:
         return ext
+    if ext.any():   # by role; loops laid all over air (no role left) by shape
+        return ext | (over & _outermost(rings, w, others)) if over.any() else ext
     if w_ext is not None:
-        widths = np.array([float(np.median(src.width[c])) for c in chains])
-        return np.abs(widths - w_ext[0]) < np.abs(widths - w_ext[1])
+        widths = np.array([float(np.median(src.width[c][src.feature[c] != _OVERHANG]))
+                           if not o else math.nan for c, o in zip(chains, over)])
+        by_width = np.abs(widths - w_ext[0]) < np.abs(widths - w_ext[1])
+        return np.where(over, _outermost(rings, w, others), by_width) if over.any() else by_width
     return _outermost(rings, w, others)
 
 
@@ -186,19 +200,141 @@ def _as_multi(geom) -> shapely.MultiPolygon:
     return shapely.orient_polygons(shapely.MultiPolygon(parts)) if parts else shapely.MultiPolygon()
 
 
+def _air(idx: np.ndarray, src: SourceProgram, w: float):
+    """Where the source laid its re-planned loops' ``Overhang perimeter`` stretches: the
+    planner's air (its perimeter passes there become overhang perimeters again), None if none."""
+    if len(idx) == 0:
+        return None
+    air = _as_multi(_beads(idx, src, w))
+    return None if air.is_empty else air
+
+
+def outline_gap(flavor: str, h: float) -> float:
+    """How much farther inside the part's outline (mm) the source lays its loops than the
+    contract's bead model does: PrusaSlicer and Slic3r put the external loop half its nominal
+    width ``w + h (1 - pi / 4)`` inside (their bead: a rectangle with round sides, ``w`` the
+    spacing and the contract width of the same volume), the contract ``w / 2``; Cura's line
+    width is its spacing (0)."""
+    return 0.0 if flavor == "cura" or not math.isfinite(h) else h * (1.0 - math.pi / 4.0) / 2.0
+
+
+def _shifted(lp: Loop, d: float) -> Loop:
+    """``lp`` moved ``d`` mm towards its island's outline (islands' loops out, holes' in), its
+    seam where it was; ``lp`` itself where the offset does not stay one ring."""
+    g = shapely.buffer(shapely.Polygon(lp.points), -d if lp.is_hole else d, join_style="mitre",
+                       mitre_limit=3.0)
+    if g.geom_type != "Polygon" or g.is_empty:
+        return lp
+    pts = _oriented(np.asarray(g.exterior.coords)[:-1], not lp.is_hole)
+    start = int(np.argmin(np.hypot(*(pts - lp.points[0]).T)))
+    return Loop(np.roll(pts, -start, axis=0), lp.depth, lp.is_hole, lp.island)
+
+
+def _loop_beads(loops, w: float):
+    """The beads the re-planned loops lay (their rings grown by half a line width)."""
+    if not loops:
+        return shapely.Polygon()
+    rings = _closed_rings([lp.points for lp in loops])
+    return _on_grid(shapely.union_all, shapely.buffer(rings, w / 2.0, join_style="mitre", mitre_limit=3.0))
+
+
+def _grown(area, d: float, within):
+    """``area`` grown by ``d`` mm, inside ``within``."""
+    if d > 0:
+        area = shapely.buffer(area, d, join_style="mitre", mitre_limit=3.0)
+    return _on_grid(shapely.intersection, area, within)
+
+
+def fill_overlap(src: SourceProgram, w: float, layers: int = 12) -> float:
+    """How far (mm, ``0 .. w / 2``) the source's infill beads reach under its perimeters'
+    (its ``infill_overlap``, measured): ``w`` less the median distance from an infill line's
+    end to the nearest perimeter centre line, on up to ``layers`` layers spread over the
+    program (ends farther than ``1.5 w`` from any perimeter are not at one)."""
+    fills = np.unique(src.layer[np.isin(src.feature, _INFILL)])
+    if len(fills) == 0:
+        return 0.0
+    dist = []
+    for k in fills[np.linspace(0, len(fills) - 1, min(layers, len(fills))).astype(int)]:
+        rows = np.flatnonzero(src.layer == k)
+        per = rows[np.isin(src.feature[rows], _LOOP_ROLES)]
+        inf = rows[np.isin(src.feature[rows], _INFILL)]
+        if len(per) == 0 or len(inf) == 0:
+            continue
+        lines = shapely.multilinestrings(shapely.linestrings(np.stack([src.a[per], src.b[per]], axis=1)))
+        d = shapely.distance(shapely.points(np.vstack([src.a[inf], src.b[inf]])), lines)
+        dist.append(d[d < 1.5 * w])
+    d = np.concatenate(dist) if dist else np.zeros(0)
+    return float(np.clip(w - np.median(d), 0.0, w / 2.0)) if len(d) else 0.0
+
+
+def _owners(pieces, pts: np.ndarray, reach: float) -> np.ndarray:
+    """``(p,)`` per point the first of ``pieces`` within ``reach`` of it (-1: none)."""
+    owner = np.full(len(pts), -1)
+    for j, piece in enumerate(pieces):
+        grown = shapely.buffer(piece, reach)
+        shapely.prepare(grown)
+        hit = (owner < 0) & shapely.contains_xy(grown, pts[:, 0], pts[:, 1])
+        owner[hit] = j
+    return owner
+
+
+def _line_angle(d: np.ndarray) -> float:
+    """Degrees in [0, 180): the length-weighted mean direction of undirected segments ``d`` ``(k, 2)``."""
+    theta = 2.0 * np.arctan2(d[:, 1], d[:, 0])
+    length = np.hypot(d[:, 0], d[:, 1])
+    mean = np.arctan2((length * np.sin(theta)).sum(), (length * np.cos(theta)).sum())
+    return float(np.degrees(mean / 2.0) % 180.0)
+
+
+def _bridges(idx: np.ndarray, src: SourceProgram, w: float, room,
+             infill: np.ndarray) -> tuple[tuple, np.ndarray]:
+    """The source's bridge infill ``idx`` as the planner's bridges: ``((area, angle), ...)``
+    and the moves they replace. A piece of ``room`` (the layer's area inside its loops) where
+    the source laid bridges and no ``infill`` is bridged whole; elsewhere the area the bridge
+    lines span, closed across their spacing and turns. Each piece takes its lines' mean
+    direction. The planner lays them as ``Bridge infill`` at the line width ``w`` (contract 2
+    gives bridge beads no width of their own: a source's wider bridge beads, kept, would read
+    back as gaps)."""
+    none = np.zeros(0, int)
+    if len(idx) == 0 or room.is_empty:
+        return (), none
+    rooms = shapely.get_parts(room)
+    mid = 0.5 * (src.a[idx] + src.b[idx])
+    fill_mid = 0.5 * (src.a[infill] + src.b[infill])
+    whole = np.array([shapely.contains_xy(r, mid[:, 0], mid[:, 1]).any() and not (
+        len(infill) and shapely.contains_xy(r, fill_mid[:, 0], fill_mid[:, 1]).any()) for r in rooms], bool)
+    area = shapely.buffer(shapely.buffer(_beads(idx, src, w), BRIDGE_CLOSE * w, join_style="mitre",
+                                         mitre_limit=3.0), -BRIDGE_CLOSE * w, join_style="mitre",
+                          mitre_limit=3.0)
+    area = _on_grid(shapely.intersection, area, room)
+    if whole.any():
+        area = _on_grid(shapely.union, area, shapely.union_all(rooms[whole]))
+    area = shapely.buffer(shapely.buffer(area, -SLIVER * w, join_style="mitre", mitre_limit=3.0),
+                          SLIVER * w, join_style="mitre", mitre_limit=3.0)
+    pieces = list(_as_multi(_on_grid(shapely.intersection, area, room)).geoms)
+    owner = _owners(pieces, mid, w / 2.0)
+    out = tuple((piece, _line_angle(src.b[idx[owner == j]] - src.a[idx[owner == j]]))
+                for j, piece in enumerate(pieces) if (owner == j).any())
+    return (out, idx[owner >= 0]) if out else ((), none)
+
+
 def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
-                  w_ext: tuple[float, float] | None = None) -> RecoveredLayer:
-    """Layer ``k`` of ``src`` for the planner at line width ``w``."""
+                  w_ext: tuple[float, float] | None = None, overlap: float = 0.0) -> RecoveredLayer:
+    """Layer ``k`` of ``src`` for the planner at line width ``w``; its fill and bridge areas
+    reach ``overlap`` mm under the beads around them, as the source's infill did
+    (:func:`fill_overlap`)."""
     index, z, h = src.layers[k]
     rows = np.flatnonzero(src.layer == k)
-    per = rows[np.isin(src.feature[rows], _PERIMETERS)]
+    per = rows[np.isin(src.feature[rows], _LOOP_ROLES)]
     chains = _chains(per, src)
     closed = [(c, _ring(c, src, w)) for c in chains]
     closed = [(c, r) for c, r in closed if r is not None]
-    nonper = rows[~np.isin(src.feature[rows], _PERIMETERS)]
+    nonper = rows[~np.isin(src.feature[rows], _LOOP_ROLES)]
     ext = _is_external([c for c, _ in closed], [r for _, r in closed], src, w_ext, w,
                        0.5 * (src.a[nonper] + src.b[nonper]))
     loops, outer, holes, used = _loops([r for _, r in closed], ext, w, max_depth)
+    gap = outline_gap(src.flavor, h)
+    loops = [_shifted(lp, gap) for lp in loops] if gap > 0 else loops
     in_loops = np.concatenate([c for (c, _), u in zip(closed, used) if u] or [np.zeros(0, int)])
     empty = shapely.MultiPolygon()
     section = empty
@@ -206,25 +342,28 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
         shell = _on_grid(shapely.union_all, outer)
         if holes:
             shell = _on_grid(shapely.difference, shell, _on_grid(shapely.union_all, holes))
-        section = _as_multi(shapely.buffer(shell, w / 2.0, join_style="mitre", mitre_limit=3.0))
+        section = _as_multi(shapely.buffer(shell, w / 2.0 + gap, join_style="mitre", mitre_limit=3.0))
+    overlap = max(overlap - gap, 0.0)   # the source's infill reaches as far as it did
     infill = rows[np.isin(src.feature[rows], _INFILL)]
-    others = np.setdiff1d(rows, np.concatenate([in_loops, infill]))
+    bridge = rows[src.feature[rows] == int(Feature.BRIDGE_INFILL)]
+    others = np.setdiff1d(rows, np.concatenate([in_loops, infill, bridge]))
     solid = top = sparse = empty
     replanned = np.zeros(0, int)
+    bridges: tuple = ()
+    if not section.is_empty and (len(infill) or len(bridge)):
+        taken = _on_grid(shapely.union, _loop_beads(loops, w), _beads(others, src, w))
+        room = _on_grid(shapely.difference, section, taken)
+        bridges, replanned = _bridges(bridge, src, w, _grown(room, overlap, section), infill)
+        if bridges:
+            taken = _on_grid(shapely.union, taken, shapely.union_all([a for a, _ in bridges]))
     if not section.is_empty and len(infill):
-        taken = _on_grid(shapely.union, _beads(in_loops, src, w), _beads(others, src, w))
         fill = _on_grid(shapely.difference, section, taken)
         fill = shapely.buffer(shapely.buffer(fill, -SLIVER * w, join_style="mitre", mitre_limit=3.0),
                               SLIVER * w, join_style="mitre", mitre_limit=3.0)
-        fill = _as_multi(_on_grid(shapely.intersection, fill, section))
+        fill = _as_multi(_grown(fill, overlap, section))
         mid = 0.5 * (src.a[infill] + src.b[infill])
         pieces = list(fill.geoms)
-        owner = np.full(len(infill), -1)
-        for j, piece in enumerate(pieces):
-            grown = shapely.buffer(piece, w / 2.0)
-            shapely.prepare(grown)
-            hit = (owner < 0) & shapely.contains_xy(grown, mid[:, 0], mid[:, 1])
-            owner[hit] = j
+        owner = _owners(pieces, mid, w / 2.0)
         length = np.hypot(*(src.b[infill] - src.a[infill]).T)
         s_parts, t_parts, p_parts = [], [], []
         for j, piece in enumerate(pieces):
@@ -243,8 +382,13 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
                 t_parts.append(piece)
         solid, top, sparse = (_as_multi(shapely.MultiPolygon(p)) if p else empty
                               for p in (s_parts, t_parts, p_parts))
-        replanned = infill[owner >= 0]
+        placed = owner >= 0
+        if bridges:   # infill the bridges' areas took over is re-planned with them
+            placed |= _owners([shapely.union_all([a for a, _ in bridges])], mid, w / 2.0) == 0
+        replanned = np.concatenate([replanned, infill[placed]])
     kept = np.setdiff1d(rows, np.concatenate([in_loops, replanned]))
     layer = Layer(index=int(index), z=float(z), height=float(h), region=section)
-    regions = LayerRegions(layer=layer, loops=tuple(loops), solid=solid, top=top, sparse=sparse)
+    air = _air(in_loops[src.feature[in_loops] == _OVERHANG], src, w)
+    regions = LayerRegions(layer=layer, loops=tuple(loops), solid=solid, top=top, sparse=sparse,
+                           bridges=bridges, air=air)
     return RecoveredLayer(regions, kept, replanned)

@@ -22,7 +22,7 @@ from mnslice.errors import GcodeError
 from mnslice.features import Feature
 
 from .kept import FIRST, with_kept
-from .recover import _PERIMETERS, recover_layer
+from .recover import _PERIMETERS, fill_overlap, recover_layer
 from .source import SourceProgram, read_source
 
 
@@ -95,6 +95,7 @@ class RecoveredLayers(list):
         self.src, self.cfg, self.centre = src, cfg, centre
         self.w_ext = _external_widths(src)
         self.max_depth = max(cfg.print.perimeters, 1) + 8
+        self.overlap = fill_overlap(src, cfg.print.line_width)
         counts = np.bincount(src.layer, minlength=len(src.layers))
         super().__init__(Layer(int(i), float(z), float(h),
                                shapely.multipoints(np.zeros((int(c) + 1, 2))))
@@ -104,7 +105,8 @@ class RecoveredLayers(list):
         """Layer ``k`` recovered in the part frame (the source's X/Y less ``centre``)."""
         src = self.src
         moved = SourceProgram(**{**src.__dict__, "a": src.a - self.centre, "b": src.b - self.centre})
-        return recover_layer(moved, k, self.cfg.print.line_width, self.max_depth, self.w_ext)
+        return recover_layer(moved, k, self.cfg.print.line_width, self.max_depth, self.w_ext,
+                             self.overlap)
 
     def choose_chunk(self, lo: int, hi: int, chooser) -> list:
         """The chosen plan of each layer ``lo..hi-1`` with its kept source moves joined on."""

@@ -628,7 +628,8 @@ def _comment(raw: str, line: int, out: _Raw, layer_open: bool) -> bool:
         if layers:
             layers[-1][1] = _number(raw.strip(), raw[3:].strip(), line)
     elif raw.startswith(";HEIGHT:"):
-        if layers:
+        # the layer's own (the first); PrusaSlicer writes bridges' bead heights after it
+        if layers and math.isnan(layers[-1][2]):
             layers[-1][2] = _number(raw.strip(), raw[8:].strip(), line)
     elif raw.startswith(";LAYER:"):
         idx = int(_number(raw.strip(), raw[7:].strip(), line))

@@ -388,13 +388,8 @@ class LayerPlanner:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
             out += passes
-            if solid and pc.solid_gap_fill and pc.perimeters > 0:   # (without perimeters the
-                # area's edge is the part's own: a gap line's end there would leave the part)
-                gaps = solid_gap_passes(area, passes, head.offsets, pc.line_width, self.u,
-                                        self._speed("gap_fill_speed", idx), self.cursor)
-                if gaps:
-                    self.cursor = gaps[-1].end
-                out += gaps
+            if solid:
+                out += self._solid_gaps(area, passes, idx)
         return out
 
     def _wavy(self, area, feature: Feature, speed: float, reg: LayerRegions) -> list[Pass]:
@@ -516,7 +511,20 @@ class LayerPlanner:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
             out += passes
+            if feature is Feature.BRIDGE_INFILL:   # the strips its raster leaves, as in solid infill
+                out += self._solid_gaps(area, passes, idx)
         return out
+
+    def _solid_gaps(self, area, passes: list[Pass], idx: int) -> list[Pass]:
+        """Gap fill over the strips of the solid ``area`` that ``passes`` leave uncovered."""
+        pc = self.cfg.print
+        if not (pc.solid_gap_fill and pc.perimeters > 0):   # (without perimeters the area's
+            return []                                        # edge is the part's own)
+        gaps = solid_gap_passes(area, passes, self.head.offsets, pc.line_width, self.u,
+                                self._speed("gap_fill_speed", idx), self.cursor)
+        if gaps:
+            self.cursor = gaps[-1].end
+        return gaps
 
 
 def plan_layers(regions: list[LayerRegions], cfg: Config, progress=None) -> list[LayerPlan]:
