@@ -30,6 +30,8 @@ CLOSE_GAP = 2.0      # line widths: a perimeter chain ending this near its start
 SOLID_COVER = 0.6    # share of a fill piece the source's infill beads cover: solid fill
 GRID = 1e-5         # mm: the grid beads are snapped to where GEOS fails on them
 SLIVER = 0.3         # line widths: fill pieces narrower than twice this are dropped
+MAX_OVERLAP = 0.25   # line widths: the most the fill reaches under the loops (PrusaSlicer's
+                     # default infill_overlap)
 BRIDGE_CLOSE = 1.0   # line widths: a bridge's area closes over gaps up to twice this between
                      # its lines and their turns (bridge lines lie wider apart than w)
 _PERIMETERS = (int(Feature.EXTERNAL_PERIMETER), int(Feature.PERIMETER))
@@ -245,26 +247,16 @@ def _grown(area, d: float, within):
     return _on_grid(shapely.intersection, area, within)
 
 
-def fill_overlap(src: SourceProgram, w: float, layers: int = 12) -> float:
-    """How far (mm, ``0 .. w / 2``) the source's infill beads reach under its perimeters'
-    (its ``infill_overlap``, measured): ``w`` less the median distance from an infill line's
-    end to the nearest perimeter centre line, on up to ``layers`` layers spread over the
-    program (ends farther than ``1.5 w`` from any perimeter are not at one)."""
-    fills = np.unique(src.layer[np.isin(src.feature, _INFILL)])
-    if len(fills) == 0:
+def fill_overlap(src: SourceProgram, w: float) -> float:
+    """How far (mm, at most ``MAX_OVERLAP w``) the source's infill reaches under its loops:
+    PrusaSlicer's and Slic3r's ``infill_overlap`` (a percentage of the line width, or mm);
+    0 where the program does not say (Cura)."""
+    text = str(src.comments.get("infill_overlap", "")).strip()
+    try:
+        v = float(text.rstrip("%")) * (w / 100.0 if text.endswith("%") else 1.0)
+    except ValueError:
         return 0.0
-    dist = []
-    for k in fills[np.linspace(0, len(fills) - 1, min(layers, len(fills))).astype(int)]:
-        rows = np.flatnonzero(src.layer == k)
-        per = rows[np.isin(src.feature[rows], _LOOP_ROLES)]
-        inf = rows[np.isin(src.feature[rows], _INFILL)]
-        if len(per) == 0 or len(inf) == 0:
-            continue
-        lines = shapely.multilinestrings(shapely.linestrings(np.stack([src.a[per], src.b[per]], axis=1)))
-        d = shapely.distance(shapely.points(np.vstack([src.a[inf], src.b[inf]])), lines)
-        dist.append(d[d < 1.5 * w])
-    d = np.concatenate(dist) if dist else np.zeros(0)
-    return float(np.clip(w - np.median(d), 0.0, w / 2.0)) if len(d) else 0.0
+    return float(np.clip(v, 0.0, MAX_OVERLAP * w)) if math.isfinite(v) else 0.0
 
 
 def _owners(pieces, pts: np.ndarray, reach: float) -> np.ndarray:
