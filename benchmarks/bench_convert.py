@@ -7,6 +7,13 @@ mnslice slices the mesh itself with the conversion's settings (the source's line
 heights and infill density; wall time); all three are read back (trapezoidal time; the
 converted one with the deposition check against the mesh, placed as ``slice`` places it).
 Writes ``OUT/bench_convert.json`` and prints one line per case.
+
+``--big``: the speed target instead (a PrusaSlicer program of about 200k lines converts in at
+most twice the time mnslice takes to slice the part itself): prusa-slicer slices the torus
+(inch) scaled by ``--big-scale`` with square4's print settings, then, one after the other on
+the same machine, ``mnslice convert PROGRAM --config square4`` and ``mnslice TORUS --units inch
+--scale S --config square4`` run as command lines (wall time, ``--repeat`` times each,
+alternating; the medians). Writes ``OUT/bench_convert_big.json``.
 """
 
 from __future__ import annotations
@@ -93,11 +100,53 @@ def run_case(name: str, preset: str, flavor: str, tmp: Path) -> dict:
             "convert_over_slice": t_convert / t_own}
 
 
+def _wall(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, capture_output=True)
+    return time.perf_counter() - t0
+
+
+def run_big(scale: float, repeat: int, tmp: Path) -> dict:
+    """The 200k-line case: CLI wall times of ``convert`` and of mnslice's own slice."""
+    from mnslice.config import load_config
+    from mnslice.convert.reference import slicer_binary, slicer_command
+
+    mesh = MODELS["torus"][0]
+    if slicer_binary("prusaslicer") is None:
+        return {"case": "torus big", "skipped": "prusa-slicer not installed"}
+    src = tmp / "torus_big.gcode"
+    subprocess.run(slicer_command("prusaslicer", mesh, src, load_config("square4"), 25.4 * scale),
+                   check=True, capture_output=True)
+    exe = str(Path(sys.executable).with_name("mnslice"))
+    convert = [exe, "convert", str(src), "--config", "square4", "-o", str(tmp / "c.gcode")]
+    own = [exe, str(mesh), "--units", "inch", "--scale", f"{scale:g}", "--config", "square4",
+           "-o", str(tmp / "own.gcode")]
+    t_convert, t_own = [], []
+    for _ in range(repeat):
+        t_convert.append(_wall(convert))
+        t_own.append(_wall(own))
+    tc, to = float(np.median(t_convert)), float(np.median(t_own))
+    return {"case": f"torus x{scale:g} square4 prusaslicer", "source_lines": src.read_text().count("\n"),
+            "convert_wall_s": t_convert, "own_slice_wall_s": t_own,
+            "convert_over_slice": tc / to}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--cases", default=DEFAULT)
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results"))
+    ap.add_argument("--big", action="store_true", help="the 200k-line speed case only")
+    ap.add_argument("--big-scale", type=float, default=1.55, help="the torus' scale (--big)")
+    ap.add_argument("--repeat", type=int, default=2, help="runs of each command (--big)")
     args = ap.parse_args()
+    if args.big:
+        with tempfile.TemporaryDirectory() as tmp:
+            row = run_big(args.big_scale, args.repeat, Path(tmp))
+        print(json.dumps(row), flush=True)
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "bench_convert_big.json").write_text(json.dumps(row, indent=1) + "\n")
+        return 0
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for case in args.cases.split(","):

@@ -23,6 +23,7 @@ from mnslice.convert import convert_program, read_source
 from mnslice.convert.reference import slicer_binary, slicer_command
 from mnslice.convert.run import RecoveredLayers, _centre, conversion_config
 from mnslice.errors import GcodeError
+from mnslice.features import Feature
 from mnslice.gcode.reader import read_program
 from mnslice.slicer.mesh import load_part
 
@@ -216,3 +217,44 @@ def test_conversion_byte_identical_for_any_jobs_and_thesis_strategy():
     assert prog.header.extra.get("strategy") == "thesis"
     s = summarize("t.gcode", program=prog)
     assert s["retract_balance_ok"] and s["layers"] == 4
+
+
+def _source_coverage(src_path: Path, mesh: Path, res) -> dict:
+    """Per layer coverage of the source program itself against ``mesh`` placed in its frame."""
+    import trimesh
+
+    part = load_part(mesh)
+    centre = -res.transform[:2, 3]
+    at_source = trimesh.Trimesh(part.vertices + [centre[0], centre[1], 0.0], part.faces, process=False)
+    s = summarize(src_path, mesh=at_source)
+    return {r["layer"]: r["coverage"] for r in s["check_per_layer"] if r["solid"]}
+
+
+@pytest.mark.slow
+def test_prusaslicer_bridges_replanned_at_our_width_cover_as_the_source(tmp_path):
+    """The source's bridges (wider beads than the contract width) are re-planned as our own
+    ``Bridge infill``: every solid layer covers within 1 point of the source's own coverage
+    (kept bridges read back at the header width left 8 points of gaps), and every bridge bead
+    has the header's flow."""
+    from mnslice.analysis.simulate import simulate
+
+    cfg = load_config("linear2")
+    mesh = MODELS / "overhang_step.stl"
+    src = _source("prusaslicer", mesh, tmp_path, cfg)
+    res = convert_program(src, cfg, jobs=1)
+    prog = read_program("c.gcode", text=res.text)
+    s = summarize("c.gcode", mesh=load_part(mesh), machine=res.cfg.machine, program=prog)
+    assert s["outside_share"] <= 0.001 and s["retract_balance_ok"]
+    ours = {r["layer"]: r["coverage"] for r in s["check_per_layer"] if r["solid"]}
+    theirs = _source_coverage(src, mesh, res)
+    bridged = sorted(set(res.source.layer[res.source.feature == int(Feature.BRIDGE_INFILL)].tolist()))
+    assert any(k in ours for k in bridged)   # a solid layer bridged (layer 47 of 50)
+    drops = {k: theirs[k] - ours[k] for k in theirs if k in ours}
+    assert max(drops.values()) <= 0.01, drops
+    dep = simulate(prog).deposits
+    hdr = prog.header
+    sel = (dep.feature == prog.feature_names.index("Bridge infill")) & (dep.length > 0.05)
+    assert set(np.unique(dep.layer[sel]).tolist()) == set(bridged)
+    h = np.array([L[2] for L in prog.layers])[dep.layer[sel]]
+    ratio = dep.e[sel] / dep.length[sel] / (hdr.line_width * h / (math.pi * (hdr.filament_diameter / 2) ** 2))
+    assert np.abs(ratio - 1).max() <= 0.01
