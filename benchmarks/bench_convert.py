@@ -53,6 +53,34 @@ def flow_within(program, tol: float = 0.01) -> dict:
             "nozzles_2plus_flow_error_max": float(np.abs(ratio[others] - 1).max()) if others.any() else None}
 
 
+def source_coverage(path: Path, src, part, centre, layers) -> dict:
+    """``{layer: coverage}`` of the source program itself on ``layers``, read as ``simulate
+    --mesh`` reads a foreign program (every depositing move but skirt and support a bead of the
+    program's nominal extrusion width, flat ends) against ``part`` (part frame; the source's
+    frame is it moved by ``centre``), from the converter's own reading of the program (its
+    layers: Slic3r 1.3 has no layer markers the reader knows)."""
+    import shapely
+
+    from mnslice.features import Feature
+    from mnslice.gcode.reader import read_program
+    from mnslice.slicer.layers import section_polygons
+
+    w = read_program(path).header.line_width
+    skip = [int(Feature.SKIRT_BRIM), int(Feature.SUPPORT_MATERIAL),
+            int(Feature.SUPPORT_MATERIAL_INTERFACE), int(Feature.WIPE_TOWER)]
+    layers = sorted(layers)
+    heights = [src.layers[k][1] - src.layers[k][2] / 2.0 for k in layers]
+    out = {}
+    for k, region in zip(layers, section_polygons(part, np.asarray(heights))):
+        sel = (src.layer == k) & ~np.isin(src.feature, skip)
+        if region.is_empty or not sel.any():
+            continue
+        segs = shapely.linestrings(np.stack([src.a[sel] - centre, src.b[sel] - centre], axis=1))
+        beads = shapely.union_all(shapely.buffer(segs, w / 2.0, cap_style="flat"))
+        out[k] = float(shapely.intersection(beads, region).area / region.area)
+    return out
+
+
 def run_case(name: str, preset: str, flavor: str, tmp: Path) -> dict:
     from mnslice.analysis.stats import summarize
     from mnslice.config import load_config
@@ -84,8 +112,8 @@ def run_case(name: str, preset: str, flavor: str, tmp: Path) -> dict:
     centre = -res.transform[:2, 3]   # the source frame: the part frame moved back
     at_source = trimesh.Trimesh(part.vertices + [centre[0], centre[1], 0.0], part.faces, process=False)
     s_src = summarize(src, mesh=at_source)
-    cov_src = {r["layer"]: r["coverage"] for r in s_src["check_per_layer"] if r["solid"]}
     cov_conv = {r["layer"]: r["coverage"] for r in s_conv["check_per_layer"] if r["solid"]}
+    cov_src = source_coverage(src, res.source, part, centre, cov_conv)
     drops = [cov_src[k] - cov_conv[k] for k in cov_src if k in cov_conv
              and cov_src[k] is not None and cov_conv[k] is not None]
     return {"case": f"{name}:{preset}:{flavor}", "source_lines": src.read_text().count("\n"),

@@ -25,12 +25,14 @@ from mnslice.tolerances import MOVE_TOL
 
 FLAVORS = ("prusaslicer", "slic3r", "cura")
 
-#: Slic3r 1.3's trailing move comments -> role (``GCode.pm``'s extrusion descriptions)
+#: Slic3r 1.3's trailing move comments -> role (``GCode.pm``'s extrusion descriptions; a
+#: bridge flow's moves say ``infill (bridge)`` / ``perimeter (bridge)``)
 _SLIC3R_ROLES = {
     "perimeter": Feature.PERIMETER, "external perimeter": Feature.EXTERNAL_PERIMETER,
     "overhang perimeter": Feature.OVERHANG_PERIMETER, "infill": Feature.INTERNAL_INFILL,
     "solid infill": Feature.SOLID_INFILL, "top infill": Feature.TOP_SOLID_INFILL,
     "top solid infill": Feature.TOP_SOLID_INFILL, "bridge infill": Feature.BRIDGE_INFILL,
+    "infill (bridge)": Feature.BRIDGE_INFILL, "perimeter (bridge)": Feature.OVERHANG_PERIMETER,
     "gap fill": Feature.GAP_FILL, "skirt": Feature.SKIRT_BRIM, "brim": Feature.SKIRT_BRIM,
     "support material": Feature.SUPPORT_MATERIAL,
     "support material interface": Feature.SUPPORT_MATERIAL_INTERFACE,
