@@ -258,3 +258,28 @@ def test_prusaslicer_bridges_replanned_at_our_width_cover_as_the_source(tmp_path
     h = np.array([L[2] for L in prog.layers])[dep.layer[sel]]
     ratio = dep.e[sel] / dep.length[sel] / (hdr.line_width * h / (math.pi * (hdr.filament_diameter / 2) ** 2))
     assert np.abs(ratio - 1).max() <= 0.01
+
+
+@pytest.mark.parametrize("flavor", sorted(FIXTURES))
+def test_loops_at_the_contract_placement_inside_the_source_outline(flavor):
+    """PrusaSlicer / Slic3r lay the 10 mm cube's external loop half their nominal 0.45 mm width
+    inside its outline (a 9.55 mm span); the recovered section is the cube's outline and the
+    re-planned external loop lies w / 2 inside it (w the contract width, 0.407 mm), as mnslice
+    lays its own; Cura's line width is its spacing already."""
+    _, cfg, recs = _recovered(FIXTURES[flavor])
+    w = cfg.print.line_width
+    for rec in recs:
+        lo, hi = np.reshape(rec.regions.layer.region.bounds, (2, 2))
+        assert np.allclose(lo, -5.0, atol=0.005) and np.allclose(hi, 5.0, atol=0.005), (lo, hi)
+        outer = rec.regions.loops[0].points
+        assert np.allclose(outer.max(axis=0) - outer.min(axis=0), 10.0 - w, atol=0.005)
+
+
+def test_slic3r_bridge_flow_roles():
+    from mnslice.convert.source import _slic3r_marks
+
+    text = ("G1 X1 Y1 E0.1 ; infill (bridge)\nG1 X2 Y1 E0.1 ; perimeter (bridge)\n"
+            "G1 X3 Y1 E0.1 ; perimeter\n")
+    roles, _ = _slic3r_marks(text)
+    assert roles == {1: int(Feature.BRIDGE_INFILL), 2: int(Feature.OVERHANG_PERIMETER),
+                     3: int(Feature.PERIMETER)}
