@@ -101,10 +101,16 @@ class RecoveredLayers(list):
                                shapely.multipoints(np.zeros((int(c) + 1, 2))))
                          for (i, z, h), c in zip(src.layers, counts))
 
+    def __getstate__(self):
+        return {k: v for k, v in self.__dict__.items() if k != "_moved"}
+
     def recovered(self, k: int):
         """Layer ``k`` recovered in the part frame (the source's X/Y less ``centre``)."""
-        src = self.src
-        moved = SourceProgram(**{**src.__dict__, "a": src.a - self.centre, "b": src.b - self.centre})
+        moved = self.__dict__.get("_moved")
+        if moved is None:   # once per process (the chunks' workers get the source unmoved)
+            src = self.src
+            moved = self._moved = SourceProgram(**{**src.__dict__, "a": src.a - self.centre,
+                                                   "b": src.b - self.centre})
         return recover_layer(moved, k, self.cfg.print.line_width, self.max_depth, self.w_ext,
                              self.overlap)
 
