@@ -278,6 +278,29 @@ def _line_angle(d: np.ndarray) -> float:
     return float(np.degrees(mean / 2.0) % 180.0)
 
 
+def _spanned(idx: np.ndarray, src: SourceProgram, w: float, within):
+    """The area (inside ``within``) that the source's lines ``idx`` span: their beads closed
+    across gaps up to ``2 BRIDGE_CLOSE w`` (bridge lines lie wider apart than ``w``; a fill
+    line's turns leave notches)."""
+    area = shapely.buffer(shapely.buffer(_beads(idx, src, w), BRIDGE_CLOSE * w, join_style="mitre",
+                                         mitre_limit=3.0), -BRIDGE_CLOSE * w, join_style="mitre",
+                          mitre_limit=3.0)
+    return _on_grid(shapely.intersection, area, within)
+
+
+def _opened(area, r: float):
+    """``area`` without pieces and necks narrower than ``2 r``."""
+    return shapely.buffer(shapely.buffer(area, -r, join_style="mitre", mitre_limit=3.0), r,
+                          join_style="mitre", mitre_limit=3.0)
+
+
+def _solid_part(rows: np.ndarray, src: SourceProgram, w: float, piece):
+    """The part of the fill ``piece`` the source laid solid (its solid infill ``rows``: the
+    area they span; PrusaSlicer's solid and sparse infill share one fill area where a shell
+    thickens it along sloping walls)."""
+    return _opened(_spanned(rows, src, w, piece), SLIVER * w)
+
+
 def _bridges(idx: np.ndarray, src: SourceProgram, w: float, room,
              infill: np.ndarray) -> tuple[tuple, np.ndarray]:
     """The source's bridge infill ``idx`` as the planner's bridges: ``((area, angle), ...)``
@@ -295,14 +318,10 @@ def _bridges(idx: np.ndarray, src: SourceProgram, w: float, room,
     fill_mid = 0.5 * (src.a[infill] + src.b[infill])
     whole = np.array([shapely.contains_xy(r, mid[:, 0], mid[:, 1]).any() and not (
         len(infill) and shapely.contains_xy(r, fill_mid[:, 0], fill_mid[:, 1]).any()) for r in rooms], bool)
-    area = shapely.buffer(shapely.buffer(_beads(idx, src, w), BRIDGE_CLOSE * w, join_style="mitre",
-                                         mitre_limit=3.0), -BRIDGE_CLOSE * w, join_style="mitre",
-                          mitre_limit=3.0)
-    area = _on_grid(shapely.intersection, area, room)
+    area = _spanned(idx, src, w, room)
     if whole.any():
         area = _on_grid(shapely.union, area, shapely.union_all(rooms[whole]))
-    area = shapely.buffer(shapely.buffer(area, -SLIVER * w, join_style="mitre", mitre_limit=3.0),
-                          SLIVER * w, join_style="mitre", mitre_limit=3.0)
+    area = _opened(area, SLIVER * w)
     pieces = list(_as_multi(_on_grid(shapely.intersection, area, room)).geoms)
     owner = _owners(pieces, mid, w / 2.0)
     out = tuple((piece, _line_angle(src.b[idx[owner == j]] - src.a[idx[owner == j]]))
@@ -350,8 +369,7 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
             taken = _on_grid(shapely.union, taken, shapely.union_all([a for a, _ in bridges]))
     if not section.is_empty and len(infill):
         fill = _on_grid(shapely.difference, section, taken)
-        fill = shapely.buffer(shapely.buffer(fill, -SLIVER * w, join_style="mitre", mitre_limit=3.0),
-                              SLIVER * w, join_style="mitre", mitre_limit=3.0)
+        fill = _opened(fill, SLIVER * w)
         fill = _as_multi(_grown(fill, overlap, section))
         mid = 0.5 * (src.a[infill] + src.b[infill])
         pieces = list(fill.geoms)
@@ -364,15 +382,30 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
                 continue
             cover = float(length[mine].sum()) * w / max(piece.area, 1e-12)
             feats = src.feature[infill[mine]]
-            typed_solid = np.isin(feats, _INFILL[1:]).mean()
-            solid_piece = cover > SOLID_COVER if src.flavor == "slic3r" else typed_solid > 0.5
-            if not solid_piece:
+            if src.flavor == "slic3r":   # one role for every infill: solid where it covers
+                if cover > SOLID_COVER:
+                    s_parts.append(piece)
+                else:
+                    p_parts.append(piece)
+                continue
+            solid_rows = infill[mine][np.isin(feats, _INFILL[1:])]
+            if len(solid_rows) == 0:
                 p_parts.append(piece)
                 continue
-            s_parts.append(piece)
-            if (feats == int(Feature.TOP_SOLID_INFILL)).mean() > 0.5:
-                t_parts.append(piece)
-        solid, top, sparse = (_as_multi(shapely.MultiPolygon(p)) if p else empty
+            solid_part = piece if len(solid_rows) == mine.sum() else _solid_part(solid_rows, src, w, piece)
+            if solid_part.is_empty:
+                p_parts.append(piece)
+                continue
+            s_parts.append(solid_part)
+            rest = _opened(_on_grid(shapely.difference, piece, solid_part), SLIVER * w)
+            if not rest.is_empty:
+                p_parts.append(rest)
+            top_rows = infill[mine][feats == int(Feature.TOP_SOLID_INFILL)]
+            if len(top_rows) == len(solid_rows):
+                t_parts.append(solid_part)
+            elif len(top_rows):
+                t_parts.append(_solid_part(top_rows, src, w, solid_part))
+        solid, top, sparse = (_as_multi(_on_grid(shapely.union_all, p)) if p else empty
                               for p in (s_parts, t_parts, p_parts))
         placed = owner >= 0
         if bridges:   # infill the bridges' areas took over is re-planned with them
