@@ -282,9 +282,13 @@ def _spanned(idx: np.ndarray, src: SourceProgram, w: float, within):
     """The area (inside ``within``) that the source's lines ``idx`` span: their beads closed
     across gaps up to ``2 BRIDGE_CLOSE w`` (bridge lines lie wider apart than ``w``; a fill
     line's turns leave notches)."""
-    area = shapely.buffer(shapely.buffer(_beads(idx, src, w), BRIDGE_CLOSE * w, join_style="mitre",
-                                         mitre_limit=3.0), -BRIDGE_CLOSE * w, join_style="mitre",
-                          mitre_limit=3.0)
+    idx = idx[np.hypot(*(src.b[idx] - src.a[idx]).T) > GRID]
+    if len(idx) == 0:
+        return shapely.Polygon()
+    lines = shapely.multilinestrings(shapely.linestrings(np.stack([src.a[idx], src.b[idx]], axis=1)))
+    grown = _on_grid(lambda g: shapely.buffer(g, (0.5 + BRIDGE_CLOSE) * w, cap_style="square",
+                                              join_style="mitre", mitre_limit=3.0), lines)
+    area = shapely.buffer(grown, -BRIDGE_CLOSE * w, join_style="mitre", mitre_limit=3.0)
     return _on_grid(shapely.intersection, area, within)
 
 
