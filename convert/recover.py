@@ -298,13 +298,6 @@ def _opened(area, r: float):
                           join_style="mitre", mitre_limit=3.0)
 
 
-def _solid_part(rows: np.ndarray, src: SourceProgram, w: float, piece):
-    """The part of the fill ``piece`` the source laid solid (its solid infill ``rows``: the
-    area they span; PrusaSlicer's solid and sparse infill share one fill area where a shell
-    thickens it along sloping walls)."""
-    return _opened(_spanned(rows, src, w, piece), SLIVER * w)
-
-
 def _bridges(idx: np.ndarray, src: SourceProgram, w: float, room,
              infill: np.ndarray) -> tuple[tuple, np.ndarray]:
     """The source's bridge infill ``idx`` as the planner's bridges: ``((area, angle), ...)``
@@ -386,29 +379,14 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
                 continue
             cover = float(length[mine].sum()) * w / max(piece.area, 1e-12)
             feats = src.feature[infill[mine]]
-            if src.flavor == "slic3r":   # one role for every infill: solid where it covers
-                if cover > SOLID_COVER:
-                    s_parts.append(piece)
-                else:
-                    p_parts.append(piece)
-                continue
-            solid_rows = infill[mine][np.isin(feats, _INFILL[1:])]
-            if len(solid_rows) == 0:
+            typed_solid = np.isin(feats, _INFILL[1:]).mean()
+            solid_piece = cover > SOLID_COVER if src.flavor == "slic3r" else typed_solid > 0.5
+            if not solid_piece:
                 p_parts.append(piece)
                 continue
-            solid_part = piece if len(solid_rows) == mine.sum() else _solid_part(solid_rows, src, w, piece)
-            if solid_part.is_empty:
-                p_parts.append(piece)
-                continue
-            s_parts.append(solid_part)
-            rest = _opened(_on_grid(shapely.difference, piece, solid_part), SLIVER * w)
-            if not rest.is_empty:
-                p_parts.append(rest)
-            top_rows = infill[mine][feats == int(Feature.TOP_SOLID_INFILL)]
-            if len(top_rows) == len(solid_rows):
-                t_parts.append(solid_part)
-            elif len(top_rows):
-                t_parts.append(_solid_part(top_rows, src, w, solid_part))
+            s_parts.append(piece)
+            if (feats == int(Feature.TOP_SOLID_INFILL)).mean() > 0.5:
+                t_parts.append(piece)
         solid, top, sparse = (_as_multi(_on_grid(shapely.union_all, p)) if p else empty
                               for p in (s_parts, t_parts, p_parts))
         placed = owner >= 0
