@@ -525,12 +525,11 @@ class LayerPlanner:
         strips = strip_islands(reg.layer.region, pc.line_width, pc.perimeters, reg.air) \
             if pc.strip_walls and pc.perimeters > 0 and pc.strategy == "fast" else {}
         laid = {}                        # island -> its lines, where they beat its loops
-        for i, (sub, island, angle) in zip(sorted(strips), _split_strips(reg, strips)[1]):
-            lines = self._strip_lines(sub, island, angle, idx)
+        for i, angle in sorted(strips.items()):
+            lines = self._strip_lines(_island_regions(reg, i), reg.layer.region.geoms[i], angle, idx)
             if lines:
                 laid[i] = lines
-        rest, _ = _split_strips(reg, {i: strips[i] for i in laid})
-        passes += self._body_passes(rest, idx)
+        passes += self._body_passes(_without_islands(reg, list(laid)), idx)
         for lines in laid.values():
             passes += lines
             self.u, self.cursor = lines[-1].u, lines[-1].end
@@ -614,35 +613,35 @@ class LayerPlanner:
         return gaps
 
 
-def _split_strips(reg: LayerRegions, strips: dict[int, float]):
-    """``reg`` without the strip islands ``strips`` (``{island: angle}``), and for each of them
-    ``(its own regions, the island, its angle)``: its loops, thin walls, gap fill and infill
+def _island_regions(reg: LayerRegions, i: int) -> LayerRegions:
+    """What ``reg`` lays on its island ``i`` alone: its loops, thin walls, gap fill and infill
     areas (no air: a strip over air is not one)."""
-    if not strips:
-        return reg, []
-    polys = reg.layer.region.geoms
-    empty = shapely.MultiPolygon()
-    thin, gaps = list(reg.thin_walls), list(reg.gap_fill)
-    cut = shapely.union_all([polys[i] for i in strips])
-    islands = []
-    for i, angle in sorted(strips.items()):
-        island = polys[i]
-        own_thin, thin = lines_within(thin, island)
-        own_gaps, gaps = lines_within(gaps, island)
+    island = reg.layer.region.geoms[i]
 
-        def inside(area):
-            return empty if area is None or area.is_empty else _multi(area.intersection(island))
-        sub = replace(reg, loops=tuple(lp for lp in reg.loops if lp.island == i),
-                      solid=inside(reg.solid), top=inside(reg.top), sparse=inside(reg.sparse),
-                      thin_walls=tuple(own_thin), gap_fill=tuple(own_gaps), air=None, bridges=())
-        islands.append((sub, island, angle))
+    def inside(area):
+        return shapely.MultiPolygon() if area is None or area.is_empty \
+            else _multi(area.intersection(island))
+    return replace(reg, loops=tuple(lp for lp in reg.loops if lp.island == i),
+                   solid=inside(reg.solid), top=inside(reg.top), sparse=inside(reg.sparse),
+                   thin_walls=tuple(lines_within(reg.thin_walls, island)[0]),
+                   gap_fill=tuple(lines_within(reg.gap_fill, island)[0]), air=None, bridges=())
+
+
+def _without_islands(reg: LayerRegions, islands: list[int]) -> LayerRegions:
+    """``reg`` without what it lays on its ``islands`` (indices; none: ``reg`` itself)."""
+    if not islands:
+        return reg
+    polys = [reg.layer.region.geoms[i] for i in islands]
+    thin, gaps = list(reg.thin_walls), list(reg.gap_fill)
+    for island in polys:
+        thin, gaps = lines_within(thin, island)[1], lines_within(gaps, island)[1]
+    cut = shapely.union_all(polys)
 
     def outside(area):
         return area if area is None or area.is_empty else _multi(area.difference(cut))
-    rest = replace(reg, loops=tuple(lp for lp in reg.loops if lp.island not in strips),
+    return replace(reg, loops=tuple(lp for lp in reg.loops if lp.island not in islands),
                    solid=outside(reg.solid), top=outside(reg.top), sparse=outside(reg.sparse),
                    thin_walls=tuple(thin), gap_fill=tuple(gaps))
-    return rest, islands
 
 
 def _width_across(area, angle: float) -> float:

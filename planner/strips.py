@@ -1,13 +1,14 @@
 """Narrow straight islands laid as lines along their length (issue 10: a machined box's walls).
 
-An island that is a straight strip about as narrow as its perimeters (the shared box's 2.4 mm walls: two loops each way and a 0.6 mm gap fill at the gap fill speed down the
-middle) can instead be laid as straight lines along its length, ``w`` apart, that tile it from
-edge to edge: bands of nozzles then lay several of them in one head move, as they lay solid
-infill. The lines are the wall (``Thin wall``: each as wide as the strip over their count); a
-pass that lays one of the two edge lines goes at the external perimeter's speed, the others at
-the perimeters'. Each such island is
-laid one way or the other, whichever the trapezoidal estimate of its passes says is faster
-(``planner.plan.LayerPlanner``); ``[print] strip_walls = false`` keeps every island's loops.
+An island that is a straight strip about as narrow as its perimeters (the shared box's 2.4 mm
+walls: two loops each way and a 0.6 mm gap fill at the gap fill speed down the middle) can
+instead be laid as straight lines along its length that tile it from edge to edge, each as wide
+as the strip over their count (``Thin wall``, ``STRIP_WIDTHS`` line widths): pairs or bands of
+nozzles then lay several of them in one head move, as they lay solid infill. A pass that lays
+one of the two edge lines goes at the external perimeter's speed, the others at the
+perimeters'. Each such island is laid one way or the other, whichever the trapezoidal estimate
+of its passes says is faster (``planner.plan.LayerPlanner``); ``[print] strip_walls = false``
+keeps every island's loops.
 """
 
 from __future__ import annotations

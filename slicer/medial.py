@@ -178,8 +178,8 @@ def _extend_ends(lines: list[np.ndarray], widths: list[np.ndarray], free: np.nda
     centre goes on further (a rounded end), a narrower stub as wide as the area there finishes it.
     A cap square to a wall reaches the wall; none crosses into what bounds the area."""
     rows = []
-    for end, prev in ((0, 1), (-1, -2)):
-        for i in np.flatnonzero(free[0 if end == 0 else 1]):
+    for end, prev, f in ((0, 1, free[0]), (-1, -2, free[1])):
+        for i in np.flatnonzero(f):
             d = lines[i][end] - lines[i][prev]
             n = float(np.hypot(*d))
             if n >= 1e-9:
