@@ -76,16 +76,11 @@ def copies_case(name, mesh: Path, preset: str, k: int, target: float, tmp: Path)
 def pyramids_case(tmp: Path, target: float = 0.75) -> dict:
     """The five distinct pyramid objects of pyramids.3mf at scale 0.5 as one square4 plate."""
     from mnslice.config import load_config
-    from mnslice.plates import load_sources, plate_program
+    from mnslice.plates import distinct_objects, load_sources, plate_program
 
     cfg = load_config("square4")
     mesh = SHARED / "pyramids.3mf"
-    seen, five = set(), []
-    for s in load_sources(mesh, scale=0.5, machine=cfg.machine):
-        obj = s.name.split(":", 1)[1]
-        if obj.startswith("Pyramid") and obj not in seen:
-            seen.add(obj)
-            five.append(s)
+    five = distinct_objects(load_sources(mesh, scale=0.5, machine=cfg.machine), "Pyramid")
     t0 = time.perf_counter()
     res = plate_program(five, cfg, jobs=2)
     wall = time.perf_counter() - t0

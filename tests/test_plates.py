@@ -17,7 +17,8 @@ from mnslice.config import load_config, one_nozzle_config
 from mnslice.errors import MnsliceError
 from mnslice.gcode.reader import read_program
 from mnslice.pipeline import slice_to_text
-from mnslice.plates import CopyFit, PlateError, copies_program, load_sources, plate_program
+from mnslice.plates import (CopyFit, PlateError, copies_program, distinct_objects, load_sources,
+                            plate_program)
 
 
 def _seconds(text: str, cfg) -> float:
@@ -221,12 +222,7 @@ def test_pyramids_plate_against_one_after_another():
     one on two layers): <= 0.75x of the five printed one after another with single."""
     cfg = load_config("square4")
     mesh = shared_model("pyramids.3mf")
-    seen, five = set(), []
-    for s in load_sources(mesh, scale=0.5, machine=cfg.machine):
-        obj = s.name.split(":", 1)[1]
-        if obj.startswith("Pyramid") and obj not in seen:
-            seen.add(obj)
-            five.append(s)
+    five = distinct_objects(load_sources(mesh, scale=0.5, machine=cfg.machine), "Pyramid")
     res = plate_program(five, cfg, jobs=2)
     one = one_nozzle_config(cfg)
     from mnslice.gcode.writer import program_text

@@ -331,6 +331,18 @@ def load_sources(path: str | Path, *, units: str = "mm", scale: float = 1.0,
     return _node_sources(p, nodes, scale, rotate_deg, keep_placement)
 
 
+def distinct_objects(sources: list[PlateSource], prefix: str = "") -> list[PlateSource]:
+    """The first part of each distinct object of a 3MF's ``sources`` (``FILE.3mf:OBJECT``: an
+    object placed several times once), of the objects whose name starts with ``prefix``."""
+    seen, out = set(), []
+    for s in sources:
+        obj = s.name.split(":", 1)[1]
+        if obj.startswith(prefix) and obj not in seen:
+            seen.add(obj)
+            out.append(s)
+    return out
+
+
 def _threemf_nodes(path: Path) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
     """``(object name, (4, 4) placement, vertices, faces)`` of each placed object of a 3MF, in
     the file's node order."""
