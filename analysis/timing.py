@@ -111,26 +111,30 @@ _CHUNK = 1 << 18
 
 def _block_speeds(mv, idx, d, length, is_xyz, is_u, lim, vmax, amax, jerk):
     """Cruise speed, acceleration, safe speed ``(q,)`` of blocks ``idx``, their signed axis
-    rates ``(q, A)`` and the junction speeds ``(q-1,)`` between consecutive ones."""
+    rates ``(q, A)``, the junction speeds ``(q-1,)`` between consecutive ones and the blocks'
+    lengths ``(q,)`` in the units of their speeds."""
     D = d[idx]
-    L = length[idx]
     extruding = (mv.e[idx] > 0).any(axis=1)
     bx, bu = is_xyz[idx], is_u[idx]
     travel = bx & ~extruding
+    # an extruder-only move is planned in one drive's units: its F runs over the sum of the
+    # drives' movements, so k drives moving alike each go e_share = 1/k of it, at 1/k of F;
+    # its acceleration, jerk and junctions then hold per drive, as for one drive alone
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e_share = np.where(bx | bu, 1.0, (np.abs(D[:, 4:]).max(axis=1, initial=0.0)
+                                          / length[idx]))
+    e_share = np.where(e_share > 0, e_share, 1.0)
+    L = length[idx] * e_share
     # nominal speed (units of L per s), with the firmware minimum feed rates
     v = mv.feed[idx] / 60.0
     vmin = np.where(travel, lim.get("min_travel_feedrate", 0.0), lim.get("min_feedrate", 0.0))
     v = np.maximum(v, vmin)
-    v = np.where(v > 0, v, np.where(bu, lim["max_feedrate"].get("U", 1.0), 1.0))
+    v = np.where(v > 0, v, np.where(bu, lim["max_feedrate"].get("U", 1.0), 1.0)) * e_share
     ratio = np.abs(D) / L[:, None]                    # axis units per unit of L
     with np.errstate(divide="ignore", invalid="ignore"):
         cap_v = np.where(ratio > 0, vmax[None, :] / ratio, np.inf).min(axis=1)
-        # an extruder-only move: the retract acceleration and the jerk hold per drive (its
-        # length is the sum of the drives' movements: k drives moving alike each go 1/k of it)
-        e_share = np.where(bx | bu, 1.0, ratio[:, 4:].max(axis=1, initial=0.0))
-        e_share = np.where(e_share > 0, e_share, 1.0)
         base = np.where(bx, np.where(extruding, lim["acceleration"], lim["travel_acceleration"]),
-                        np.where(bu, np.inf, lim["retract_acceleration"] / e_share))
+                        np.where(bu, np.inf, lim["retract_acceleration"]))
         cap_a = np.where(ratio > 0, amax[None, :] / ratio, np.inf).min(axis=1)
     v = np.minimum(v, cap_v)
     acc = np.minimum(base, cap_a)
@@ -144,7 +148,7 @@ def _block_speeds(mv, idx, d, length, is_xyz, is_u, lim, vmax, amax, jerk):
     with np.errstate(divide="ignore", invalid="ignore"):
         axis_jerk = np.where(per_drive, jerk[None, :] / ratio, jerk[None, :])
     safe = np.minimum(v, np.where(over, axis_jerk, np.inf).min(axis=1))
-    return v, acc, safe, axis_v, _junctions(v, axis_v, safe, jerk)
+    return v, acc, safe, axis_v, _junctions(v, axis_v, safe, jerk), L
 
 
 def _junctions(v, axis_v, safe, jerk) -> np.ndarray:
@@ -226,16 +230,17 @@ def move_blocks(moves, lim: dict) -> Blocks:
         return Blocks(blk, z, z, z, z, z, np.zeros(0, bool), np.zeros(nA), np.zeros(nA), dwell,
                       bool(dwell.any()))
     vmax, amax, jerk = _limit_arrays(lim, n)
-    v, acc, safe, vmj = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    v, acc, safe, vmj, block_length = (np.empty(k) for _ in range(5))
     first_v = last_v = None
     # the per-axis work in chunks (one row of overlap for the junctions): a 5-million-move
     # program never holds more than a chunk of (moves x axes) temporaries
     for c0 in range(0, k, _CHUNK):
         c1 = min(k, c0 + _CHUNK)
         lo = max(0, c0 - 1)
-        vv, aa, ss, av, jj = _block_speeds(moves, blk[lo:c1], d, length, is_xyz, is_u, lim,
-                                           vmax, amax, jerk)
+        vv, aa, ss, av, jj, ll = _block_speeds(moves, blk[lo:c1], d, length, is_xyz, is_u, lim,
+                                               vmax, amax, jerk)
         v[c0:c1], acc[c0:c1], safe[c0:c1] = vv[c0 - lo:], aa[c0 - lo:], ss[c0 - lo:]
+        block_length[c0:c1] = ll[c0 - lo:]
         vmj[c0:c1] = ss[c0 - lo:]
         if len(jj):
             vmj[lo + 1:c1] = jj
@@ -247,7 +252,7 @@ def move_blocks(moves, lim: dict) -> Blocks:
     if k > 1 and cd[-1] > 0:
         seg_start[1:] = (cd[blk[1:]] - cd[blk[:-1] + 1]) > 0   # dwell rows between blocks
     vmj = np.where(seg_start, safe, vmj)
-    return Blocks(blk, v, acc, safe, length[blk], vmj, seg_start, first_v, last_v, dwell,
+    return Blocks(blk, v, acc, safe, block_length, vmj, seg_start, first_v, last_v, dwell,
                   bool(cd[-1] - cd[blk[-1] + 1] > 0))
 
 

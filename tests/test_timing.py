@@ -60,16 +60,19 @@ def test_extruder_only_sum_of_drives():
     assert t == pytest.approx(2 * 35 / 6000 + (1.6 - 35**2 / 6000) / 35, rel=1e-12)
 
 
+@pytest.mark.parametrize("machine", ["jerk_e only", "every jerk"])
 @pytest.mark.parametrize("n", [2, 4])
-def test_drives_retracting_together_take_the_time_of_one(n):
+def test_drives_retracting_together_take_the_time_of_one(n, machine):
     """An extruder-only move of n drives alike at n times the feed (F is over the sum of the
-    drives' movements) moves each drive as one drive alone: its acceleration and jerk hold per
-    drive, so it takes the time of the one-drive move."""
-    m = M0.model_copy(update={"jerk_e": 5.0})
-    one = estimate(_prog("G1 E-0.8 F2100\nG1 E0.8 F2100\n"), m).total
+    drives' movements) moves each drive as one drive alone: its acceleration, jerk and
+    junctions hold per drive, so it takes the time of the one-drive move."""
+    m = M0.model_copy(update={"jerk_e": 5.0}) if machine == "jerk_e only" else MachineConfig()
+    travel = "G1 Z0.2 F600\nG0 X10 Y5 F6000\n"  # the junctions into and out of a head move hold per drive too
+    one = estimate(_prog(f"G1 E-0.8 F2100\n{travel}G1 E0.8 F2100\n"), m).total
     offsets = " ".join(f"{20 * k},0" for k in range(n))
     e = lambda v: ":".join([v] * n)
-    many = _prog(f"G1 E{e('-0.8')} F{2100 * n}\nG1 E{e('0.8')} F{2100 * n}\n", n=n, offsets=offsets)
+    many = _prog(f"G1 E{e('-0.8')} F{2100 * n}\n{travel}G1 E{e('0.8')} F{2100 * n}\n", n=n,
+                 offsets=offsets)
     assert estimate(many, m).total == pytest.approx(one, rel=1e-12)
     assert one > 2 * 0.8 / 35  # the test means something: acceleration and jerk count
 
