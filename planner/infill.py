@@ -156,9 +156,19 @@ def band_passes(raster: Raster, band: Band, u: float, feature: Feature, speed: f
     rank, g, by_residue = band_tiling(band, spacing)
     n = len(members)
     q = by_residue[((line - phase) // g) % n]
-    i0 = line - rank[q]
-    nozzle = members[q]
-    ahead = band.ahead
+    return head_line_passes(line - rank[q], members[q], ends, y0, float(lat[0]), spacing, band.ahead,
+                            angle_deg, u, feature, speed, serpentine, one_nozzle=n == 1)
+
+
+def head_line_passes(i0: np.ndarray, nozzle: np.ndarray, ends: np.ndarray, y0: float,
+                     lat0: float, spacing: float, ahead: np.ndarray, angle_deg: float, u: float,
+                     feature: Feature, speed: float, serpentine: bool,
+                     one_nozzle: bool = False) -> list[Pass]:
+    """Line pieces ``ends (k, 2)`` (along the raster direction ``angle_deg``), each laid by
+    ``nozzle (k,)`` while nozzle 1 runs on its head line ``i0 (k,)`` (lateral ``y0 + i0 *
+    spacing - lat0``), as passes in lateral order, one per head line (``one_nozzle``: one per piece, so
+    the toolpath retracts over long gaps); ``ahead (n,)`` each nozzle's lead along the
+    direction at platform angle ``u``; ``serpentine`` alternates the travel direction."""
     t = rotate(np.array([1.0, 0.0]), angle_deg)
     nrm = rotate(np.array([0.0, 1.0]), angle_deg)
     order = np.lexsort((ends[:, 0], i0))
@@ -167,7 +177,7 @@ def band_passes(raster: Raster, band: Band, u: float, feature: Feature, speed: f
     passes: list[Pass] = []
     forward = True
     for start, k, ab in zip(i0[np.r_[0, cuts]], np.split(nozzle, cuts), np.split(ends, cuts)):
-        base = (y0 + start * spacing - lat[0]) * nrm   # nozzle 1's line: the first member is on `start`
+        base = (y0 + start * spacing - lat0) * nrm   # nozzle 1's line
         lead = ahead[k]
         if forward:
             s_on, s_off, d = ab[:, 0] - lead, ab[:, 1] - lead, t
@@ -178,7 +188,7 @@ def band_passes(raster: Raster, band: Band, u: float, feature: Feature, speed: f
             k, s_on, s_off = k[keep], s_on[keep], s_off[keep]
             s0 = float(s_on.min())
             o = np.lexsort((k, s_on))
-            if n == 1:  # one nozzle: a pass per piece, so the toolpath retracts over long gaps
+            if one_nozzle:
                 for kk, a, b in zip(k[o].tolist(), s_on[o].tolist(), s_off[o].tolist()):
                     passes.append(Pass(feature, float(u), base + a * d, d, b - a,
                                        np.array([[kk, 0.0, b - a]]), float(speed)))

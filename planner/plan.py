@@ -278,6 +278,35 @@ def _drop_slivers(area, w: float):
     return shapely.MultiPolygon(list(parts[shapely.area(parts) >= 0.1 * w * w]))
 
 
+def layer_speed(pc, name: str, layer_index: int) -> float:
+    """The speed ``name`` of ``pc`` (PrintConfig) on layer ``layer_index`` (the first layer's own)."""
+    if layer_index == 0:
+        return pc.first_layer_speed
+    return getattr(pc, name)
+
+
+def infill_angle(pc, layer_index: int) -> float:
+    """Part-frame angle of the layer's rectilinear lines (turned 90 degrees every other layer)."""
+    return pc.infill_angle + (90.0 if layer_index % 2 else 0.0)
+
+
+def infill_jobs(reg: LayerRegions, pc) -> list[tuple]:
+    """The layer's infill areas in the order they are laid: ``(area, feature, spacing, solid,
+    speed name)`` for solid, top solid and sparse infill (``pc``: PrintConfig)."""
+    top = reg.top if reg.top is not None else shapely.MultiPolygon()
+    solid_inner = _drop_slivers(reg.solid.difference(top), pc.line_width) if not top.is_empty \
+        else reg.solid
+    jobs = [(solid_inner, Feature.SOLID_INFILL, pc.line_width, True, "solid_infill_speed"),
+            (top, Feature.TOP_SOLID_INFILL, pc.line_width, True, "top_solid_infill_speed")]
+    if pc.infill_density > 0 and reg.sparse is not None and not reg.sparse.is_empty:
+        if pc.infill_density >= 0.999:
+            jobs.append((reg.sparse, Feature.SOLID_INFILL, pc.line_width, True, "solid_infill_speed"))
+        else:
+            jobs.append((reg.sparse, Feature.INTERNAL_INFILL, pc.line_width / pc.infill_density,
+                         False, "infill_speed"))
+    return jobs
+
+
 # where every layer's first loop starts (the vertex nearest this point: an aligned "rear" seam)
 SEAM_HINT = np.array([0.0, 1.0e4])
 
@@ -302,9 +331,7 @@ class LayerPlanner:
 
     # ---------------------------------------------------------------- speeds
     def _speed(self, name: str, layer_index: int) -> float:
-        if layer_index == 0:
-            return self.cfg.print.first_layer_speed
-        return getattr(self.cfg.print, name)
+        return layer_speed(self.cfg.print, name, layer_index)
 
     # ---------------------------------------------------------------- loops
     def _loop_passes(self, loops: tuple[Loop, ...], layer_index: int) -> list[Pass]:
@@ -397,18 +424,8 @@ class LayerPlanner:
     def _infill_passes(self, reg: LayerRegions) -> list[Pass]:
         pc, head = self.cfg.print, self.head
         idx = reg.layer.index
-        angle = pc.infill_angle + (90.0 if idx % 2 else 0.0)
-        top = reg.top if reg.top is not None else shapely.MultiPolygon()
-        solid_inner = _drop_slivers(reg.solid.difference(top), pc.line_width) if not top.is_empty \
-            else reg.solid
-        jobs = [(solid_inner, Feature.SOLID_INFILL, pc.line_width, True, "solid_infill_speed"),
-                (top, Feature.TOP_SOLID_INFILL, pc.line_width, True, "top_solid_infill_speed")]
-        if pc.infill_density > 0 and reg.sparse is not None and not reg.sparse.is_empty:
-            if pc.infill_density >= 0.999:
-                jobs.append((reg.sparse, Feature.SOLID_INFILL, pc.line_width, True, "solid_infill_speed"))
-            else:
-                jobs.append((reg.sparse, Feature.INTERNAL_INFILL, pc.line_width / pc.infill_density,
-                             False, "infill_speed"))
+        angle = infill_angle(pc, idx)
+        jobs = infill_jobs(reg, pc)
         out: list[Pass] = []
         for area, feature, spacing, solid, speed_name in jobs:
             if area is None or area.is_empty:

@@ -105,6 +105,7 @@ class MaterialLayers(list):
         self.groups = [(m, [replace(la, index=la.index - first) for la in g[first:]])
                        for m, g in self.groups]
         self._choosers: dict = {}
+        self._whole = None   # the whole head's chooser: times and limits of a joint layer
         super().__init__(Layer(i, g0.z, g0.height,
                                shapely.union_all([g[i].region for _, g in self.groups]))
                          for i, g0 in enumerate(self.groups[0][1]))
@@ -129,7 +130,7 @@ class MaterialLayers(list):
         offsets = self.cfg.head.offset_array()
         out = []
         for i in range(lo, hi):
-            chosen, singles, chosen_s, single_s = [], [], 0.0, 0.0
+            chosen, singles, chosen_s, single_s, active = [], [], 0.0, 0.0, []
             skirt = skirt_loops(self[i].region, self.cfg.print) if i == 0 else ()
             for (members, _), regs in zip(self.groups, per_group):
                 reg = regs[i - lo]
@@ -143,8 +144,41 @@ class MaterialLayers(list):
                 singles.append(None if single is None else lift(single, members, offsets))
                 chosen_s += ch.chosen_s
                 single_s += ch.single_s
-            out.append(self._choice(i, chosen, singles, chosen_s, single_s, LayerChoice))
+                active.append((members, reg, sub))
+            choice = self._choice(i, chosen, singles, chosen_s, single_s, LayerChoice)
+            if len(active) > 1 and self.cfg.print.joint_materials and not chooser.one_nozzle_only \
+                    and self.cfg.print.strategy == "fast":
+                choice = self._joint_if_faster(i, active, choice)
+            out.append(choice)
         return out
+
+    def _joint_if_faster(self, i: int, active: list, choice):
+        """``choice`` (the groups one after another) or, where the trapezoidal estimate says
+        it is faster, the groups' walls one after another and their infill laid together
+        (:func:`mnslice.planner.groups.joint_infill_passes`); the same start for both."""
+        from mnslice.planner.choose import LayerChooser, _first_point
+        from mnslice.planner.emit import emit_layer
+        from mnslice.planner.groups import joined_layer, joint_infill_passes
+        from mnslice.planner.groups import lift_toolpath as lift
+        from mnslice.planner.model import LayerPlan
+
+        passes = joint_infill_passes([reg for _, reg, _ in active], [m for m, _, _ in active],
+                                     self.cfg)
+        if not passes:
+            return choice
+        offsets = self.cfg.head.offset_array()
+        empty = shapely.MultiPolygon()
+        walls = [lift(sub.choose(replace(reg, solid=empty, top=empty, sparse=empty)).toolpath,
+                      members, offsets) for members, reg, sub in active]
+        joint = joined_layer(walls + [emit_layer(LayerPlan(self[i], tuple(passes)), self.cfg)])
+        if self._whole is None:
+            self._whole = LayerChooser(self.cfg)
+        start = np.array([*_first_point(choice.toolpath), self[i].z - self[i].height, 0.0])
+        t_seq = self._whole.cycle_time(choice.toolpath, start)
+        t_joint = self._whole.cycle_time(joint, start)
+        if t_joint < t_seq and self._whole._fits(joint):
+            return replace(choice, toolpath=joint, chosen_s=t_joint)
+        return choice
 
     def _choice(self, i: int, chosen: list, singles: list, chosen_s: float, single_s: float,
                 choice_type):
