@@ -44,9 +44,10 @@ def _inlay(tmp_path, height: float):
     return paths
 
 
-def _cfg(materials):
+def _cfg(materials, joint: bool = True):
     data = load_config("square4").model_dump()
     data["head"]["materials"] = materials
+    data["print"]["joint_materials"] = joint
     return config_from_dict(data)
 
 
@@ -90,10 +91,11 @@ def test_material_index_beyond_the_head_and_bad_nozzles_are_one_line(tmp_path):
         assert r.returncode == 2, r.stderr
         assert r.stderr.strip().count("\n") == 0 and r.stderr.startswith("error: ") and why in r.stderr
         assert not out.exists()
-    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--copies", "2",
+    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--copies", "auto",
                         "--config", "square4", "-o", str(tmp_path / "c.gcode")],
                        capture_output=True, text=True)
-    assert r.returncode == 2 and r.stderr.startswith("error: --copies: not with parts")
+    assert r.returncode == 2 and r.stderr.startswith("error: --copies auto: not with parts")
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "c.gcode").exists()
     r = subprocess.run([str(MNSLICE), "batch", f"{paths[0]}@1:2", "-c", "square4", "--out",
                         str(tmp_path / "b"), "--plates", "-q"], capture_output=True, text=True)
     assert r.returncode == 2 and "parts that name their nozzle (PART@N)" in r.stderr
@@ -121,13 +123,71 @@ def test_simulate_checks_each_nozzle_against_its_own_volume(tmp_path):
     assert "; mnslice:part_nozzles = 2 4" in out.read_text()
 
 
+def _both_at_once(prog) -> int:
+    """Moves on which a nozzle of each material (1-2 PLA, 3-4 TPU) deposits."""
+    e = prog.moves.e
+    return int(((e[:, :2] > 0).any(axis=1) & (e[:, 2:] > 0).any(axis=1)).sum())
+
+
+def test_joint_layers_lay_both_materials_at_once(tmp_path):
+    """The groups' infill by joint passes where faster: both materials' nozzles deposit on the
+    same moves, each still only inside its own volume, faster than the groups one after
+    another, coverage and flow as good."""
+    from mnslice.analysis.platecheck import plate_check
+
+    paths = _inlay(tmp_path, 0.6)
+    got = {}
+    for joint in (False, True):
+        cfg = _cfg(MATERIALS, joint)
+        res, prog, sources = _program(paths, cfg)
+        sim = simulate(prog)
+        chk = plate_check(sim, paths)
+        got[joint] = (float(estimate(prog, cfg.machine).time.sum()), _both_at_once(prog), chk, sim)
+    (t_seq, both_seq, chk_seq, _), (t_joint, both_joint, chk, sim) = got[False], got[True]
+    assert both_seq == 0 and both_joint > 100, (both_seq, both_joint)
+    assert t_joint < 0.97 * t_seq, (t_joint, t_seq)
+    assert chk["outside_by_nozzle"] == [0.0, 0.0, 0.0, 0.0]
+    assert not sim.violations and chk["flow_error_max"] < 0.01
+    for part, before in zip(chk["parts"], chk_seq["parts"]):
+        assert part["coverage_min"] >= before["coverage_min"] - 0.005, (part, before)
+
+
+def test_copies_of_a_material_set_keep_their_nozzles(tmp_path):
+    """``plate A@1 B@3 --copies 2``: the set twice, side by side, each copy's disc by the PLA
+    nozzles and its star by the TPU ones (read back against each copy's own volumes)."""
+    import json
+
+    paths = _inlay(tmp_path, 0.4)
+    out = tmp_path / "c.gcode"
+    cfg = tmp_path / "m.toml"
+    cfg.write_text('[head]\nlayout = "polygon"\nnozzles = 4\nside = 20.0\n'
+                   'materials = ["PLA", "PLA", "TPU", "TPU"]\n')
+    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--copies", "2",
+                        "--config", str(cfg), "-o", str(out), "-q"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    prog = read_program(out)
+    names = [name for name, _ in prog.header.parts]
+    assert names == ["disc.stl", "star.stl", "disc.stl", "star.stl"]
+    shifts = np.array([tf[:2, 3] for _, tf in prog.header.parts])
+    assert np.allclose(shifts[0], shifts[1]) and np.allclose(shifts[2], shifts[3])
+    assert np.hypot(*(shifts[2] - shifts[0])) >= 60.0 + 3.0 - 1e-6     # disc + copy_gap apart
+    assert prog.header.extra["part_nozzles"] == "1 3 1 3"
+    r = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(paths[0]), "--mesh",
+                        str(paths[1]), "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    assert got["outside_by_nozzle"] == [0.0, 0.0, 0.0, 0.0] and got["outside_share"] == 0.0
+    assert all(p["coverage_min"] > 0.97 for p in got["parts_check"])
+    assert got["touching"] == [[1, 2], [2, 1], [3, 4], [4, 3]]      # each star in its own disc
+
+
 @pytest.mark.slow
 def test_two_material_inlay_beats_one_nozzle_per_material(tmp_path):
     """<= 0.8x the time of each material laid by one nozzle (the same head and settings)."""
     paths = _inlay(tmp_path, 3.0)
     times = {}
     for key, mats in (("groups", MATERIALS), ("one_each", ONE_EACH)):
-        cfg = _cfg(mats)
+        cfg = _cfg(mats, joint=key == "groups")
         res, prog, sources = _program(paths, cfg)
         disc, star = _sections(prog, sources)
         sim = simulate(prog)

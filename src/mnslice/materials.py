@@ -240,6 +240,57 @@ def materials_program(sources: list[MaterialSource], cfg: Config, *, jobs: int =
     return PlateResult(text, parts, len(layers), warnings, report, "materials")
 
 
+def copies_program(sources: list[MaterialSource], cfg: Config, count: int, *, jobs: int = 1,
+                   extra: dict | None = None):
+    """``count`` copies of the part set ``sources``, arranged as a plate arranges different
+    parts (``plates.plate_arrangements`` of the set's footprint, the whole set moved as one so
+    its inlays stay in place), each copy's parts keeping their nozzles; the fastest arrangement
+    by the read-back estimate (``plates.PlateResult``)."""
+    from mnslice.errors import PlanError
+    from mnslice.slicer.layers import slice_part
+
+    from .plates import PlateError, PlateSource, _program_seconds, footprint, plate_arrangements
+
+    if count == 1:
+        return materials_program(sources, cfg, jobs=jobs, extra=extra)
+    fp = shapely.union_all([footprint(slice_part(s.source.part, cfg.print)) for s in sources])
+    cands = plate_arrangements([fp] * count, cfg)
+    if not cands:
+        raise PlateError(f"{count} copies of the {len(sources)} parts do not fit the platform "
+                         f"{cfg.machine.platform_radius:g} mm with [print] copy_gap {cfg.print.copy_gap:g} mm")
+    best, refused = None, None
+    for name, shifts in cands:
+        moved = [MaterialSource(PlateSource(s.source.name, _moved(s.source.part, t)), s.nozzle)
+                 for t in shifts for s in sources]
+        try:
+            res = materials_program(moved, cfg, jobs=jobs, extra={**(extra or {}), "copies": str(count),
+                                                                  "arrangement": name})
+        except PlanError as err:   # this arrangement breaks a machine limit
+            refused = refused or err
+            continue
+        secs = _program_seconds(res.text, cfg) if len(cands) > 1 else 0.0
+        if best is None or secs < best[0]:
+            best = (secs, name, res)
+    if best is None:
+        raise refused
+    _, name, res = best
+    res.report += f"; {count} copies, arrangement {name} (of {len(cands)} tried)"
+    res.layout = name
+    return res
+
+
+def _moved(part, t):
+    """``part`` (a ``Part``) moved by the XY shift ``t (2,)``."""
+    from mnslice.slicer.model import Part
+
+    from .plates import shifted_transform
+
+    move = (float(t[0]), float(t[1]), 0.0)
+    solid = part.solid.translate(move) if part.solid is not None else None
+    return Part(part.vertices + np.array(move), part.faces, shifted_transform(part.transform, t),
+                part.source, part.warnings, solid)
+
+
 def load_material_sources(specs: list[tuple[Path, int | None]], cfg: Config, *, units: str = "mm",
                           scale: float = 1.0) -> list[MaterialSource]:
     """Each ``(path, nozzle)``: the file's part (a 3MF: its objects / volumes, each with its
@@ -403,6 +454,6 @@ def threemf_material_sources(path: Path, nozzle: int | None, cfg: Config, *, sca
     return out
 
 
-__all__ = ["MaterialLayers", "MaterialSource", "check_nozzle", "load_material_sources",
+__all__ = ["MaterialLayers", "MaterialSource", "check_nozzle", "copies_program", "load_material_sources",
            "threemf_material_sources", "threemf_volumes",
            "materials_program", "nozzle_group", "parse_part_spec", "placed_together"]

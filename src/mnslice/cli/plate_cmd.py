@@ -39,12 +39,15 @@ def run_materials(specs: list, cfg, out: Path, copies: int | None | str, *, keep
     """Parts that name their nozzles (``A.stl@1``): :mod:`mnslice.materials`."""
     from .. import materials, plates
 
-    if copies != "absent" or keep_placement:
-        raise ConfigError(f"{'--copies' if copies != 'absent' else '--keep-placement'}: not with "
-                          "parts that name their nozzle (A.stl@1): those keep their placement")
+    if keep_placement:
+        raise ConfigError("--keep-placement: not with parts that name their nozzle (A.stl@1): "
+                          "those keep their placement")
+    if copies is None:
+        raise ConfigError("--copies auto: not with parts that name their nozzle (A.stl@1); "
+                          "give a number of copies of the set")
     sources = materials.load_material_sources(specs, cfg, units=units, scale=scale)
-    result = materials.materials_program(sources, cfg, jobs=jobs,
-                                         extra={"units": units, "scale": f"{scale:g}"})
+    result = materials.copies_program(sources, cfg, 1 if copies == "absent" else copies, jobs=jobs,
+                                      extra={"units": units, "scale": f"{scale:g}"})
     return result, plates.write_plate(result, out, cfg)
 
 
