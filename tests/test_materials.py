@@ -163,20 +163,23 @@ def test_copies_of_a_material_set_keep_their_nozzles(tmp_path):
     cfg.write_text('[head]\nlayout = "polygon"\nnozzles = 4\nside = 20.0\n'
                    'materials = ["PLA", "PLA", "TPU", "TPU"]\n')
     r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--copies", "2",
-                        "--config", str(cfg), "-o", str(out), "-q"], capture_output=True, text=True)
+                        "--scale", "0.5", "--config", str(cfg), "-o", str(out), "-q"],
+                       capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     prog = read_program(out)
     names = [name for name, _ in prog.header.parts]
     assert names == ["disc.stl", "star.stl", "disc.stl", "star.stl"]
     shifts = np.array([tf[:2, 3] for _, tf in prog.header.parts])
     assert np.allclose(shifts[0], shifts[1]) and np.allclose(shifts[2], shifts[3])
-    assert np.hypot(*(shifts[2] - shifts[0])) >= 60.0 + 3.0 - 1e-6     # disc + copy_gap apart
+    assert np.hypot(*(shifts[2] - shifts[0])) >= 30.0 + 3.0 - 1e-6     # disc + copy_gap apart
     assert prog.header.extra["part_nozzles"] == "1 3 1 3"
     r = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(paths[0]), "--mesh",
                         str(paths[1]), "--json"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
-    assert got["outside_by_nozzle"] == [0.0, 0.0, 0.0, 0.0] and got["outside_share"] == 0.0
+    own = got["outside_by_nozzle"]                     # None: a nozzle that lays nothing
+    assert own[0] == 0.0 and own[2] == 0.0 and all(v in (None, 0.0) for v in own)
+    assert got["outside_share"] == 0.0
     assert all(p["coverage_min"] > 0.97 for p in got["parts_check"])
     assert got["touching"] == [[1, 2], [2, 1], [3, 4], [4, 3]]      # each star in its own disc
 
