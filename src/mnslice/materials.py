@@ -6,8 +6,12 @@ Orca's ``extruder``): each part is laid by its nozzle's **group**, the nozzles o
 placement relative to each other (an inlay stays in its part), the whole set centred on the
 platform. Per layer, each group's regions are planned by the group as a head of its own (its
 own never-slower choice: :mod:`mnslice.planner.groups`), lifted onto the whole head and laid
-one group after the other; no nozzle ever lays another group's region. The pipeline's guard
-compares the program with each group laid by its first nozzle alone.
+one group after the other; no nozzle ever lays another group's region. With ``[print]
+joint_materials`` a layer whose groups' infill the joint passes of
+:func:`mnslice.planner.groups.joint_infill_passes` lay faster (the trapezoidal estimate, from the
+same start) gets the groups' walls one after the other and then that joint infill. The
+pipeline's guard compares the program with each group laid by its first nozzle alone.
+``--copies N`` copies the whole set (:func:`copies_program`).
 """
 
 from __future__ import annotations
