@@ -275,3 +275,67 @@ def test_orca_3mf_parts_name_their_extruders(tmp_path):
     vols = threemf_volumes(path)
     assert [e for *_, e in vols] == [0, 3]
     assert len(vols[1][2]) == len(star.faces)
+
+
+def _laid_by_group(passes, offsets) -> dict:
+    """Per group (nozzles 1-2: 0, 3-4: 1) the part-frame bead lines of the passes' spans."""
+    import shapely
+
+    from mnslice.frames import rotate
+
+    laid = {0: [], 1: []}
+    for p in passes:
+        for k, a0, a1 in p.spans:
+            shift = rotate(offsets[int(k)], -p.u)
+            laid[0 if k < 2 else 1].append(shapely.LineString([p.origin + a0 * p.direction + shift,
+                                                               p.origin + a1 * p.direction + shift]))
+    return laid
+
+
+def test_joint_bands_tile_each_groups_lines_and_keep_each_nozzle_in_its_area():
+    """square4's sides (1 2) and (3 4) are parallel: every joint band puts each pair's tracks a
+    whole number of lines apart; groups of unequal size have none. The joint passes of a disc
+    and its inlaid star lay every piece of each group's raster once, by a nozzle of its own
+    group, inside its own area, several pieces to a pass."""
+    import shapely
+
+    from mnslice.features import Feature
+    from mnslice.planner.groups import joint_band_passes, joint_bands, joint_fill_passes
+    from mnslice.planner.plan import _raster, _raster_y0, make_head
+
+    cfg = _cfg(MATERIALS)
+    head = make_head(cfg)
+    s = cfg.print.line_width
+    bands = joint_bands(head, [(0, 1), (2, 3)], s, 0.0, 0.0)
+    assert len(bands) >= 10
+    for b in bands:
+        for mem, rank in b.groups:
+            lat = b.lateral[mem] - b.lateral[mem[0]]
+            assert np.allclose(lat, rank * s, atol=1e-6) and rank[1] == b.g and b.m == 2
+    assert joint_bands(head, [(0, 1, 2), (3,)], s, 0.0, 0.0) == []
+
+    a = np.pi / 2 + np.arange(10) * np.pi / 5
+    r = np.where(np.arange(10) % 2 == 0, 15.0, 6.0)
+    star = shapely.Polygon(np.column_stack([r * np.cos(a), r * np.sin(a)])).buffer(-1.0, join_style="mitre")
+    disc = shapely.Point(0, 0).buffer(29.0, 128).difference(star.buffer(2.0, join_style="mitre"))
+    areas = [shapely.MultiPolygon([disc]), shapely.MultiPolygon([star])]
+    y0 = _raster_y0(areas[0], 0.0, s, True)
+    for b in bands[::4]:
+        ref = b.lateral[b.groups[0][0][0]]
+        rasters = [_raster(area, 0.0, s, y0 + b.lateral[mem[0]] - ref, s, True)
+                   for area, (mem, _) in zip(areas, b.groups)]
+        passes = joint_band_passes(b, rasters, Feature.SOLID_INFILL, 40.0, True)
+        laid = _laid_by_group(passes, head.offsets)
+        for g, (area, raster) in enumerate(zip(areas, rasters)):
+            lines = shapely.union_all(laid[g])
+            assert lines.difference(area.buffer(1e-6)).length < 1e-6       # inside its own area
+            own = sum(ln.length for ln in laid[g])
+            assert abs(own - lines.length) < 1e-6                           # no line laid twice
+            assert abs(own - float(np.diff(raster.ends, axis=1).sum())) < 1e-6   # every piece
+        assert len(passes) < 0.7 * (len(laid[0]) + len(laid[1]))           # pieces share passes
+    best = joint_fill_passes(areas, [(0, 1), (2, 3)], Feature.SOLID_INFILL, 0.0, s, True, head,
+                             cfg, 40.0, 0.0)
+    laid = _laid_by_group(best, head.offsets)
+    assert laid[0] and laid[1]
+    for g, area in enumerate(areas):
+        assert shapely.union_all(laid[g]).difference(area.buffer(1e-6)).length < 1e-6
