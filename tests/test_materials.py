@@ -100,6 +100,12 @@ def test_material_index_beyond_the_head_and_bad_nozzles_are_one_line(tmp_path):
                         str(tmp_path / "b"), "--plates", "-q"], capture_output=True, text=True)
     assert r.returncode == 2 and "parts that name their nozzle (PART@N)" in r.stderr
     assert r.stderr.count("\n") == 1 and not (tmp_path / "b").exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[print]\njoint_materials = "yes"\n')
+    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--config", str(bad),
+                        "-o", str(tmp_path / "j.gcode")], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and r.stderr.count("\n") == 1
+    assert "print.joint_materials" in r.stderr and not (tmp_path / "j.gcode").exists()
 
 
 def test_simulate_checks_each_nozzle_against_its_own_volume(tmp_path):

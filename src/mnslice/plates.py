@@ -783,7 +783,7 @@ def parse_counted(spec: str) -> tuple[Path, int]:
         raise PlateError(f"{spec}: a count must be 1 or more")
     if "@" in path.name and not path.is_file():
         raise PlateError(f"{spec}: parts that name their nozzle (PART@N) are one plate of several "
-                         "materials: mnslice plate PART@N ... (batch --plates lays copies)")
+                         "materials: mnslice plate PART@N ... --copies K")
     return path, count
 
 

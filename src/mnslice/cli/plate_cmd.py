@@ -101,7 +101,8 @@ def plate_command(
                                        "PART@N: nozzle N's material lays PART (several materials)"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML config or preset name"),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="G-code file (default: FIRST.plate.gcode)"),
-    copies: Optional[str] = typer.Option(None, "--copies", help="copies of each part: N, or auto (one part)"),
+    copies: Optional[str] = typer.Option(None, "--copies", help="copies of each part: N, or auto (one part); "
+                                          "with PART@N parts: N copies of the whole set"),
     keep_placement: bool = typer.Option(False, "--keep-placement", help="a 3MF's objects where the file puts them"),
     scale: float = typer.Option(1.0, "--scale", help="uniform scale factor"),
     units: Units = typer.Option(Units.mm, "--units", help="units of the mesh files"),
