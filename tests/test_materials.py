@@ -96,6 +96,11 @@ def test_material_index_beyond_the_head_and_bad_nozzles_are_one_line(tmp_path):
                        capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.startswith("error: --copies auto: not with parts")
     assert r.stderr.count("\n") == 1 and not (tmp_path / "c.gcode").exists()
+    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--copies", "9",
+                        "--config", "square4", "-o", str(tmp_path / "c.gcode")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.startswith("error: 9 copies of the 2 parts do not fit")
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "c.gcode").exists()
     r = subprocess.run([str(MNSLICE), "batch", f"{paths[0]}@1:2", "-c", "square4", "--out",
                         str(tmp_path / "b"), "--plates", "-q"], capture_output=True, text=True)
     assert r.returncode == 2 and "parts that name their nozzle (PART@N)" in r.stderr

@@ -261,7 +261,8 @@ def copies_program(sources: list[MaterialSource], cfg: Config, count: int, *, jo
     cands = plate_arrangements([fp] * count, cfg)
     if not cands:
         raise PlateError(f"{count} copies of the {len(sources)} parts do not fit the platform "
-                         f"{cfg.machine.platform_radius:g} mm with [print] copy_gap {cfg.print.copy_gap:g} mm")
+                         f"{cfg.machine.platform_radius:g} mm with [print] copy_gap "
+                         f"{cfg.print.copy_gap:g} mm")
     best, refused = None, None
     for name, shifts in cands:
         moved = [MaterialSource(PlateSource(s.source.name, _moved(s.source.part, t)), s.nozzle)
