@@ -44,9 +44,10 @@ def _inlay(tmp_path, height: float):
     return paths
 
 
-def _cfg(materials):
+def _cfg(materials, joint: bool = True):
     data = load_config("square4").model_dump()
     data["head"]["materials"] = materials
+    data["print"]["joint_materials"] = joint
     return config_from_dict(data)
 
 
@@ -90,14 +91,26 @@ def test_material_index_beyond_the_head_and_bad_nozzles_are_one_line(tmp_path):
         assert r.returncode == 2, r.stderr
         assert r.stderr.strip().count("\n") == 0 and r.stderr.startswith("error: ") and why in r.stderr
         assert not out.exists()
-    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--copies", "2",
+    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--copies", "auto",
                         "--config", "square4", "-o", str(tmp_path / "c.gcode")],
                        capture_output=True, text=True)
-    assert r.returncode == 2 and r.stderr.startswith("error: --copies: not with parts")
+    assert r.returncode == 2 and r.stderr.startswith("error: --copies auto: not with parts")
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "c.gcode").exists()
+    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--copies", "9",
+                        "--config", "square4", "-o", str(tmp_path / "c.gcode")],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.startswith("error: 9 copies of the 2 parts do not fit")
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "c.gcode").exists()
     r = subprocess.run([str(MNSLICE), "batch", f"{paths[0]}@1:2", "-c", "square4", "--out",
                         str(tmp_path / "b"), "--plates", "-q"], capture_output=True, text=True)
     assert r.returncode == 2 and "parts that name their nozzle (PART@N)" in r.stderr
     assert r.stderr.count("\n") == 1 and not (tmp_path / "b").exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[print]\njoint_materials = "yes"\n')
+    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--config", str(bad),
+                        "-o", str(tmp_path / "j.gcode")], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.startswith("error: ") and r.stderr.count("\n") == 1
+    assert "print.joint_materials" in r.stderr and not (tmp_path / "j.gcode").exists()
 
 
 def test_simulate_checks_each_nozzle_against_its_own_volume(tmp_path):
@@ -121,13 +134,74 @@ def test_simulate_checks_each_nozzle_against_its_own_volume(tmp_path):
     assert "; mnslice:part_nozzles = 2 4" in out.read_text()
 
 
+def _both_at_once(prog) -> int:
+    """Moves on which a nozzle of each material (1-2 PLA, 3-4 TPU) deposits."""
+    e = prog.moves.e
+    return int(((e[:, :2] > 0).any(axis=1) & (e[:, 2:] > 0).any(axis=1)).sum())
+
+
+def test_joint_layers_lay_both_materials_at_once(tmp_path):
+    """The groups' infill by joint passes where faster: both materials' nozzles deposit on the
+    same moves, each still only inside its own volume, faster than the groups one after
+    another, coverage and flow as good."""
+    from mnslice.analysis.platecheck import plate_check
+
+    paths = _inlay(tmp_path, 0.6)
+    got = {}
+    for joint in (False, True):
+        cfg = _cfg(MATERIALS, joint)
+        res, prog, sources = _program(paths, cfg)
+        sim = simulate(prog)
+        chk = plate_check(sim, paths)
+        got[joint] = (float(estimate(prog, cfg.machine).time.sum()), _both_at_once(prog), chk, sim)
+    (t_seq, both_seq, chk_seq, _), (t_joint, both_joint, chk, sim) = got[False], got[True]
+    assert both_seq == 0 and both_joint > 100, (both_seq, both_joint)
+    assert t_joint < 0.97 * t_seq, (t_joint, t_seq)
+    assert chk["outside_by_nozzle"] == [0.0, 0.0, 0.0, 0.0]
+    assert not sim.violations and chk["flow_error_max"] < 0.01
+    for part, before in zip(chk["parts"], chk_seq["parts"]):
+        assert part["coverage_min"] >= before["coverage_min"] - 0.005, (part, before)
+
+
+def test_copies_of_a_material_set_keep_their_nozzles(tmp_path):
+    """``plate A@1 B@3 --copies 2``: the set twice, side by side, each copy's disc by the PLA
+    nozzles and its star by the TPU ones (read back against each copy's own volumes)."""
+    import json
+
+    paths = _inlay(tmp_path, 0.4)
+    out = tmp_path / "c.gcode"
+    cfg = tmp_path / "m.toml"
+    cfg.write_text('[head]\nlayout = "polygon"\nnozzles = 4\nside = 20.0\n'
+                   'materials = ["PLA", "PLA", "TPU", "TPU"]\n')
+    r = subprocess.run([str(MNSLICE), "plate", f"{paths[0]}@1", f"{paths[1]}@3", "--copies", "2",
+                        "--scale", "0.5", "--config", str(cfg), "-o", str(out), "-q"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    prog = read_program(out)
+    names = [name for name, _ in prog.header.parts]
+    assert names == ["disc.stl", "star.stl", "disc.stl", "star.stl"]
+    shifts = np.array([tf[:2, 3] for _, tf in prog.header.parts])
+    assert np.allclose(shifts[0], shifts[1]) and np.allclose(shifts[2], shifts[3])
+    assert np.hypot(*(shifts[2] - shifts[0])) >= 30.0 + 3.0 - 1e-6     # disc + copy_gap apart
+    assert prog.header.extra["part_nozzles"] == "1 3 1 3"
+    r = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(paths[0]), "--mesh",
+                        str(paths[1]), "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    own = got["outside_by_nozzle"]                     # None: a nozzle that lays nothing
+    assert own[0] == 0.0 and own[2] == 0.0 and all(v in (None, 0.0) for v in own)
+    assert got["outside_share"] == 0.0
+    assert all(p["coverage_min"] > 0.97 for p in got["parts_check"])
+    assert got["touching"] == [[1, 2], [2, 1], [3, 4], [4, 3]]      # each star in its own disc
+
+
 @pytest.mark.slow
 def test_two_material_inlay_beats_one_nozzle_per_material(tmp_path):
     """<= 0.8x the time of each material laid by one nozzle (the same head and settings)."""
     paths = _inlay(tmp_path, 3.0)
     times = {}
     for key, mats in (("groups", MATERIALS), ("one_each", ONE_EACH)):
-        cfg = _cfg(mats)
+        cfg = _cfg(mats, joint=key == "groups")
         res, prog, sources = _program(paths, cfg)
         disc, star = _sections(prog, sources)
         sim = simulate(prog)
@@ -212,3 +286,67 @@ def test_orca_3mf_parts_name_their_extruders(tmp_path):
     vols = threemf_volumes(path)
     assert [e for *_, e in vols] == [0, 3]
     assert len(vols[1][2]) == len(star.faces)
+
+
+def _laid_by_group(passes, offsets) -> dict:
+    """Per group (nozzles 1-2: 0, 3-4: 1) the part-frame bead lines of the passes' spans."""
+    import shapely
+
+    from mnslice.frames import rotate
+
+    laid = {0: [], 1: []}
+    for p in passes:
+        for k, a0, a1 in p.spans:
+            shift = rotate(offsets[int(k)], -p.u)
+            laid[0 if k < 2 else 1].append(shapely.LineString([p.origin + a0 * p.direction + shift,
+                                                               p.origin + a1 * p.direction + shift]))
+    return laid
+
+
+def test_joint_bands_tile_each_groups_lines_and_keep_each_nozzle_in_its_area():
+    """square4's sides (1 2) and (3 4) are parallel: every joint band puts each pair's tracks a
+    whole number of lines apart; groups of unequal size have none. The joint passes of a disc
+    and its inlaid star lay every piece of each group's raster once, by a nozzle of its own
+    group, inside its own area, several pieces to a pass."""
+    import shapely
+
+    from mnslice.features import Feature
+    from mnslice.planner.groups import joint_band_passes, joint_bands, joint_fill_passes
+    from mnslice.planner.plan import _raster, _raster_y0, make_head
+
+    cfg = _cfg(MATERIALS)
+    head = make_head(cfg)
+    s = cfg.print.line_width
+    bands = joint_bands(head, [(0, 1), (2, 3)], s, 0.0, 0.0)
+    assert len(bands) >= 10
+    for b in bands:
+        for mem, rank in b.groups:
+            lat = b.lateral[mem] - b.lateral[mem[0]]
+            assert np.allclose(lat, rank * s, atol=1e-6) and rank[1] == b.g and b.m == 2
+    assert joint_bands(head, [(0, 1, 2), (3,)], s, 0.0, 0.0) == []
+
+    a = np.pi / 2 + np.arange(10) * np.pi / 5
+    r = np.where(np.arange(10) % 2 == 0, 15.0, 6.0)
+    star = shapely.Polygon(np.column_stack([r * np.cos(a), r * np.sin(a)])).buffer(-1.0, join_style="mitre")
+    disc = shapely.Point(0, 0).buffer(29.0, 128).difference(star.buffer(2.0, join_style="mitre"))
+    areas = [shapely.MultiPolygon([disc]), shapely.MultiPolygon([star])]
+    y0 = _raster_y0(areas[0], 0.0, s, True)
+    for b in bands[::4]:
+        ref = b.lateral[b.groups[0][0][0]]
+        rasters = [_raster(area, 0.0, s, y0 + b.lateral[mem[0]] - ref, s, True)
+                   for area, (mem, _) in zip(areas, b.groups)]
+        passes = joint_band_passes(b, rasters, Feature.SOLID_INFILL, 40.0, True)
+        laid = _laid_by_group(passes, head.offsets)
+        for g, (area, raster) in enumerate(zip(areas, rasters)):
+            lines = shapely.union_all(laid[g])
+            assert lines.difference(area.buffer(1e-6)).length < 1e-6       # inside its own area
+            own = sum(ln.length for ln in laid[g])
+            assert abs(own - lines.length) < 1e-6                           # no line laid twice
+            assert abs(own - float(np.diff(raster.ends, axis=1).sum())) < 1e-6   # every piece
+        assert len(passes) < 0.7 * (len(laid[0]) + len(laid[1]))           # pieces share passes
+    best = joint_fill_passes(areas, [(0, 1), (2, 3)], Feature.SOLID_INFILL, 0.0, s, True, head,
+                             cfg, 40.0, 0.0)
+    laid = _laid_by_group(best, head.offsets)
+    assert laid[0] and laid[1]
+    for g, area in enumerate(areas):
+        assert shapely.union_all(laid[g]).difference(area.buffer(1e-6)).length < 1e-6

@@ -6,8 +6,12 @@ Orca's ``extruder``): each part is laid by its nozzle's **group**, the nozzles o
 placement relative to each other (an inlay stays in its part), the whole set centred on the
 platform. Per layer, each group's regions are planned by the group as a head of its own (its
 own never-slower choice: :mod:`mnslice.planner.groups`), lifted onto the whole head and laid
-one group after the other; no nozzle ever lays another group's region. The pipeline's guard
-compares the program with each group laid by its first nozzle alone.
+one group after the other; no nozzle ever lays another group's region. With ``[print]
+joint_materials`` a layer whose groups' infill the joint passes of
+:func:`mnslice.planner.groups.joint_infill_passes` lay faster (the trapezoidal estimate, from the
+same start) gets the groups' walls one after the other and then that joint infill. The
+pipeline's guard compares the program with each group laid by its first nozzle alone.
+``--copies N`` copies the whole set (:func:`copies_program`).
 """
 
 from __future__ import annotations
@@ -105,6 +109,7 @@ class MaterialLayers(list):
         self.groups = [(m, [replace(la, index=la.index - first) for la in g[first:]])
                        for m, g in self.groups]
         self._choosers: dict = {}
+        self._whole = None   # the whole head's chooser: times and limits of a joint layer
         super().__init__(Layer(i, g0.z, g0.height,
                                shapely.union_all([g[i].region for _, g in self.groups]))
                          for i, g0 in enumerate(self.groups[0][1]))
@@ -129,7 +134,7 @@ class MaterialLayers(list):
         offsets = self.cfg.head.offset_array()
         out = []
         for i in range(lo, hi):
-            chosen, singles, chosen_s, single_s = [], [], 0.0, 0.0
+            chosen, singles, chosen_s, single_s, active = [], [], 0.0, 0.0, []
             skirt = skirt_loops(self[i].region, self.cfg.print) if i == 0 else ()
             for (members, _), regs in zip(self.groups, per_group):
                 reg = regs[i - lo]
@@ -143,8 +148,41 @@ class MaterialLayers(list):
                 singles.append(None if single is None else lift(single, members, offsets))
                 chosen_s += ch.chosen_s
                 single_s += ch.single_s
-            out.append(self._choice(i, chosen, singles, chosen_s, single_s, LayerChoice))
+                active.append((members, reg, sub))
+            choice = self._choice(i, chosen, singles, chosen_s, single_s, LayerChoice)
+            if len(active) > 1 and self.cfg.print.joint_materials and not chooser.one_nozzle_only \
+                    and self.cfg.print.strategy == "fast":
+                choice = self._joint_if_faster(i, active, choice)
+            out.append(choice)
         return out
+
+    def _joint_if_faster(self, i: int, active: list, choice):
+        """``choice`` (the groups one after another) or, where the trapezoidal estimate says
+        it is faster, the groups' walls one after another and their infill laid together
+        (:func:`mnslice.planner.groups.joint_infill_passes`); the same start for both."""
+        from mnslice.planner.choose import LayerChooser, _first_point
+        from mnslice.planner.emit import emit_layer
+        from mnslice.planner.groups import joined_layer, joint_infill_passes
+        from mnslice.planner.groups import lift_toolpath as lift
+        from mnslice.planner.model import LayerPlan
+
+        passes = joint_infill_passes([reg for _, reg, _ in active], [m for m, _, _ in active],
+                                     self.cfg)
+        if not passes:
+            return choice
+        offsets = self.cfg.head.offset_array()
+        empty = shapely.MultiPolygon()
+        walls = [lift(sub.choose(replace(reg, solid=empty, top=empty, sparse=empty)).toolpath,
+                      members, offsets) for members, reg, sub in active]
+        joint = joined_layer(walls + [emit_layer(LayerPlan(self[i], tuple(passes)), self.cfg)])
+        if self._whole is None:
+            self._whole = LayerChooser(self.cfg)
+        start = np.array([*_first_point(choice.toolpath), self[i].z - self[i].height, 0.0])
+        t_seq = self._whole.cycle_time(choice.toolpath, start)
+        t_joint = self._whole.cycle_time(joint, start)
+        if t_joint < t_seq and self._whole._fits(joint):
+            return replace(choice, toolpath=joint, chosen_s=t_joint)
+        return choice
 
     def _choice(self, i: int, chosen: list, singles: list, chosen_s: float, single_s: float,
                 choice_type):
@@ -204,6 +242,58 @@ def materials_program(sources: list[MaterialSource], cfg: Config, *, jobs: int =
         + f"; {len(sources)} parts")
     warnings = [w for s in sources for w in s.source.part.warnings]
     return PlateResult(text, parts, len(layers), warnings, report, "materials")
+
+
+def copies_program(sources: list[MaterialSource], cfg: Config, count: int, *, jobs: int = 1,
+                   extra: dict | None = None):
+    """``count`` copies of the part set ``sources``, arranged as a plate arranges different
+    parts (``plates.plate_arrangements`` of the set's footprint, the whole set moved as one so
+    its inlays stay in place), each copy's parts keeping their nozzles; the fastest arrangement
+    by the read-back estimate (``plates.PlateResult``)."""
+    from mnslice.errors import PlanError
+    from mnslice.slicer.layers import slice_part
+
+    from .plates import PlateError, PlateSource, _program_seconds, footprint, plate_arrangements
+
+    if count == 1:
+        return materials_program(sources, cfg, jobs=jobs, extra=extra)
+    fp = shapely.union_all([footprint(slice_part(s.source.part, cfg.print)) for s in sources])
+    cands = plate_arrangements([fp] * count, cfg)
+    if not cands:
+        raise PlateError(f"{count} copies of the {len(sources)} parts do not fit the platform "
+                         f"{cfg.machine.platform_radius:g} mm with [print] copy_gap "
+                         f"{cfg.print.copy_gap:g} mm")
+    best, refused = None, None
+    for name, shifts in cands:
+        moved = [MaterialSource(PlateSource(s.source.name, _moved(s.source.part, t)), s.nozzle)
+                 for t in shifts for s in sources]
+        try:
+            res = materials_program(moved, cfg, jobs=jobs, extra={**(extra or {}), "copies": str(count),
+                                                                  "arrangement": name})
+        except PlanError as err:   # this arrangement breaks a machine limit
+            refused = refused or err
+            continue
+        secs = _program_seconds(res.text, cfg) if len(cands) > 1 else 0.0
+        if best is None or secs < best[0]:
+            best = (secs, name, res)
+    if best is None:
+        raise refused
+    _, name, res = best
+    res.report += f"; {count} copies, arrangement {name} (of {len(cands)} tried)"
+    res.layout = name
+    return res
+
+
+def _moved(part, t):
+    """``part`` (a ``Part``) moved by the XY shift ``t (2,)``."""
+    from mnslice.slicer.model import Part
+
+    from .plates import shifted_transform
+
+    move = (float(t[0]), float(t[1]), 0.0)
+    solid = part.solid.translate(move) if part.solid is not None else None
+    return Part(part.vertices + np.array(move), part.faces, shifted_transform(part.transform, t),
+                part.source, part.warnings, solid)
 
 
 def load_material_sources(specs: list[tuple[Path, int | None]], cfg: Config, *, units: str = "mm",
@@ -369,6 +459,6 @@ def threemf_material_sources(path: Path, nozzle: int | None, cfg: Config, *, sca
     return out
 
 
-__all__ = ["MaterialLayers", "MaterialSource", "check_nozzle", "load_material_sources",
+__all__ = ["MaterialLayers", "MaterialSource", "check_nozzle", "copies_program", "load_material_sources",
            "threemf_material_sources", "threemf_volumes",
            "materials_program", "nozzle_group", "parse_part_spec", "placed_together"]

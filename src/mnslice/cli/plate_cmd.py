@@ -39,12 +39,15 @@ def run_materials(specs: list, cfg, out: Path, copies: int | None | str, *, keep
     """Parts that name their nozzles (``A.stl@1``): :mod:`mnslice.materials`."""
     from .. import materials, plates
 
-    if copies != "absent" or keep_placement:
-        raise ConfigError(f"{'--copies' if copies != 'absent' else '--keep-placement'}: not with "
-                          "parts that name their nozzle (A.stl@1): those keep their placement")
+    if keep_placement:
+        raise ConfigError("--keep-placement: not with parts that name their nozzle (A.stl@1): "
+                          "those keep their placement")
+    if copies is None:
+        raise ConfigError("--copies auto: not with parts that name their nozzle (A.stl@1); "
+                          "give a number of copies of the set")
     sources = materials.load_material_sources(specs, cfg, units=units, scale=scale)
-    result = materials.materials_program(sources, cfg, jobs=jobs,
-                                         extra={"units": units, "scale": f"{scale:g}"})
+    result = materials.copies_program(sources, cfg, 1 if copies == "absent" else copies, jobs=jobs,
+                                      extra={"units": units, "scale": f"{scale:g}"})
     return result, plates.write_plate(result, out, cfg)
 
 
@@ -98,7 +101,8 @@ def plate_command(
                                        "PART@N: nozzle N's material lays PART (several materials)"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML config or preset name"),
     output: Optional[Path] = typer.Option(None, "--output", "-o", help="G-code file (default: FIRST.plate.gcode)"),
-    copies: Optional[str] = typer.Option(None, "--copies", help="copies of each part: N, or auto (one part)"),
+    copies: Optional[str] = typer.Option(None, "--copies", help="copies of each part: N, or auto (one part); "
+                                          "with PART@N parts: N copies of the whole set"),
     keep_placement: bool = typer.Option(False, "--keep-placement", help="a 3MF's objects where the file puts them"),
     scale: float = typer.Option(1.0, "--scale", help="uniform scale factor"),
     units: Units = typer.Option(Units.mm, "--units", help="units of the mesh files"),
