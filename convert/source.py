@@ -37,7 +37,6 @@ _SLIC3R_ROLES = {
     "support material": Feature.SUPPORT_MATERIAL,
     "support material interface": Feature.SUPPORT_MATERIAL_INTERFACE,
 }
-_SLIC3R_LAYER = re.compile(r"; move to next layer \((\d+)\)")
 _TOOL = re.compile(r"^[ \t]*[Tt]0*([1-9]\d*)\b", re.M)
 _COLON_E = re.compile(r"^[ \t]*[Gg]0*[0123][^;\n]*\bE[-+.\d]*:", re.M)
 _RELATIVE = re.compile(r"^[ \t]*[Gg]0*91\b", re.M)
@@ -119,23 +118,18 @@ def _refusal(text: str, flavor: str) -> str | None:
     return None
 
 
-def _slic3r_marks(text: str) -> tuple[dict, dict]:
-    """Slic3r 1.3: ``{line: role}`` of its trailing move comments and ``{line: layer}`` of its
-    layer changes (1-based line numbers)."""
-    roles, layers = {}, {}
+def _slic3r_roles(text: str) -> dict:
+    """Slic3r 1.3: ``{line: role}`` of its trailing move comments (1-based line numbers; its
+    layer changes, ``; move to next layer (N)``, the reader reads)."""
+    roles = {}
     for i, line in enumerate(text.split("\n"), 1):
         j = line.find(";")
         if j <= 0:
             continue
-        note = line[j + 1:].strip()
-        role = _SLIC3R_ROLES.get(note)
+        role = _SLIC3R_ROLES.get(line[j + 1:].strip())
         if role is not None:
             roles[i] = int(role)
-        elif note.startswith("move to next layer"):
-            m = _SLIC3R_LAYER.search(line)
-            if m:
-                layers[i] = int(m.group(1))
-    return roles, layers
+    return roles
 
 
 def read_source(path: str | Path, flavor: str | None = None, text: str | None = None) -> SourceProgram:
@@ -161,7 +155,8 @@ def read_source(path: str | Path, flavor: str | None = None, text: str | None = 
     mv = prog.moves
     row_layer, row_feature, layers = mv.layer, mv.feature, [tuple(L) for L in prog.layers]
     if flavor == "slic3r":
-        row_layer, row_feature, layers = _slic3r_rows(text, mv)
+        roles = _slic3r_roles(text)
+        row_feature = np.array([roles.get(int(i), -1) for i in mv.line], dtype=np.int64)
     d = mv.end[:, :2] - mv.start[:, :2]
     length = np.hypot(d[:, 0], d[:, 1])
     e = mv.e[:, 0]
@@ -180,19 +175,3 @@ def read_source(path: str | Path, flavor: str | None = None, text: str | None = 
         layer=row_layer[rows].astype(np.int64), feature=feature, e=e[rows].copy(),
         feed=mv.feed[rows].copy(), width=width, row=rows, layers=layers,
         filament_diameter=fd, comments=dict(prog.comments), time_s=estimate(prog).total)
-
-
-def _slic3r_rows(text: str, mv) -> tuple[np.ndarray, np.ndarray, list]:
-    """Per row layer and role from Slic3r's trailing comments; ``[(index, z, height)]``."""
-    roles, marks = _slic3r_marks(text)
-    line = mv.line
-    mark_lines = np.array(sorted(marks), dtype=np.int64)
-    layer = np.searchsorted(mark_lines, line, side="right") - 1   # the last layer change at or before
-    role = np.array([roles.get(int(i), -1) for i in line], dtype=np.int64)
-    layers, prev = [], 0.0
-    for k, ln in enumerate(mark_lines.tolist()):
-        rows = np.flatnonzero(layer == k)
-        z = float(mv.end[rows[0], 2]) if len(rows) else prev
-        layers.append((marks[ln], z, z - prev))
-        prev = z
-    return layer, role, layers

@@ -644,6 +644,19 @@ def _comment(raw: str, line: int, out: _Raw, layer_open: bool) -> bool:
     return layer_open
 
 
+#: Slic3r 1.3's layer change (``--gcode-comments``): ``G1 Z.. F.. ; move to next layer (N)``
+_SLIC3R_LAYER = "; move to next layer ("
+
+
+def _slic3r_layer(note: str, z: float, line: int, out: _Raw) -> None:
+    """Open layer ``N`` of a Slic3r 1.3 layer change's comment ``note`` at height ``z`` (its
+    move, the next row, is the layer's first)."""
+    k = note.find(_SLIC3R_LAYER) + len(_SLIC3R_LAYER)
+    idx = int(_number(note.strip(), note[k:note.find(")", k)].strip(), line))
+    out.layers.append([idx, z, math.nan])
+    out.layer_marks.append((len(out.feeds), len(out.layers) - 1))
+
+
 # ----------------------------------------------------------------------------- rare commands
 def _dwell(st: _State, parts: list[str], line: int, out: _Raw) -> _State:
     """``G4 P<ms>`` / ``S<s>``: a row that stands still for that long."""
@@ -958,6 +971,8 @@ def _scan(line_iter, n: int, state: _State) -> _Raw:
             (x, y, z, u, f), epos, ev, moved, words = _move_words(parts, n, i, (x, y, z, u, f),
                                                                   abs_pos, abs_e, epos)
             unknown += words
+            if j >= 0 and _SLIC3R_LAYER in raw:
+                _slic3r_layer(raw[j:], z, i, out)
             if moved or ev is not None:
                 layer_open = False
                 ends_extend((x, y, z, u))

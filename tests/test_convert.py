@@ -276,11 +276,30 @@ def test_loops_at_the_contract_placement_inside_the_source_outline(flavor):
 
 
 def test_slic3r_bridge_flow_roles():
-    from mnslice.convert.source import _slic3r_marks
+    from mnslice.convert.source import _slic3r_roles
 
     text = ("G1 X1 Y1 E0.1 ; infill (bridge)\nG1 X2 Y1 E0.1 ; perimeter (bridge)\n"
             "G1 X3 Y1 E0.1 ; perimeter\n")
-    roles, _ = _slic3r_marks(text)
+    roles = _slic3r_roles(text)
     assert roles == {1: int(Feature.BRIDGE_INFILL), 2: int(Feature.OVERHANG_PERIMETER),
                      3: int(Feature.PERIMETER)}
 
+
+
+def test_slic3r_layer_changes_read_as_layers_and_checked_against_the_mesh():
+    """The reader takes Slic3r 1.3's ``G1 Z.. ; move to next layer (N)`` as its layer changes
+    (``simulate --mesh`` checks its layers); the converter reads the same layers."""
+    import trimesh
+
+    prog = read_program(FIXTURES["slic3r"])
+    assert [L[0] for L in prog.layers] == [0, 1, 2, 3]
+    assert np.allclose([L[1] for L in prog.layers], [0.2, 0.4, 0.6, 0.8])
+    assert np.allclose([L[2] for L in prog.layers], 0.2)
+    src = read_source(FIXTURES["slic3r"])
+    assert src.layers == prog.layers
+    part = load_part(MODELS / "cube_10.stl")
+    centre = _centre(src)
+    cube = trimesh.Trimesh(part.vertices + [centre[0], centre[1], 0.0], part.faces, process=False)
+    s = summarize(FIXTURES["slic3r"], mesh=cube)
+    cov = [r["coverage"] for r in s["check_per_layer"]]
+    assert len(cov) == 4 and min(cov[:3]) > 0.95, cov   # layers 0-2 solid (bottom skin)
