@@ -6,29 +6,20 @@ Slic3r slices ``models/square_<size>.stl`` with the ``rip/<preset>`` print setti
 (``mnslice.convert.reference``); the program is cut after its first layer (the study is of
 layer 1) and converted; Rip = infill / perimeter length of the converted first layer, times
 are its naive (distance / feed, the thesis' simulator) and trapezoidal seconds, as
-``mnslice bench rip`` reports them. Writes ``benchmarks/results/bench_convert_rip.json``.
+``mnslice bench rip`` reports them (``mnslice bench rip --source slic3r`` runs the same
+study inside the Rip study's tables). Writes ``benchmarks/results/bench_convert_rip.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import re
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def first_layer_program(path: Path) -> None:
-    """Cut a Slic3r 1.3 program after its first layer (its config block kept)."""
-    text = path.read_text()
-    marks = [m.start() for m in re.finditer(r"^.*; move to next layer \(", text, re.M)]
-    if len(marks) > 1:
-        tail = re.search(r"^; filament used", text, re.M)
-        path.write_text(text[:marks[1]] + text[tail.start():])
 
 
 def main() -> int:
@@ -39,7 +30,7 @@ def main() -> int:
     from mnslice.gcode.reader import read_program
     from mnslice.analysis.simulate import infill_perimeter_length
     from mnslice.analysis.stats import time_and_simulate
-    from mnslice.ripstudy import PRESETS, THESIS
+    from mnslice.ripstudy import PRESETS, THESIS, slic3r_first_layer
 
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", default="25,50,100")
@@ -57,7 +48,7 @@ def main() -> int:
                 src = Path(tmp) / f"square_{size}_{n}.gcode"
                 subprocess.run(slicer_command("slic3r", ROOT / "models" / f"square_{size}.stl", src, cfg),
                                check=True, capture_output=True)
-                first_layer_program(src)
+                src.write_text(slic3r_first_layer(src.read_text()))
                 for strategy in args.strategies.split(","):
                     res = convert_program(src, cfg, strategy=strategy, jobs=2)
                     prog = read_program("c.gcode", text=res.text)

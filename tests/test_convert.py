@@ -303,3 +303,32 @@ def test_slic3r_layer_changes_read_as_layers_and_checked_against_the_mesh():
     s = summarize(FIXTURES["slic3r"], mesh=cube)
     cov = [r["coverage"] for r in s["check_per_layer"]]
     assert len(cov) == 4 and min(cov[:3]) > 0.95, cov   # layers 0-2 solid (bottom skin)
+
+
+# ----------------------------------------------------------------------------- bench rip --source slic3r
+def test_rip_study_on_slic3r_programs_converted(tmp_path):
+    """``bench rip --source slic3r``: Slic3r 1.3's first layer of the 25 mm square converted
+    with the thesis strategy for 2 nozzles reads back with about the thesis' Rip (2.97) and a
+    first-layer time below the source's own."""
+    from mnslice.ripstudy import CONFIGS, MODELS as SQUARES, RipJob, run_rip_job
+
+    if slicer_binary("slic3r") is None:
+        pytest.skip("slic3r is not installed (apt-get install slic3r)")
+    job = RipJob(25, 2, "thesis", ("first_layer",), str(SQUARES / "square_25.stl"),
+                 str(CONFIGS / "linear2.toml"), source="slic3r")
+    (row,) = run_rip_job(job)
+    assert row["source"] == "slic3r" and row["layers"] == 1
+    assert row["rip_head"] == pytest.approx(2.97, rel=0.15)
+    assert 0 < row["time_naive_s"] < 1.6 * 60          # Table 6: 1.74 min
+
+
+def test_rip_study_source_refused_in_one_line(monkeypatch):
+    r = _run("bench", "rip", "--source", "cura", "--sizes", "25", "--out", "/nonexistent/x")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--source" in r.stderr, r.stderr
+    import mnslice.convert.reference as reference
+    from mnslice.errors import ConfigError
+    from mnslice.ripstudy import plan_study
+
+    monkeypatch.setattr(reference.shutil, "which", lambda name: None)
+    with pytest.raises(ConfigError, match="slic3r is not installed"):
+        plan_study((25,), sources=("slic3r",))

@@ -23,6 +23,7 @@ larger = further from ideal; trapezoidal; ``ideal_ratio_naive`` for the naive mo
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
@@ -36,6 +37,10 @@ PRESETS = {1: "single", 2: "linear2", 3: "triangle3", 4: "square4"}
 SIZES = (25, 50, 100, 150, 200)
 SCOPES = ("first_layer", "part")
 STRATEGIES = ("thesis", "fast")
+#: where a job's program comes from: mnslice slices the square, or Slic3r 1.3 does
+#: (``--gcode-comments``, the job's print settings) and ``mnslice convert`` re-plans it, as the
+#: thesis' post-processor did (:func:`slic3r_converted_text`)
+SOURCES = ("mnslice", "slic3r")
 
 #: Table 6: size -> (Rip, {nozzles: minutes}) for the first layer, 20 mm pitch
 THESIS = {
@@ -46,7 +51,7 @@ THESIS = {
     200: (25.45, {2: 53.96, 3: 40.76, 4: 34.24}),
 }
 
-COLUMNS = ("size_mm", "nozzles", "scope", "strategy", "rip", "rip_thesis", "rip_error", "rip_head",
+COLUMNS = ("size_mm", "nozzles", "scope", "strategy", "source", "rip", "rip_thesis", "rip_error", "rip_head",
            "layers", "time_naive_s", "time_s", "speedup", "speedup_naive", "ideal_ratio",
            "ideal_ratio_naive", "thesis_min", "time_matlab_s", "thesis_diff", "matlab_infill_s",
            "matlab_rest_s", "infill_factor", "infill_mm",
@@ -68,6 +73,7 @@ class RipJob:
     model: str
     config: str
     overrides: tuple[tuple[str, str, object], ...] = ()   # (section, key, value)
+    source: str = "mnslice"   # one of SOURCES
 
 
 def run_rip_job(job: RipJob) -> list[dict]:
@@ -88,7 +94,9 @@ def run_rip_job(job: RipJob) -> list[dict]:
     over.setdefault("print", {})["strategy"] = job.strategy
     cfg = load_config(job.config, over)
     t0 = time.perf_counter()
-    if tuple(job.scopes) == ("first_layer",) and cfg.print.top_solid_layers == 0:
+    if job.source == "slic3r":
+        text, n_layers = slic3r_converted_text(job.model, cfg, tuple(job.scopes) == ("first_layer",))
+    elif tuple(job.scopes) == ("first_layer",) and cfg.print.top_solid_layers == 0:
         text, n_layers = first_layer_text(job.model, cfg), 1
     else:
         text, n_layers, _ = slice_to_text(job.model, cfg)
@@ -115,6 +123,7 @@ def run_rip_job(job: RipJob) -> list[dict]:
         rip_t = THESIS.get(job.size, (math.nan, {}))[0]
         rows.append({
             "size_mm": job.size, "nozzles": job.nozzles, "scope": scope, "strategy": job.strategy,
+            "source": job.source,
             "rip_head": round(rip, 4), "rip_thesis": rip_t if scope == "first_layer" else None,
             "layers": layers, "time_naive_s": round(t_n, 3), "time_s": round(t_s, 3),
             "thesis_min": THESIS.get(job.size, (0, {}))[1].get(job.nozzles) if scope == "first_layer" else None,
@@ -144,10 +153,36 @@ def first_layer_text(model: str | Path, cfg) -> str:
         return slice_to_text(path, cfg)[0]
 
 
+def slic3r_first_layer(text: str) -> str:
+    """A Slic3r 1.3 program cut after its first layer (its end and config block kept)."""
+    marks = [m.start() for m in re.finditer(r"^.*; move to next layer \(", text, re.M)]
+    tail = re.search(r"^; filament used", text, re.M)
+    return text[:marks[1]] + text[tail.start():] if len(marks) > 1 and tail else text
+
+
+def slic3r_converted_text(model: str | Path, cfg, first_layer: bool) -> tuple[str, int]:
+    """``(program, layers)``: Slic3r 1.3's program of ``model`` with ``cfg``'s print settings
+    (``mnslice.convert.reference``; only its first layer when ``first_layer``), converted by
+    ``mnslice convert`` with ``cfg`` (its strategy)."""
+    import subprocess
+    import tempfile
+
+    from mnslice.convert import convert_program
+    from mnslice.convert.reference import slicer_command
+
+    with tempfile.TemporaryDirectory() as tmp:
+        src = Path(tmp) / Path(model).with_suffix(".gcode").name
+        subprocess.run(slicer_command("slic3r", model, src, cfg), check=True, capture_output=True)
+        if first_layer:
+            src.write_text(slic3r_first_layer(src.read_text()))
+        res = convert_program(src, cfg, strategy=cfg.print.strategy, jobs=1)
+    return res.text, res.layers
+
+
 def plan_study(sizes: Sequence[int] = SIZES, scopes: Sequence[str] = SCOPES,
                strategies: Sequence[str] = STRATEGIES, nozzles: Sequence[int] = (1, 2, 3, 4),
                config_dir: Path = CONFIGS, models_dir: Path = MODELS,
-               overrides: dict | None = None) -> list[RipJob]:
+               overrides: dict | None = None, sources: Sequence[str] = ("mnslice",)) -> list[RipJob]:
     from .errors import ConfigError
 
     for s in scopes:
@@ -156,26 +191,36 @@ def plan_study(sizes: Sequence[int] = SIZES, scopes: Sequence[str] = SCOPES,
     for s in strategies:
         if s not in STRATEGIES:
             raise ConfigError(f"--strategy: unknown strategy {s!r} (thesis | fast | both)")
+    for s in sources:
+        if s not in SOURCES:
+            raise ConfigError(f"--source: unknown source {s!r} (mnslice | slic3r | both)")
+    if "slic3r" in sources:
+        from mnslice.convert.reference import slicer_binary
+
+        if slicer_binary("slic3r") is None:
+            raise ConfigError("--source slic3r: slic3r is not installed (apt-get install slic3r)")
     over = tuple((sec, k, v) for sec, kv in sorted((overrides or {}).items()) for k, v in sorted(kv.items()))
     jobs = []
     for size in sizes:
         model = Path(models_dir) / f"square_{size}.stl"
         if not model.is_file():
             raise ConfigError(f"--sizes: no model {model} (sizes with a models/square_<size>.stl)")
-        for strat in strategies:
-            for n in nozzles:
-                cfg = Path(config_dir) / f"{PRESETS[n]}.toml"
-                jobs.append(RipJob(int(size), n, strat, tuple(scopes), str(model), str(cfg), over))
+        for source in sources:
+            for strat in strategies:
+                for n in nozzles:
+                    cfg = Path(config_dir) / f"{PRESETS[n]}.toml"
+                    jobs.append(RipJob(int(size), n, strat, tuple(scopes), str(model), str(cfg), over,
+                                       source))
     return jobs
 
 
 def finish(rows: list[dict]) -> list[dict]:
     """Sort; add the part's Rip, speed-ups against 1 nozzle (same size, scope, strategy), ideal ratios."""
-    rows = sorted(rows, key=lambda r: (SCOPES.index(r["scope"]), STRATEGIES.index(r["strategy"]),
-                                       r["size_mm"], r["nozzles"]))
-    one = {(r["size_mm"], r["scope"], r["strategy"]): r for r in rows if r["nozzles"] == 1}
+    rows = sorted(rows, key=lambda r: (SOURCES.index(r.get("source", "mnslice")), SCOPES.index(r["scope"]),
+                                       STRATEGIES.index(r["strategy"]), r["size_mm"], r["nozzles"]))
+    one = {(r["size_mm"], r["scope"], r["strategy"], r.get("source")): r for r in rows if r["nozzles"] == 1}
     for r in rows:
-        b = one.get((r["size_mm"], r["scope"], r["strategy"]))
+        b = one.get((r["size_mm"], r["scope"], r["strategy"], r.get("source")))
         r["rip"] = b["rip_head"] if b is not None else None
         r["rip_error"] = (round(r["rip"] / r["rip_thesis"] - 1.0, 4)
                           if r["rip"] is not None and r.get("rip_thesis") else None)
@@ -198,13 +243,13 @@ def run_study(out_dir: str | Path, *, sizes: Sequence[int] = SIZES, scopes: Sequ
               config_dir: Path = CONFIGS, models_dir: Path = MODELS, overrides: dict | None = None,
               on_start: Callable[[int], None] | None = None,
               on_done: Callable[[object], None] | None = None,
-              time_model: str = "trapezoid") -> list[dict]:
+              time_model: str = "trapezoid", sources: Sequence[str] = ("mnslice",)) -> list[dict]:
     """Run the study in worker processes; writes ``rip.csv``, ``rip.md``, ``rip.png`` in ``out_dir``
     (the plot in ``time_model``, a key of :data:`TIME_MODELS`)."""
     from .batch import run_local
 
     plan = plan_study(sizes, scopes, strategies, config_dir=config_dir, models_dir=models_dir,
-                      overrides=overrides)
+                      overrides=overrides, sources=sources)
     out = Path(out_dir)
     check_outputs([("study output", out / name) for name in OUTPUTS],
                   [("study input", p) for job in plan for p in (job.model, job.config)])
@@ -219,7 +264,7 @@ def run_study(out_dir: str | Path, *, sizes: Sequence[int] = SIZES, scopes: Sequ
     with all_or_nothing():
         write_csv(csv_path, rows)
         write_markdown(md_path, rows)
-        write_plot(png_path, rows, time_model)
+        write_plot(png_path, [r for r in rows if r["source"] == sources[0]], time_model)
     return rows
 
 
@@ -243,12 +288,14 @@ def markdown(rows: list[dict]) -> str:
              "(4 perimeters-count x spacing)). Times in minutes: naive = distance / feed (the thesis' "
              "simulator), trap. = trapezoidal with acceleration. Speed-up = t(1) / t(n); "
              "ideal ratio = t(n) / (t(1) / n), 1 = ideal.", ""]
-    lines += matlab_table(rows)
+    lines += matlab_table([r for r in rows if r.get("source", "mnslice") == "mnslice"])
+    lines += source_table(rows)
     groups = {}
     for r in rows:
-        groups.setdefault((r["scope"], r["strategy"]), []).append(r)
-    for (scope, strat), rs in groups.items():
-        lines += [f"## scope `{scope}`, strategy `{strat}`", ""]
+        groups.setdefault((r["scope"], r["strategy"], r.get("source", "mnslice")), []).append(r)
+    for (scope, strat, source), rs in groups.items():
+        via = "" if source == "mnslice" else ", Slic3r 1.3's program converted"
+        lines += [f"## scope `{scope}`, strategy `{strat}`{via}", ""]
         head = "| size (mm) | Rip thesis | Rip ours |"
         sep = "|---:|---:|---:|"
         for n in (2, 3, 4):
@@ -287,6 +334,37 @@ def markdown(rows: list[dict]) -> str:
               f"by {spread} because their infill lines sit on a grid that fits the nozzle pitch. "
               "Thesis minutes: Table 6 (first layer, MATLAB simulator, 2-4 nozzles only).", ""]
     return "\n".join(lines)
+
+
+def source_table(rows: list[dict]) -> list[str]:
+    """Where the study ran on Slic3r 1.3's programs converted (``--source slic3r``): first
+    layer, per size and nozzle count, Rip and minutes (naive / trapezoidal) of the converted
+    program beside mnslice's own (when run) and Table 6."""
+    conv = [r for r in rows if r.get("source") == "slic3r" and r["scope"] == "first_layer"]
+    if not conv:
+        return []
+    own = {(r["strategy"], r["size_mm"], r["nozzles"]): r for r in rows
+           if r.get("source", "mnslice") == "mnslice" and r["scope"] == "first_layer"}
+    lines = ["## Slic3r 1.3's programs converted (`--source slic3r`, first layer)", "",
+             "Slic3r 1.3 slices each square with the preset's print settings (`--gcode-comments`, "
+             "`mnslice.convert.reference`), the program is cut after its first layer and "
+             "`mnslice convert --strategy S` re-plans it, as the thesis' post-processor did. "
+             "Minutes naive / trapezoidal; mnslice = `bench rip`'s own program (`--source both`).", "",
+             "| size (mm) | nozzles | strategy | Rip thesis | Rip converted | Rip mnslice | Table 6 | "
+             "converted naive / trap. | mnslice naive / trap. |",
+             "|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for r in conv:
+        o = own.get((r["strategy"], r["size_mm"], r["nozzles"]))
+        t6 = THESIS.get(r["size_mm"], (0, {}))[1].get(r["nozzles"])
+        cells = [str(r["size_mm"]), str(r["nozzles"]), r["strategy"],
+                 f"{THESIS[r['size_mm']][0]:.2f}" if r["size_mm"] in THESIS else "",
+                 "" if r["rip"] is None else f"{r['rip']:.2f}",
+                 "" if o is None or o["rip"] is None else f"{o['rip']:.2f}",
+                 "" if t6 is None else f"{t6:.2f}",
+                 f"{_m(r['time_naive_s'])} / {_m(r['time_s'])}",
+                 "" if o is None else f"{_m(o['time_naive_s'])} / {_m(o['time_s'])}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 def _pct(v) -> str:

@@ -66,30 +66,34 @@ def rip_command(
     jobs: Optional[int] = typer.Option(None, "--jobs", "-j", min=1, help="worker processes"),
     time_model: str = typer.Option("trapezoid", "--time-model",
                                    help="trapezoid | naive | matlab (thesis App. III): the plot's and lines' time"),
+    source: str = typer.Option("mnslice", "--source",
+                               help="mnslice | slic3r | both: mnslice slices the squares, or Slic3r 1.3 does and mnslice convert re-plans its program (the thesis' path)"),
     quiet: bool = typer.Option(False, "--quiet", "-q"),
 ) -> None:
     """Slice 25-200 mm squares with 1-4 nozzles; writes OUT/rip.csv, rip.md and rip.png."""
-    from ..ripstudy import SCOPES, STRATEGIES, TIME_MODELS, run_study
+    from ..ripstudy import SCOPES, SOURCES, STRATEGIES, TIME_MODELS, run_study
 
     if time_model not in TIME_MODELS:
         raise ConfigError(f"--time-model: {time_model!r} is not one of {', '.join(TIME_MODELS)}")
     key = TIME_MODELS[time_model]
     scopes = _choices(scope, SCOPES, "--scope")
     strategies = _choices(strategy, STRATEGIES, "--strategy")
+    sources = _choices(source, SOURCES, "--source")
     overrides = None
     if layer_height is not None:
         overrides = {"print": {"layer_height": layer_height}}
     with progress_bar("rip study", quiet) as (on_start, on_done):
         rows = run_study(out, sizes=_sizes(sizes), scopes=scopes, strategies=strategies, jobs=jobs,
                          overrides=overrides, on_start=on_start, on_done=on_done,
-                         time_model=time_model)
+                         time_model=time_model, sources=sources)
     if not quiet:
         from rich.console import Console
 
         con = Console()
         for r in rows:
             if r["nozzles"] == 4:
-                con.print(f"{r['scope']:>11} {r['strategy']:>6} {r['size_mm']:>4} mm  Rip {r['rip']:6.2f}  "
+                via = "" if r["source"] == "mnslice" else f" {r['source']}"
+                con.print(f"{r['scope']:>11} {r['strategy']:>6}{via} {r['size_mm']:>4} mm  Rip {r['rip']:6.2f}  "
                           f"4 nozzles: {r[key] / 60:7.2f} min {time_model}"
                           + (f" (Table 6 {r['thesis_min']:.2f})" if r["thesis_min"] else "")
                           + f", speed-up naive {r['speedup_naive']:.2f} (trap. {r['speedup']:.2f})",
