@@ -233,17 +233,26 @@ def _hugging(area, angle: float, line: np.ndarray, ends: np.ndarray, spacing: fl
     ``HUG_DEPTH * w`` of the area's edge over more than ``1 - HUG_SHARE`` of their length; of a
     ``solid`` raster only those long enough that the gap fill takes their strip over."""
     deep = shapely.buffer(area, -HUG_DEPTH * w, join_style="mitre")
-    y = y0 + line * spacing
-    a = rotate(np.column_stack([ends[:, 0], y]), angle)
-    b = rotate(np.column_stack([ends[:, 1], y]), angle)
-    pieces = shapely.linestrings(np.stack([a, b], axis=1))
     if deep.is_empty:
         return np.ones(len(line), bool)
-    shapely.prepare(deep)
     length = ends[:, 1] - ends[:, 0]
-    inside = shapely.length(shapely.intersection(pieces, deep))
+    inside = _length_within(deep, angle, line, ends, spacing, y0)
     # a short solid piece's strip would be too short for the gap fill (solidgaps.MIN_LENGTH_W): kept
     return (inside < HUG_SHARE * length) & ((length >= (MIN_LENGTH_W + 1.0) * w) | (not solid))
+
+
+def _length_within(region, angle: float, line: np.ndarray, ends: np.ndarray, spacing: float,
+                   y0: float) -> np.ndarray:
+    """``(k,)``: the length of each raster piece (``line``, ``ends`` ``(k, 2)``) inside
+    ``region``: the region's own pieces on the same grid lines (one scanline pass, as
+    :func:`line_segments` clips) overlapped with it, instead of k polygon intersections."""
+    rline, rends = flatten_segments(line_segments(region, angle, spacing, y0))
+    lo = np.searchsorted(rline, line, side="left")
+    count = np.searchsorted(rline, line, side="right") - lo
+    piece = np.repeat(np.arange(len(line)), count)
+    other = lo[piece] + np.arange(len(piece)) - np.repeat(np.cumsum(count) - count, count)
+    overlap = np.minimum(ends[piece, 1], rends[other, 1]) - np.maximum(ends[piece, 0], rends[other, 0])
+    return np.bincount(piece, np.maximum(overlap, 0.0), minlength=len(line))
 
 
 def _unreached(area, raster: Raster):
