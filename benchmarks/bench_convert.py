@@ -116,6 +116,10 @@ def run_case(name: str, preset: str, flavor: str, tmp: Path) -> dict:
     cov_src = source_coverage(src, res.source, part, centre, cov_conv)
     drops = [cov_src[k] - cov_conv[k] for k in cov_src if k in cov_conv
              and cov_src[k] is not None and cov_conv[k] is not None]
+    # the source as `simulate --mesh` reads it (its own layers: Slic3r 1.3's too)
+    cov_sim = {r["layer"]: r["coverage"] for r in s_src["check_per_layer"]}
+    sim_drops = {k: cov_sim[k] - c for k, c in cov_conv.items()
+                 if cov_sim.get(k) is not None and c is not None}
     return {"case": f"{name}:{preset}:{flavor}", "source_lines": src.read_text().count("\n"),
             "time_source_s": s_src["time_s"], "time_converted_s": s_conv["time_s"],
             "time_own_s": s_own["time_s"],
@@ -123,6 +127,9 @@ def run_case(name: str, preset: str, flavor: str, tmp: Path) -> dict:
             "ratio_to_source": s_conv["time_s"] / s_src["time_s"],
             "outside_share": s_conv["outside_share"], "source_outside_share": s_src["outside_share"],
             "coverage_drop_max_points": 100 * max(drops) if drops else None,
+            "simulate_source_layers": len(cov_sim),
+            "simulate_coverage_drop_max_points": 100 * max(sim_drops.values()) if sim_drops else None,
+            "coverage_per_solid_layer": {k: [cov_sim.get(k), c] for k, c in sorted(cov_conv.items())},
             "retract_balance_ok": s_conv["retract_balance_ok"], **flow_within(conv),
             "convert_wall_s": t_convert, "own_slice_wall_s": t_own,
             "convert_over_slice": t_convert / t_own}

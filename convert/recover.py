@@ -8,9 +8,11 @@ of its distance from the nearest external loop, and that loop's island and side.
 section is the external loops grown by half a line width; the fill area is the section less
 every bead the source laid there but infill (all perimeters, gap fill, bridges, ...), opened
 to drop slivers, and only where the source laid infill. A fill piece is solid when the
-source's infill there covers most of it (``SOLID_COVER``), top when most of that infill is top
-skin. The source's infill moves inside the fill area are left to the planner; every other
-depositing move is kept as it was (:mod:`.kept`).
+source's infill there covers most of it (``SOLID_COVER``, Slic3r 1.3: one role for all infill);
+PrusaSlicer's and Cura's pieces are split where the source laid solid infill in them (the area
+its solid lines span), the rest sparse, and top where top skin was laid. The source's
+infill moves inside the fill area are left to the planner; every other depositing move is
+kept as it was (:mod:`.kept`).
 """
 
 from __future__ import annotations
@@ -278,6 +280,17 @@ def _line_angle(d: np.ndarray) -> float:
     return float(np.degrees(mean / 2.0) % 180.0)
 
 
+def _polylines(idx: np.ndarray, src: SourceProgram):
+    """The source moves ``idx`` (program order) as a MultiLineString, runs of consecutive
+    moves that meet joined into one line (a zigzag fill's lines and turns: one buffer of a
+    polyline is several times cheaper than of its segments)."""
+    apart = np.hypot(*(src.a[idx[1:]] - src.b[idx[:-1]]).T) > GRID
+    starts = np.r_[0, np.flatnonzero((np.diff(src.row[idx]) != 1) | apart) + 1]
+    pts = np.insert(src.b[idx], starts, src.a[idx[starts]], axis=0)
+    runs = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, len(idx)]) + 1)
+    return shapely.multilinestrings(shapely.linestrings(pts, indices=runs))
+
+
 def _spanned(idx: np.ndarray, src: SourceProgram, w: float, within):
     """The area (inside ``within``) that the source's lines ``idx`` span: their beads closed
     across gaps up to ``2 BRIDGE_CLOSE w`` (bridge lines lie wider apart than ``w``; a fill
@@ -285,7 +298,7 @@ def _spanned(idx: np.ndarray, src: SourceProgram, w: float, within):
     idx = idx[np.hypot(*(src.b[idx] - src.a[idx]).T) > GRID]
     if len(idx) == 0:
         return shapely.Polygon()
-    lines = shapely.multilinestrings(shapely.linestrings(np.stack([src.a[idx], src.b[idx]], axis=1)))
+    lines = _polylines(idx, src)
     grown = _on_grid(lambda g: shapely.buffer(g, (0.5 + BRIDGE_CLOSE) * w, cap_style="square",
                                               join_style="mitre", mitre_limit=3.0), lines)
     area = shapely.buffer(grown, -BRIDGE_CLOSE * w, join_style="mitre", mitre_limit=3.0)
@@ -296,6 +309,13 @@ def _opened(area, r: float):
     """``area`` without pieces and necks narrower than ``2 r``."""
     return shapely.buffer(shapely.buffer(area, -r, join_style="mitre", mitre_limit=3.0), r,
                           join_style="mitre", mitre_limit=3.0)
+
+
+def _solid_part(rows: np.ndarray, src: SourceProgram, w: float, piece):
+    """The part of the fill ``piece`` the source laid solid (its solid infill ``rows``: the
+    area they span; PrusaSlicer's solid and sparse infill share one fill area where a shell
+    thickens it along sloping walls)."""
+    return _opened(_spanned(rows, src, w, piece), SLIVER * w)
 
 
 def _bridges(idx: np.ndarray, src: SourceProgram, w: float, room,
@@ -379,14 +399,24 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
                 continue
             cover = float(length[mine].sum()) * w / max(piece.area, 1e-12)
             feats = src.feature[infill[mine]]
-            typed_solid = np.isin(feats, _INFILL[1:]).mean()
-            solid_piece = cover > SOLID_COVER if src.flavor == "slic3r" else typed_solid > 0.5
-            if not solid_piece:
+            if src.flavor == "slic3r":   # one role for every infill: solid where it covers
+                (s_parts if cover > SOLID_COVER else p_parts).append(piece)
+                continue
+            solid_rows = infill[mine][np.isin(feats, _INFILL[1:])]
+            solid_part = (piece if len(solid_rows) == mine.sum() else
+                          _solid_part(solid_rows, src, w, piece) if len(solid_rows) else empty)
+            if solid_part.is_empty:
                 p_parts.append(piece)
                 continue
-            s_parts.append(piece)
-            if (feats == int(Feature.TOP_SOLID_INFILL)).mean() > 0.5:
-                t_parts.append(piece)
+            s_parts.append(solid_part)
+            rest = _opened(_on_grid(shapely.difference, piece, solid_part), SLIVER * w)
+            if not rest.is_empty:
+                p_parts.append(rest)
+            top_rows = infill[mine][feats == int(Feature.TOP_SOLID_INFILL)]
+            if len(top_rows) == len(solid_rows):
+                t_parts.append(solid_part)
+            elif len(top_rows):
+                t_parts.append(_solid_part(top_rows, src, w, solid_part))
         solid, top, sparse = (_as_multi(_on_grid(shapely.union_all, p)) if p else empty
                               for p in (s_parts, t_parts, p_parts))
         placed = owner >= 0

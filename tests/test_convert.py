@@ -332,3 +332,23 @@ def test_rip_study_source_refused_in_one_line(monkeypatch):
     monkeypatch.setattr(reference.shutil, "which", lambda name: None)
     with pytest.raises(ConfigError, match="slic3r is not installed"):
         plan_study((25,), sources=("slic3r",))
+
+
+@pytest.mark.slow
+def test_prusaslicer_solid_and_sparse_of_one_fill_area_kept_apart(tmp_path):
+    """PrusaSlicer's solid bands along a sphere's sloping walls share one fill area with its
+    sparse infill: the conversion lays solid only where the source did (the solid infill's
+    length within 10 % of the source's; the whole area solid laid 64 % more)."""
+    from mnslice.analysis.simulate import simulate
+
+    cfg = load_config("linear2")
+    src = _source("prusaslicer", MODELS / "sphere_20.stl", tmp_path, cfg)
+    res = convert_program(src, cfg, jobs=1)
+    s = res.source
+    solid_roles = [int(Feature.SOLID_INFILL), int(Feature.TOP_SOLID_INFILL)]
+    theirs = np.hypot(*(s.b - s.a).T)[np.isin(s.feature, solid_roles)].sum()
+    prog = read_program("c.gcode", text=res.text)
+    dep = simulate(prog).deposits
+    ids = [prog.feature_names.index(f) for f in ("Solid infill", "Top solid infill")]
+    ours = dep.length[np.isin(dep.feature, ids)].sum()
+    assert ours == pytest.approx(theirs, rel=0.10)
