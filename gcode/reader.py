@@ -593,6 +593,9 @@ class _Raw:
     feat_marks: list = field(default_factory=list)
     layer_marks: list = field(default_factory=list)
     layers: list = field(default_factory=list)
+    #: a ``;LAYER_CHANGE`` / ``;LAYER:`` marker came: the layers are those (PrusaSlicer's verbose
+    #: programs also say ``; move to next layer (N)``)
+    marked: bool = False
     mcodes: list = field(default_factory=list)
     comments: dict = field(default_factory=dict)
     unknown: int = 0
@@ -623,6 +626,7 @@ def _comment(raw: str, line: int, out: _Raw, layer_open: bool) -> bool:
     elif raw.startswith(";LAYER_CHANGE"):
         layers.append([len(layers), math.nan, math.nan])
         out.layer_marks.append((row, len(layers) - 1))
+        out.marked = True
         return True
     elif raw.startswith(";Z:"):
         if layers:
@@ -633,6 +637,7 @@ def _comment(raw: str, line: int, out: _Raw, layer_open: bool) -> bool:
             layers[-1][2] = _number(raw.strip(), raw[8:].strip(), line)
     elif raw.startswith(";LAYER:"):
         idx = int(_number(raw.strip(), raw[7:].strip(), line))
+        out.marked = True
         if layer_open and layers:
             layers[-1][0] = idx
         else:                       # Cura-style: ;LAYER:n alone opens a layer
@@ -650,7 +655,9 @@ _SLIC3R_LAYER = "; move to next layer ("
 
 def _slic3r_layer(note: str, z: float, line: int, out: _Raw) -> None:
     """Open layer ``N`` of a Slic3r 1.3 layer change's comment ``note`` at height ``z`` (its
-    move, the next row, is the layer's first)."""
+    move, the next row, is the layer's first); nothing where layer markers came (``marked``)."""
+    if out.marked:
+        return
     k = note.find(_SLIC3R_LAYER) + len(_SLIC3R_LAYER)
     idx = int(_number(note.strip(), note[k:note.find(")", k)].strip(), line))
     out.layers.append([idx, z, math.nan])

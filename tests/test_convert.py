@@ -352,3 +352,13 @@ def test_prusaslicer_solid_and_sparse_of_one_fill_area_kept_apart(tmp_path):
     ids = [prog.feature_names.index(f) for f in ("Solid infill", "Top solid infill")]
     ours = dep.length[np.isin(dep.feature, ids)].sum()
     assert ours == pytest.approx(theirs, rel=0.10)
+
+
+def test_prusaslicer_verbose_layer_comments_are_not_extra_layers():
+    """PrusaSlicer's ``--gcode-comments`` programs say ``; move to next layer (N)`` after their
+    ``;LAYER_CHANGE``: one layer each, as without the comments."""
+    text = "".join(f";LAYER_CHANGE\n;Z:{z:.1f}\n;HEIGHT:0.2\nG1 Z{z:.1f} F7800 ; move to next layer ({k})\n"
+                   f"G1 X{k + 1} Y1 F600\nG1 X{k + 2} Y1 E0.1\n" for k, z in enumerate((0.2, 0.4)))
+    prog = read_program("p.gcode", text="M83\n" + text)
+    assert [L[:2] for L in prog.layers] == [(0, 0.2), (1, 0.4)]
+    assert (prog.moves.layer[prog.moves.e[:, 0] > 0] == [0, 1]).all()
