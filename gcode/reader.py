@@ -593,9 +593,6 @@ class _Raw:
     feat_marks: list = field(default_factory=list)
     layer_marks: list = field(default_factory=list)
     layers: list = field(default_factory=list)
-    #: a ``;LAYER_CHANGE`` / ``;LAYER:`` marker came: the layers are those (PrusaSlicer's verbose
-    #: programs also say ``; move to next layer (N)``)
-    marked: bool = False
     mcodes: list = field(default_factory=list)
     comments: dict = field(default_factory=dict)
     unknown: int = 0
@@ -604,6 +601,9 @@ class _Raw:
     #: ``;TYPES:`` lines: (row, index in ``feat_marks`` of the next ``;TYPE:``, per-nozzle names)
     types_marks: list = field(default_factory=list)
     fw_retracts: list = field(default_factory=list)  # (row, +1 G11 / -1 G10): firmware retraction
+    #: a ``;LAYER_CHANGE`` / ``;LAYER:`` marker came: the layers are those (PrusaSlicer's verbose
+    #: programs also say ``; move to next layer (N)``)
+    marked: bool = False
 
     def add_row(self, st: _State, e: tuple, line: int) -> None:
         """One move row ending at ``st``'s position with E values ``e``, feed ``st.f``."""
