@@ -601,6 +601,9 @@ class _Raw:
     #: ``;TYPES:`` lines: (row, index in ``feat_marks`` of the next ``;TYPE:``, per-nozzle names)
     types_marks: list = field(default_factory=list)
     fw_retracts: list = field(default_factory=list)  # (row, +1 G11 / -1 G10): firmware retraction
+    #: a ``;LAYER_CHANGE`` / ``;LAYER:`` marker came: the layers are those (PrusaSlicer's verbose
+    #: programs also say ``; move to next layer (N)``)
+    marked: bool = False
 
     def add_row(self, st: _State, e: tuple, line: int) -> None:
         """One move row ending at ``st``'s position with E values ``e``, feed ``st.f``."""
@@ -623,6 +626,7 @@ def _comment(raw: str, line: int, out: _Raw, layer_open: bool) -> bool:
     elif raw.startswith(";LAYER_CHANGE"):
         layers.append([len(layers), math.nan, math.nan])
         out.layer_marks.append((row, len(layers) - 1))
+        out.marked = True
         return True
     elif raw.startswith(";Z:"):
         if layers:
@@ -633,6 +637,7 @@ def _comment(raw: str, line: int, out: _Raw, layer_open: bool) -> bool:
             layers[-1][2] = _number(raw.strip(), raw[8:].strip(), line)
     elif raw.startswith(";LAYER:"):
         idx = int(_number(raw.strip(), raw[7:].strip(), line))
+        out.marked = True
         if layer_open and layers:
             layers[-1][0] = idx
         else:                       # Cura-style: ;LAYER:n alone opens a layer
@@ -642,6 +647,21 @@ def _comment(raw: str, line: int, out: _Raw, layer_open: bool) -> bool:
         k, _, v = raw[2:].partition(" = ")
         out.comments[k.strip()] = v.strip()
     return layer_open
+
+
+#: Slic3r 1.3's layer change (``--gcode-comments``): ``G1 Z.. F.. ; move to next layer (N)``
+_SLIC3R_LAYER = "; move to next layer ("
+
+
+def _slic3r_layer(note: str, z: float, line: int, out: _Raw) -> None:
+    """Open layer ``N`` of a Slic3r 1.3 layer change's comment ``note`` at height ``z`` (its
+    move, the next row, is the layer's first); nothing where layer markers came (``marked``)."""
+    if out.marked:
+        return
+    k = note.find(_SLIC3R_LAYER) + len(_SLIC3R_LAYER)
+    idx = int(_number(note.strip(), note[k:note.find(")", k)].strip(), line))
+    out.layers.append([idx, z, math.nan])
+    out.layer_marks.append((len(out.feeds), len(out.layers) - 1))
 
 
 # ----------------------------------------------------------------------------- rare commands
@@ -958,6 +978,8 @@ def _scan(line_iter, n: int, state: _State) -> _Raw:
             (x, y, z, u, f), epos, ev, moved, words = _move_words(parts, n, i, (x, y, z, u, f),
                                                                   abs_pos, abs_e, epos)
             unknown += words
+            if j >= 0 and _SLIC3R_LAYER in raw:
+                _slic3r_layer(raw[j:], z, i, out)
             if moved or ev is not None:
                 layer_open = False
                 ends_extend((x, y, z, u))

@@ -276,11 +276,89 @@ def test_loops_at_the_contract_placement_inside_the_source_outline(flavor):
 
 
 def test_slic3r_bridge_flow_roles():
-    from mnslice.convert.source import _slic3r_marks
+    from mnslice.convert.source import _slic3r_roles
 
     text = ("G1 X1 Y1 E0.1 ; infill (bridge)\nG1 X2 Y1 E0.1 ; perimeter (bridge)\n"
             "G1 X3 Y1 E0.1 ; perimeter\n")
-    roles, _ = _slic3r_marks(text)
+    roles = _slic3r_roles(text)
     assert roles == {1: int(Feature.BRIDGE_INFILL), 2: int(Feature.OVERHANG_PERIMETER),
                      3: int(Feature.PERIMETER)}
 
+
+
+def test_slic3r_layer_changes_read_as_layers_and_checked_against_the_mesh():
+    """The reader takes Slic3r 1.3's ``G1 Z.. ; move to next layer (N)`` as its layer changes
+    (``simulate --mesh`` checks its layers); the converter reads the same layers."""
+    import trimesh
+
+    prog = read_program(FIXTURES["slic3r"])
+    assert [L[0] for L in prog.layers] == [0, 1, 2, 3]
+    assert np.allclose([L[1] for L in prog.layers], [0.2, 0.4, 0.6, 0.8])
+    assert np.allclose([L[2] for L in prog.layers], 0.2)
+    src = read_source(FIXTURES["slic3r"])
+    assert src.layers == prog.layers
+    part = load_part(MODELS / "cube_10.stl")
+    centre = _centre(src)
+    cube = trimesh.Trimesh(part.vertices + [centre[0], centre[1], 0.0], part.faces, process=False)
+    s = summarize(FIXTURES["slic3r"], mesh=cube)
+    cov = [r["coverage"] for r in s["check_per_layer"]]
+    assert len(cov) == 4 and min(cov[:3]) > 0.95, cov   # layers 0-2 solid (bottom skin)
+
+
+# ----------------------------------------------------------------------------- bench rip --source slic3r
+def test_rip_study_on_slic3r_programs_converted(tmp_path):
+    """``bench rip --source slic3r``: Slic3r 1.3's first layer of the 25 mm square converted
+    with the thesis strategy for 2 nozzles reads back with about the thesis' Rip (2.97) and a
+    first-layer time below the source's own."""
+    from mnslice.ripstudy import CONFIGS, MODELS as SQUARES, RipJob, run_rip_job
+
+    if slicer_binary("slic3r") is None:
+        pytest.skip("slic3r is not installed (apt-get install slic3r)")
+    job = RipJob(25, 2, "thesis", ("first_layer",), str(SQUARES / "square_25.stl"),
+                 str(CONFIGS / "linear2.toml"), source="slic3r")
+    (row,) = run_rip_job(job)
+    assert row["source"] == "slic3r" and row["layers"] == 1
+    assert row["rip_head"] == pytest.approx(2.97, rel=0.15)
+    assert 0 < row["time_naive_s"] < 1.6 * 60          # Table 6: 1.74 min
+
+
+def test_rip_study_source_refused_in_one_line(monkeypatch):
+    r = _run("bench", "rip", "--source", "cura", "--sizes", "25", "--out", "/nonexistent/x")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--source" in r.stderr, r.stderr
+    import mnslice.convert.reference as reference
+    from mnslice.errors import ConfigError
+    from mnslice.ripstudy import plan_study
+
+    monkeypatch.setattr(reference.shutil, "which", lambda name: None)
+    with pytest.raises(ConfigError, match="slic3r is not installed"):
+        plan_study((25,), sources=("slic3r",))
+
+
+@pytest.mark.slow
+def test_prusaslicer_solid_and_sparse_of_one_fill_area_kept_apart(tmp_path):
+    """PrusaSlicer's solid bands along a sphere's sloping walls share one fill area with its
+    sparse infill: the conversion lays solid only where the source did (the solid infill's
+    length within 10 % of the source's; the whole area solid laid 64 % more)."""
+    from mnslice.analysis.simulate import simulate
+
+    cfg = load_config("linear2")
+    src = _source("prusaslicer", MODELS / "sphere_20.stl", tmp_path, cfg)
+    res = convert_program(src, cfg, jobs=1)
+    s = res.source
+    solid_roles = [int(Feature.SOLID_INFILL), int(Feature.TOP_SOLID_INFILL)]
+    theirs = np.hypot(*(s.b - s.a).T)[np.isin(s.feature, solid_roles)].sum()
+    prog = read_program("c.gcode", text=res.text)
+    dep = simulate(prog).deposits
+    ids = [prog.feature_names.index(f) for f in ("Solid infill", "Top solid infill")]
+    ours = dep.length[np.isin(dep.feature, ids)].sum()
+    assert ours == pytest.approx(theirs, rel=0.10)
+
+
+def test_prusaslicer_verbose_layer_comments_are_not_extra_layers():
+    """PrusaSlicer's ``--gcode-comments`` programs say ``; move to next layer (N)`` after their
+    ``;LAYER_CHANGE``: one layer each, as without the comments."""
+    text = "".join(f";LAYER_CHANGE\n;Z:{z:.1f}\n;HEIGHT:0.2\nG1 Z{z:.1f} F7800 ; move to next layer ({k})\n"
+                   f"G1 X{k + 1} Y1 F600\nG1 X{k + 2} Y1 E0.1\n" for k, z in enumerate((0.2, 0.4)))
+    prog = read_program("p.gcode", text="M83\n" + text)
+    assert [L[:2] for L in prog.layers] == [(0, 0.2), (1, 0.4)]
+    assert (prog.moves.layer[prog.moves.e[:, 0] > 0] == [0, 1]).all()
