@@ -49,6 +49,12 @@ MIN_GREEDY, GREEDY_TRIES, GREEDY_FAILS = 0.4, 6, 3
 #: groups of more vertices than this (curved outlines: the one coupling above, or none)
 #: are not searched for several (the search would cost more than it finds)
 GREEDY_MAX_VERTICES = 256
+#: nozzle b's speed over nozzle a's allowed in a coupling (``find_couplings``' ``ratio``): wide,
+#: so a coupling of an outer and an inner loop goes round their corners (nozzle b all but
+#: stands while nozzle a turns a corner D ahead of it, then runs to its own corner), and the
+#: platform turns with them instead of between straight passes; each nozzle's E is its own
+#: path's, and the estimate decides whether it pays
+RATIO = (0.05, 20.0)
 #: mm: a leftover piece that ends this near where a coupled pass starts (or starts where it
 #: ends) is laid on from it by nozzle 1
 JOIN = 0.02
@@ -129,7 +135,8 @@ def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
         d = o[pair[1]] - o[pair[0]]
         D = float(np.hypot(*d))
         for ia, ib in ((0, 1), (0, 0))[2 - len(rings):]:
-            cs = find_couplings(rings[ia], rings[ib], d, step=STEP, min_length=MIN_COUPLED * D)
+            cs = find_couplings(rings[ia], rings[ib], d, step=STEP, ratio=RATIO,
+                                min_length=MIN_COUPLED * D)
             if cs and cs[0].closed and ia != ib:
                 yield cs[0], ia, ib, pair
                 break
@@ -334,10 +341,11 @@ def _nearest_pair(c, ring_a: Ring, ring_b: Ring, group: list[tuple[int, int]], h
 
 
 def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head):
-    """Every coupling ``(coupling, ia, ia, pairs)`` of one of the group's rings with itself
-    (opposite walls: a group's rings are parallel, so one ring's walls with the other's are
-    the same pairs again), at each nozzle distance (``pairs``: the ordered nozzle pairs at
-    it), longest first."""
+    """Every coupling ``(coupling, ia, ib, pairs)`` of two of the group's rings or of one
+    with itself (opposite walls; an outer loop with the inner one round its corners, a hole's
+    loop with another hole's), at each nozzle distance (``pairs``: the ordered nozzle pairs
+    at it; both orders, sampled on ring ``ia``: a corner's extreme speed ratio is met
+    at other samples), longest first."""
     o = head.offsets
     found = []
     for group in groups:
@@ -345,9 +353,10 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head):
         d = o[b] - o[a]
         D = float(np.hypot(*d))
         for ia in range(len(rings)):
-            for c in find_couplings(rings[ia], rings[ia], d, step=STEP,
-                                    min_length=MIN_GREEDY * D):
-                found.append((-c.length_a, len(found), c, ia, ia, group))
+            for ib in range(len(rings)):
+                for c in find_couplings(rings[ia], rings[ib], d, step=STEP, ratio=RATIO,
+                                        min_length=MIN_GREEDY * D):
+                    found.append((-c.length_a, len(found), c, ia, ib, group))
     return [row[2:] for row in sorted(found, key=lambda r: r[:2])]
 
 
