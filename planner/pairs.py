@@ -24,7 +24,8 @@ from mnslice.frames import nozzle_part_positions
 from mnslice.analysis.timing import estimate
 from mnslice.slicer.model import Layer
 
-from .coupled import CoupledMoves, Ring, _program, coupled_moves, find_couplings
+from .coupled import (Coupling, CoupledMoves, Ring, _check, _program, coupled_moves,
+                      find_couplings)
 from .emit import emit_layer
 from .head import Head
 from .limits import limit_violation
@@ -46,6 +47,10 @@ MIN_PIECE = 1e-3
 #: long on loop a (a cube's opposite walls: the wall less nozzle b's stagger behind nozzle a),
 #: at most this many tried, and none after this many in a row that did not pay
 MIN_GREEDY, GREEDY_TRIES, GREEDY_FAILS = 0.4, 6, 3
+#: a coupling whose plan is at most this share slower than the best so far stays on trial
+#: (two pyramids: one coupling pays for the turn to it only with the next); the plan
+#: returned is always the fastest one timed
+GREEDY_SLACK = 0.05
 #: groups of more vertices than this (curved outlines: the one coupling above, or none)
 #: are not searched for several (the search would cost more than it finds)
 GREEDY_MAX_VERTICES = 256
@@ -155,13 +160,42 @@ def _coupled_moves(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, i
     w = cfg.print.line_width
     moves = coupled_moves(rings[ia], rings[ib], c, o, pair, line_width=w, speed=speed,
                           machine=cfg.machine)
-    if moves.deviation.max() > w / 20.0:
-        return None
+    if moves.deviation.max() > w / 20.0:   # the longest stretch of it that keeps w / 20
+        c = _within_tolerance(rings[ia], rings[ib], c, moves, o[list(pair)], w / 20.0)
+        if c is None:
+            return None
+        moves = coupled_moves(rings[ia], rings[ib], c, o, pair, line_width=w, speed=speed,
+                              machine=cfg.machine)
+        if moves.deviation.max() > w / 20.0:
+            return None
     cp = _coupled_pass(moves, (feats[ia], feats[ib]), speed, o, u_now)
     laid = {ia: [(float(moves.s[0]), float(moves.s[-1]))]}
     t0, t1 = sorted((float(moves.t[0]), float(moves.t[-1])))
     laid.setdefault(ib, []).append((t0, t1))
     return cp, laid
+
+
+def _within_tolerance(loop_a, loop_b, c: Coupling, moves: CoupledMoves, o: np.ndarray,
+                      tol: float) -> Coupling | None:
+    """The longest part of coupling ``c`` between the moves of ``moves`` whose nozzles leave
+    their loops by more than ``tol`` (a coupling that jumps from one branch to another where
+    nozzle b sweeps loop b, near a tangency, breaks there; the rest is laid by nozzle 1), or
+    None where none is ``MIN_GREEDY`` nozzle distances long (``o (2, 2)``: the pair's offsets)."""
+    ring_a, ring_b = Ring(loop_a), Ring(loop_b)
+    dev, _ = _check(ring_a, ring_b, moves.s, moves.t, moves.u, moves.xy, o)
+    bad = np.flatnonzero(dev.max(axis=1) > tol)
+    cut = np.zeros(len(c.s), bool)        # a sample of c inside a bad move
+    for i in bad:
+        cut |= (c.s > moves.s[i] - 1e-9) & (c.s < moves.s[i + 1] + 1e-9)
+    runs = np.split(np.arange(len(c.s)), np.flatnonzero(np.diff(cut.astype(int)) != 0) + 1)
+    runs = [r for r in runs if not cut[r[0]] and len(r) >= 2]
+    if not runs:
+        return None
+    best = max(runs, key=lambda r: c.s[r[-1]] - c.s[r[0]])
+    D = float(np.hypot(*(o[1] - o[0])))
+    if c.s[best[-1]] - c.s[best[0]] < MIN_GREEDY * D:
+        return None
+    return Coupling(c.s[best], c.t[best], False)
 
 
 def _with_rest(coupled: list[CoupledPass], laid: dict, rings, feats, speeds, head: Head,
@@ -403,7 +437,9 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
         if t < best_time - 1e-6:
             coupled, laid, best, best_time = coupled + [cp], trial, cand, t
             fails = 0
-        else:
+        else:   # kept on trial where not much slower: the next coupling may make it pay
+            if t < best_time * (1.0 + GREEDY_SLACK):
+                coupled, laid = coupled + [cp], trial
             fails += 1
     return best, best_time
 
@@ -414,6 +450,45 @@ def _seconds(passes: list, layer: Layer, cfg: Config) -> float:
     if limit_violation([tp], cfg.machine, cfg.head.offset_array()):
         return float("inf")
     return toolpath_seconds(tp, cfg)
+
+
+def neighbour_groups(groups: list[list], head: Head, strategy: str = "fast") -> list[list[list]]:
+    """The loop groups ``[[Loop, ...], ...]`` in runs of one or two: two groups of few
+    vertices (their boxes' diagonals below twice the head's largest nozzle distance: a hole,
+    a peg, one of a plate's small parts) whose centres lie about a nozzle distance apart go
+    together, so that :func:`with_coupled_pairs` may lay one's loops with the other's (two
+    pyramids 25 mm apart by nozzles 28.3 mm apart). Pairs by the least
+    ``|centre distance - D|`` over the groups' sizes, each group in one run, at the first
+    one's place; the rest alone."""
+    if head.n < 2 or strategy != "fast" or len(groups) < 2:
+        return [[g] for g in groups]
+    o = head.offsets
+    dists = np.unique(np.round(np.hypot(*(o[:, None] - o[None]).reshape(-1, 2).T), 6))[1:]
+    lo = np.array([np.min([lp.points.min(axis=0) for lp in g], axis=0) for g in groups])
+    hi = np.array([np.max([lp.points.max(axis=0) for lp in g], axis=0) for g in groups])
+    size = np.hypot(*(hi - lo).T)                                     # (g,) box diagonals
+    verts = np.array([sum(len(lp.points) for lp in g) for g in groups])
+    small = np.flatnonzero((size < 2.0 * dists.max()) & (verts <= GREEDY_MAX_VERTICES // 2))
+    partner: dict[int, int] = {}
+    if len(small) > 1:
+        c = 0.5 * (lo + hi)[small]
+        gap = np.hypot(*(c[:, None] - c[None]).reshape(-1, 2).T).reshape(len(small), len(small))
+        miss = np.abs(gap[..., None] - dists).min(axis=-1)              # (k, k)
+        reach = 0.5 * (size[small][:, None] + size[small][None])
+        score = np.where(np.triu(miss < 0.5 * reach, 1), miss / np.maximum(reach, 1e-9), np.inf)
+        for flat in np.argsort(score, axis=None, kind="stable"):
+            i, j = np.unravel_index(int(flat), score.shape)
+            if not np.isfinite(score[i, j]):
+                break
+            a, b = int(small[i]), int(small[j])
+            if a not in partner and b not in partner:
+                partner[a], partner[b] = b, a
+    runs, done = [], set()
+    for k, g in enumerate(groups):
+        if k not in done:
+            runs.append([g] + ([groups[partner[k]]] if k in partner else []))
+            done.update([k, partner.get(k, k)])
+    return runs
 
 
 def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[Feature],
@@ -438,7 +513,7 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
         t = _seconds(cand, layer, cfg)
         if t < best_time - 1e-6:
             best, best_time = cand, t
-            if c.closed and ia != ib:   # both loops whole and faster: nothing lays more
+            if c.closed and ia != ib and len(rings) == 2:   # both loops whole and faster
                 closed = True
                 break
     if not closed and sum(len(r) for r in rings) <= GREEDY_MAX_VERTICES:

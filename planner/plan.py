@@ -29,7 +29,7 @@ from .infill import Raster, band_passes, band_tiling, flatten_segments, line_seg
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
 from .model import LayerPlan, Pass
-from .pairs import _seconds, with_coupled_pairs
+from .pairs import _seconds, neighbour_groups, with_coupled_pairs
 from .passes import pass_time
 from .patterns import WAVY_PATTERNS, fit_pattern, pattern_passes
 from .strips import STRIP_SAVING, edge_passes, lines_within, strip_counts, strip_islands
@@ -313,24 +313,35 @@ class LayerPlanner:
         groups = self._pair_loops(loops) if head.n > 1 else [[lp] for lp in loops]
         if not pc.external_perimeter_first:
             groups = sorted(groups, key=lambda g: (g[0].island, -g[0].depth))
-        for group in groups:
-            rings = [rotate_to_start(lp.points, self.cursor) for lp in group]
-            feats = [Feature.EXTERNAL_PERIMETER if lp.depth == 0 else Feature.PERIMETER for lp in group]
-            speeds = [self._speed("external_perimeter_speed" if lp.depth == 0 else "perimeter_speed",
-                                  layer_index) for lp in group]
-            if len(group) == 1:
-                nozzle = 0
-                passes = single_loop_passes(rings[0], nozzle, self.u, head.offsets, feats[0], speeds[0])
-            else:
-                passes = self._pair_passes(group, rings, feats, speeds)
-                rings = [rings[0]] + [rotate_to_start(r, rings[0][0]) for r in rings[1:]]
+        for joined in neighbour_groups(groups, head, pc.strategy):
+            u_now, rings, feats, speeds, passes = self.u, [], [], [], []
+            for group in joined:   # each group's own plan, one after the other
+                r, f, v, p = self._straight_group(group, layer_index)
+                rings, feats, speeds, passes = rings + r, feats + f, speeds + v, passes + p
+                if p:
+                    self.u, self.cursor = p[-1].u, p[-1].end
             passes = with_coupled_pairs(passes, rings, feats, speeds, head, self.cfg,
-                                        self.layer, self.u, self.pair_cache)
+                                        self.layer, u_now, self.pair_cache)
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
             out += passes
         return out
+
+    def _straight_group(self, group: list[Loop], layer_index: int):
+        """A loop group's rings (from the cursor), features, speeds and its plan without coupled
+        passes: one loop by nozzle 1, two by the perimeter pair (:meth:`_pair_passes`)."""
+        head = self.head
+        rings = [rotate_to_start(lp.points, self.cursor) for lp in group]
+        feats = [Feature.EXTERNAL_PERIMETER if lp.depth == 0 else Feature.PERIMETER for lp in group]
+        speeds = [self._speed("external_perimeter_speed" if lp.depth == 0 else "perimeter_speed",
+                              layer_index) for lp in group]
+        if len(group) == 1:
+            passes = single_loop_passes(rings[0], 0, self.u, head.offsets, feats[0], speeds[0])
+        else:
+            passes = self._pair_passes(group, rings, feats, speeds)
+            rings = [rings[0]] + [rotate_to_start(r, rings[0][0]) for r in rings[1:]]
+        return rings, feats, speeds, passes
 
     def _pair_passes(self, group: list[Loop], rings: list[np.ndarray], feats: list[Feature],
                      speeds: list[float]) -> list[Pass]:
