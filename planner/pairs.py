@@ -131,7 +131,9 @@ def _rest(ring: Ring, laid: list[tuple[float, float]]) -> list[np.ndarray]:
 def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
     """Couplings ``(coupling, ia, ib, pair)`` of the group's rings to try, best first (ring
     ``ia`` by nozzle ``pair[0]``, ring ``ib`` by ``pair[1]``): the outer ring with the inner
-    one and with itself (``ia == ib``: opposite stretches of one loop). A coupling that lays
+    one, the inner with the outer (sampled on the inner ring: round corners the two orders
+    meet nozzle b's speed ratio at other samples) and the outer with itself (``ia == ib``:
+    opposite stretches of one loop). A coupling that lays
     both loops whole comes as soon as it is found (the perimeter pair's distance first; that
     distance then tries no more), the ``most`` longest of the others at the end."""
     o = head.offsets
@@ -139,7 +141,7 @@ def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
     for pair in pairs:
         d = o[pair[1]] - o[pair[0]]
         D = float(np.hypot(*d))
-        for ia, ib in ((0, 1), (0, 0))[2 - len(rings):]:
+        for ia, ib in ((0, 1), (1, 0), (0, 0)) if len(rings) > 1 else ((0, 0),):
             cs = find_couplings(rings[ia], rings[ib], d, step=STEP, ratio=RATIO,
                                 min_length=MIN_COUPLED * D)
             if cs and cs[0].closed and ia != ib:
@@ -316,7 +318,9 @@ def _candidate(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, int],
     if built is None:
         return None
     cp, laid = built
-    return _with_rest([cp], laid, rings, feats, speeds, head, closed=c.closed)
+    lo, hi = laid[ia][0]
+    whole = c.closed and hi - lo >= c.length_a - 1e-9   # not cut to a stretch within w / 20
+    return _with_rest([cp], laid, rings, feats, speeds, head, closed=whole)
 
 
 def _overlaps(arcs: list[tuple[float, float]], lo: float, hi: float, length: float) -> bool:
@@ -513,7 +517,7 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
         t = _seconds(cand, layer, cfg)
         if t < best_time - 1e-6:
             best, best_time = cand, t
-            if c.closed and ia != ib and len(rings) == 2:   # both loops whole and faster
+            if len(cand) == 1 and ia != ib and len(rings) == 2:   # one pass lays both whole
                 closed = True
                 break
     if not closed and sum(len(r) for r in rings) <= GREEDY_MAX_VERTICES:
