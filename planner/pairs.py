@@ -21,6 +21,7 @@ import numpy as np
 from mnslice.config import Config
 from mnslice.features import Feature
 from mnslice.frames import nozzle_part_positions
+from mnslice.analysis.simulate import curve_pieces
 from mnslice.analysis.timing import estimate
 from mnslice.slicer.model import Layer
 
@@ -108,11 +109,28 @@ def _coupled_pass(moves: CoupledMoves, features: tuple[Feature, Feature], speed:
     states = np.r_[0, keep + 1]
     ends = nozzle_part_positions(xy[states[[0, -1]]], u[states[[0, -1]]], offsets[:1])[:, 0]
     nozzles = tuple(int(k) for k in moves.nozzles)
+    e_mm = np.where(e_mm > 0.0, _read_back_lengths(xy[states], u[states],
+                                                   np.asarray(offsets, float)[list(nozzles)]), 0.0)
     other = ((nozzles[1], features[1]),) if features[1] != features[0] else ()
     return CoupledPass(feature=features[0], nozzles=nozzles, nozzle_features=other,
                        u_path=u[states], xy=xy[states], e_mm=e_mm, feed=moves.feed[keep],
                        origin=ends[0], end=ends[1], length=float(moves.duration.sum()) * speed,
                        speed=speed)
+
+
+def _read_back_lengths(xy: np.ndarray, u: np.ndarray, offs: np.ndarray) -> np.ndarray:
+    """Each nozzle's path length ``(k, 2)`` over the moves between states ``xy (k + 1, 2)``,
+    ``u (k + 1,)`` (as written) as the deposition check reads it back
+    (:func:`mnslice.analysis.simulate.curve_pieces`: a turning move in straight pieces): a
+    nozzle that all but stands while the platform turns (round a corner) bends within a
+    move, and the pass's E is each nozzle's length as read, so its flow reads right."""
+    z = np.zeros(len(xy) - 1)
+    start, end = np.column_stack([xy[:-1], z, u[:-1]]), np.column_stack([xy[1:], z, u[1:]])
+    out = np.repeat(np.hypot(*(end[:, :2] - start[:, :2]).T)[:, None], len(offs), axis=1)
+    rows = np.flatnonzero(end[:, 3] != start[:, 3])
+    if len(rows):
+        out[rows] = curve_pieces(start, end, rows, offs)[-1]
+    return out
 
 
 def _rest(ring: Ring, laid: list[tuple[float, float]]) -> list[np.ndarray]:
