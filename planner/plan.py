@@ -314,19 +314,41 @@ class LayerPlanner:
         if not pc.external_perimeter_first:
             groups = sorted(groups, key=lambda g: (g[0].island, -g[0].depth))
         for joined in neighbour_groups(groups, head, pc.strategy):
-            u_now, rings, feats, speeds, passes = self.u, [], [], [], []
-            for group in joined:   # each group's own plan, one after the other
+            u_now, cursor = self.u, self.cursor
+            together = self._joined_passes(joined, layer_index) if len(joined) > 1 else None
+            self.u, self.cursor = u_now, cursor
+            passes = []
+            for group in joined:   # each group alone, as where no neighbour is near
                 r, f, v, p = self._straight_group(group, layer_index)
-                rings, feats, speeds, passes = rings + r, feats + f, speeds + v, passes + p
+                p = with_coupled_pairs(p, r, f, v, head, self.cfg, self.layer, self.u,
+                                       self.pair_cache)
                 if p:
                     self.u, self.cursor = p[-1].u, p[-1].end
-            passes = with_coupled_pairs(passes, rings, feats, speeds, head, self.cfg,
-                                        self.layer, u_now, self.pair_cache)
+                passes += p
+            if together is not None:
+                self.cursor = cursor
+                if self._from_cursor(together) < self._from_cursor(passes) - 1e-6:
+                    passes = together
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
             out += passes
         return out
+
+    def _joined_passes(self, joined: list[list[Loop]], layer_index: int) -> list | None:
+        """Neighbouring loop groups (``pairs.neighbour_groups``) as one group for
+        ``with_coupled_pairs`` (their straight plans one after the other, from the cursor):
+        its plan with couplings of one group's loops with the other's, or None where it has
+        no coupled pass."""
+        u_now, rings, feats, speeds, passes = self.u, [], [], [], []
+        for group in joined:
+            r, f, v, p = self._straight_group(group, layer_index)
+            rings, feats, speeds, passes = rings + r, feats + f, speeds + v, passes + p
+            if p:
+                self.u, self.cursor = p[-1].u, p[-1].end
+        plan = with_coupled_pairs(passes, rings, feats, speeds, self.head, self.cfg,
+                                  self.layer, u_now, self.pair_cache)
+        return None if plan is passes else plan
 
     def _straight_group(self, group: list[Loop], layer_index: int):
         """A loop group's rings (from the cursor), features, speeds and its plan without coupled
