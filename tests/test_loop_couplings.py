@@ -151,3 +151,45 @@ def test_two_pegs_perimeters_are_laid_two_at_a_time_and_faster(peg_programs):
     assert summary["time_s"] < alone_s - 1.0
     mv = program.moves
     assert ((mv.e > 0).sum(axis=1) >= 2).any()
+
+
+@pytest.fixture(scope="module")
+def block_programs(tmp_path_factory):
+    """A 60 x 40 x 1.2 mm block: square4's program, its summary read back with the mesh, and
+    the estimate of the same block with couplings kept to the old speed ratio (0.5, 2), which
+    break at every corner."""
+    import trimesh
+
+    folder = tmp_path_factory.mktemp("block")
+    mesh = folder / "block.stl"
+    box = trimesh.creation.box([60.0, 40.0, 1.2])
+    box.apply_translation([0.0, 0.0, 0.6])
+    box.export(mesh)
+    out = folder / "block.gcode"
+    subprocess.run([str(MNSLICE), str(mesh), "--config", str(CONFIGS / "square4.toml"),
+                    "--layer-height", str(LAYER), "-o", str(out), "-q"],
+                   check=True, capture_output=True, text=True)
+    run = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(mesh), "--json",
+                          "--config", str(CONFIGS / "square4.toml")],
+                         check=True, capture_output=True, text=True)
+    cfg = load_config(CONFIGS / "square4.toml", {"print": {"layer_height": LAYER}})
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(pairs, "RATIO", (0.5, 2.0))
+        narrow_text, _, _ = slice_to_text(mesh, cfg)
+    narrow = folder / "narrow.gcode"
+    narrow.write_text(narrow_text)
+    return json.loads(run.stdout), estimate(read_program(narrow), cfg.machine).total
+
+
+def test_a_block_s_loops_go_round_their_corners_in_pairs_at_the_right_flow(block_programs):
+    """Coupled round the corners, the block's two loops are laid two at a time (perimeter
+    concurrency above 1.5), every bead inside the part at the right flow (the nozzle that all
+    but stands round a corner too), and faster than with couplings broken at the corners."""
+    summary, narrow_s = block_programs
+    assert summary["perimeter_concurrency"] >= 1.5
+    assert summary["outside_share"] <= 0.001
+    assert summary["overlap_max"] <= 0.03
+    assert summary["flow_error_max"] <= 0.01
+    assert summary["coverage_min"] >= 0.99
+    assert summary["violations"] == {"deposit_retracted": 0, "over_prime": 0, "unbalanced_end": 0}
+    assert summary["time_s"] < narrow_s - 1.0
