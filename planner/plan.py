@@ -21,6 +21,7 @@ from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
+from .arcs import arc_passes
 from .bridges import air_fill_jobs, overhang_perimeters
 from .gapfill import thick_line_passes
 from .solidgaps import MIN_LENGTH_W, solid_gap_passes
@@ -421,6 +422,7 @@ class LayerPlanner:
             else:
                 passes = _fill_area_passes(area, feature, angle, spacing, solid, head, self.cfg,
                                            idx, speed, self.u, sparse_tol=self.sparse_spacing_tol)
+                passes = self._arcs_if_faster(area, feature, spacing, solid, speed, passes)
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
@@ -428,6 +430,17 @@ class LayerPlanner:
             if solid:
                 out += self._solid_gaps(area, passes, idx)
         return out
+
+    def _arcs_if_faster(self, area, feature: Feature, spacing: float, solid: bool, speed: float,
+                        passes: list[Pass]) -> list:
+        """A ring round the platform axis in arcs (:mod:`.arcs`) where the trapezoidal estimate
+        of their rows (and the travel to them) beats ``passes``; else ``passes``."""
+        if self.cfg.print.strategy != "fast" or solid:
+            return passes
+        arcs = arc_passes(area, feature, spacing, solid, self.head, self.cfg, speed, self.u)
+        if arcs and self._from_cursor(arcs) < self._from_cursor(passes) - 1e-6:
+            return arcs
+        return passes
 
     def _wavy(self, area, feature: Feature, speed: float, reg: LayerRegions) -> list[Pass]:
         """Honeycomb or gyroid (:mod:`.patterns`), scaled for ``pattern_head`` (the one-nozzle
