@@ -25,7 +25,7 @@ import shapely
 
 from mnslice.config import Config
 from mnslice.features import Feature
-from mnslice.frames import machine_to_part
+from mnslice.frames import machine_to_part, nozzle_part_positions
 
 from .coupled import circle_segment_roots
 from .head import Head
@@ -267,4 +267,27 @@ def arc_passes(area, feature: Feature, spacing: float, solid: bool, head: Head, 
             out.append(sweep)
             u = sweep.u
             backwards = not backwards
+    return out
+
+
+
+#: degrees: the U step at which a sweep's beads are sampled (:func:`sweep_lines`)
+BEAD_STEP_DEG = 1.0
+
+
+def sweep_lines(p: CoupledPass, offsets: np.ndarray) -> list[np.ndarray]:
+    """The part-frame centre lines ``[(m, 2)]`` that coupled pass ``p`` lays: each nozzle's
+    runs of depositing moves, sampled every :data:`BEAD_STEP_DEG` of U (X/Y interpolated with it)."""
+    steps = np.maximum(1, np.ceil(np.abs(np.diff(p.u_path)) / BEAD_STEP_DEG).astype(int))
+    move = np.repeat(np.arange(len(steps)), steps)
+    tau = (np.arange(len(move)) - np.repeat(np.cumsum(steps) - steps, steps)) / steps[move]
+    u = np.r_[p.u_path[move] + tau * np.diff(p.u_path)[move], p.u_path[-1]]
+    xy = np.vstack([p.xy[move] + tau[:, None] * np.diff(p.xy, axis=0)[move], p.xy[-1:]])
+    pts = nozzle_part_positions(xy, u, offsets)                                 # (s + 1, n, 2)
+    out = []
+    for j, k in enumerate(p.nozzles):
+        dep = p.e_mm[move, j] > 0                                              # (s,) per sample step
+        edges = np.diff(np.r_[0, dep.astype(np.int8), 0])
+        for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)):
+            out.append(pts[a:b + 1, k])
     return out

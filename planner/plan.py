@@ -435,12 +435,21 @@ class LayerPlanner:
                         passes: list[Pass]) -> list:
         """A ring round the platform axis in arcs (:mod:`.arcs`) where the trapezoidal estimate
         of their rows (and the travel to them) beats ``passes``; else ``passes``."""
-        if self.cfg.print.strategy != "fast" or solid:
+        if self.cfg.print.strategy != "fast":
             return passes
         arcs = arc_passes(area, feature, spacing, solid, self.head, self.cfg, speed, self.u)
-        if arcs and self._from_cursor(arcs) < self._from_cursor(passes) - 1e-6:
-            return arcs
-        return passes
+        if not arcs:
+            return passes
+        pc = self.cfg.print
+        gaps = solid and pc.solid_gap_fill and pc.perimeters > 0
+
+        def seconds(ps: list) -> float:   # with the solid gap fill each leaves
+            extra = solid_gap_passes(area, ps, self.head.offsets, pc.line_width, ps[-1].u,
+                                     self._speed("gap_fill_speed", self.layer.index),
+                                     ps[-1].end) if gaps and ps else []
+            return self._from_cursor(list(ps) + extra)
+
+        return arcs if seconds(arcs) < seconds(passes) - 1e-6 else passes
 
     def _wavy(self, area, feature: Feature, speed: float, reg: LayerRegions) -> list[Pass]:
         """Honeycomb or gyroid (:mod:`.patterns`), scaled for ``pattern_head`` (the one-nozzle

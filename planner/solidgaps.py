@@ -19,8 +19,9 @@ from mnslice.features import Feature
 from mnslice.frames import rotate
 from mnslice.slicer.medial import thick_lines
 
+from .arcs import sweep_lines
 from .gapfill import thick_line_passes
-from .model import Pass
+from .model import CoupledPass, Pass
 
 #: centre lines shorter than this many bead widths are not laid
 MIN_LENGTH_W = 3.0
@@ -45,10 +46,12 @@ def uncovered(area, passes, offsets: np.ndarray, w: float):
     """What of ``area`` the passes' beads (width ``w``, flat ends) leave, without the seams
     between neighbouring beads and slivers narrower than ``w / 4``."""
     segs = pass_beads(passes, offsets)
-    if not len(segs):
+    arcs = [line for p in passes if isinstance(p, CoupledPass) for line in sweep_lines(p, offsets)]
+    if not len(segs) and not arcs:
         return area
-    beads = shapely.buffer(shapely.multilinestrings(segs), w / 2.0, cap_style="flat",
-                           join_style="mitre")
+    lines = [shapely.multilinestrings(segs)] if len(segs) else []
+    lines += [shapely.multilinestrings([shapely.linestrings(a) for a in arcs])] if arcs else []
+    beads = shapely.union_all(shapely.buffer(lines, w / 2.0, cap_style="flat", join_style="mitre"))
     left = shapely.difference(area, beads)
     return shapely.buffer(shapely.buffer(left, -w / 8.0, join_style="mitre"), w / 8.0,
                           join_style="mitre")
