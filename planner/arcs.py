@@ -110,14 +110,13 @@ def circle_pieces(area, radii: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-def _keep_pieces(area, r: float, pieces: np.ndarray, w: float) -> np.ndarray:
+def _keep_pieces(deep, r: float, pieces: np.ndarray, w: float) -> np.ndarray:
     """``pieces (j, 2)`` of the circle of radius ``r`` without the short ones and those that
-    hug the area's edge (see :data:`HUG_DEPTH`)."""
+    hug the area's edge (``deep``: the area shrunk by ``HUG_DEPTH * w``)."""
     if not len(pieces):
         return pieces
     long_enough = (pieces[:, 1] - pieces[:, 0]) * r >= MIN_ARC_W * w
     pieces = pieces[long_enough]
-    deep = shapely.buffer(area, -HUG_DEPTH * w, join_style="mitre")
     if deep.is_empty:
         return pieces[:0]
     keep = np.ones(len(pieces), bool)
@@ -232,8 +231,10 @@ def arc_passes(area, feature: Feature, spacing: float, solid: bool, head: Head, 
         return []
     w = cfg.print.line_width
     radii = arc_radii(*ring, spacing, solid)
-    kept = [(r, pc) for r in radii for pc in [_keep_pieces(area, r, circle_pieces(area, [r])[0], w)]
-            if len(pc)]
+    deep = shapely.buffer(area, -HUG_DEPTH * w, join_style="mitre")
+    shapely.prepare(deep)
+    kept = [(r, pc) for r, pieces in zip(radii, circle_pieces(area, radii))
+            for pc in [_keep_pieces(deep, r, pieces, w)] if len(pc)]
     if not kept:
         return []
     o = head.offsets

@@ -434,8 +434,9 @@ class LayerPlanner:
     def _arcs_if_faster(self, area, feature: Feature, spacing: float, solid: bool, speed: float,
                         passes: list[Pass]) -> list:
         """A ring round the platform axis in arcs (:mod:`.arcs`) where the trapezoidal estimate
-        of their rows (and the travel to them) beats ``passes``; else ``passes``."""
-        if self.cfg.print.strategy != "fast":
+        of their rows (and the travel to them) beats ``passes``; else ``passes``. One nozzle
+        keeps its straight lines (the one-nozzle reference plan stays what it was)."""
+        if self.cfg.print.strategy != "fast" or self.head.n < 2:
             return passes
         arcs = arc_passes(area, feature, spacing, solid, self.head, self.cfg, speed, self.u)
         if not arcs:
