@@ -129,9 +129,12 @@ def _keep_pieces(deep, r: float, pieces: np.ndarray, w: float) -> np.ndarray:
 
 def arc_radii(r_min: float, r_max: float, spacing: float, solid: bool) -> np.ndarray:
     """Radii ``(k,)`` of the arcs: sparse on the grid ``j spacing`` (fixed to the part frame),
-    solid from half a spacing beyond ``r_min``."""
+    solid ``spacing`` apart with the beads centred across ``[r_min, r_max]`` (what the whole
+    beads leave split between the two edges)."""
     if solid:
-        return np.arange(r_min + 0.5 * spacing, r_max, spacing)
+        count = max(1, int(math.floor((r_max - r_min) / spacing + 1e-9)))
+        slack = max(r_max - r_min - count * spacing, 0.0)
+        return r_min + 0.5 * slack + spacing * (np.arange(count) + 0.5)
     j0 = math.floor(r_min / spacing) + 1
     return spacing * np.arange(j0, math.ceil(r_max / spacing) + 1, dtype=float)
 

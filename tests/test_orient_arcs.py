@@ -96,7 +96,9 @@ def test_arc_passes_lay_the_ring_in_pairs_inside_it():
     # the solid arcs tile the ring: no two closer than the line width
     solid = arc_passes(area, Feature.SOLID_INFILL, W, True, head, cfg, 40.0, 0.0)
     r = np.unique(np.round([np.hypot(*ln[0]) for p in solid for ln in sweep_lines(p, head.offsets)], 3))
-    assert np.diff(r).min() == pytest.approx(W, abs=2e-3) and r[0] == pytest.approx(40.0 + W / 2, abs=2e-3)
+    assert np.diff(r).min() == pytest.approx(W, abs=2e-3) and np.diff(r).max() == pytest.approx(W, abs=2e-3)
+    assert r[0] - W / 2 - 40.0 == pytest.approx(48.0 - (r[-1] + W / 2), abs=0.03)   # centred
+    assert 40.0 < r[0] - W / 2 + 1e-3 and r[-1] + W / 2 < 48.0 + 1e-3
 
 
 def _ring_stl(tmp_path):
