@@ -127,14 +127,31 @@ def _keep_pieces(deep, r: float, pieces: np.ndarray, w: float) -> np.ndarray:
     return pieces[keep]
 
 
-def arc_radii(r_min: float, r_max: float, spacing: float, solid: bool) -> np.ndarray:
+def _slack(r_min: float, r_max: float, spacing: float) -> tuple[int, float]:
+    """Whole beads ``spacing`` wide across ``[r_min, r_max]`` and the width they leave."""
+    count = max(1, int(math.floor((r_max - r_min) / spacing + 1e-9)))
+    return count, max(r_max - r_min - count * spacing, 0.0)
+
+
+def arc_alignments(area, spacing: float, solid: bool, w: float) -> tuple[float, ...]:
+    """The shares of a solid ring's slack (what its whole beads leave) to put inside its
+    beads, to try: split between both edges where it is narrower than the narrowest gap fill
+    (``w / 4``: both strips within the perimeters' reach), else all outside or all inside
+    (one strip of gap fill, not two)."""
+    ring = around_axis(area)
+    if not solid or ring is None or _slack(*ring, spacing)[1] < w / 4.0:
+        return (0.5,)
+    return (0.0, 1.0)
+
+
+def arc_radii(r_min: float, r_max: float, spacing: float, solid: bool,
+              align: float = 0.5) -> np.ndarray:
     """Radii ``(k,)`` of the arcs: sparse on the grid ``j spacing`` (fixed to the part frame),
-    solid ``spacing`` apart with the beads centred across ``[r_min, r_max]`` (what the whole
-    beads leave split between the two edges)."""
+    solid ``spacing`` apart across ``[r_min, r_max]``, the share ``align`` of the width the
+    whole beads leave inside them (:func:`arc_alignments`)."""
     if solid:
-        count = max(1, int(math.floor((r_max - r_min) / spacing + 1e-9)))
-        slack = max(r_max - r_min - count * spacing, 0.0)
-        return r_min + 0.5 * slack + spacing * (np.arange(count) + 0.5)
+        count, slack = _slack(r_min, r_max, spacing)
+        return r_min + align * slack + spacing * (np.arange(count) + 0.5)
     j0 = math.floor(r_min / spacing) + 1
     return spacing * np.arange(j0, math.ceil(r_max / spacing) + 1, dtype=float)
 
@@ -154,9 +171,33 @@ def pair_position(offsets: np.ndarray, a: int, b: int, r_a: float, r_b: float) -
     return r_a * np.array([math.cos(phi), math.sin(phi)]) - offsets[a]
 
 
+def _covering_turn(lo: np.ndarray, hi: np.ndarray) -> tuple[float, float]:
+    """The shortest ``(u0, u1)`` (radians, ``u1 - u0 <= 2 pi``) that covers every interval
+    ``[lo_i, hi_i]`` (``lo`` in ``[0, 2 pi)``) modulo a turn: the circle less the largest
+    stretch that none covers."""
+    turn = 2 * math.pi
+    merged: list[list[float]] = []
+    for a, b in sorted(zip(lo.tolist(), hi.tolist())):
+        if merged and a <= merged[-1][1]:
+            merged[-1][1] = max(merged[-1][1], b)
+        else:
+            merged.append([a, b])
+    while len(merged) > 1 and merged[-1][1] - turn >= merged[0][0]:   # the last wraps over the first
+        first = merged.pop(0)
+        merged[-1][1] = max(merged[-1][1], first[1] + turn)
+    if merged[-1][1] - merged[0][0] >= turn:                              # the circle whole
+        return merged[0][0], merged[0][0] + turn
+    gaps = [merged[i + 1][0] - merged[i][1] for i in range(len(merged) - 1)]
+    gaps.append(merged[0][0] + turn - merged[-1][1])
+    g = int(np.argmax(gaps))
+    if g == len(merged) - 1:
+        return merged[0][0], merged[-1][1]
+    return merged[g + 1][0], merged[g][1] + turn
+
+
 def _sweep(offsets: np.ndarray, p: np.ndarray, nozzles: tuple, pieces: list[np.ndarray]):
     """The U sweep that lays ``pieces[j]`` (angle intervals) by nozzle ``nozzles[j]`` with the
-    head at ``p``: ``(u0, u1)`` degrees (``u1 > u0``, at most one turn: the circle less the
+    head at ``p``: ``(u0, u1)`` radians (``u1 > u0``, at most one turn: the circle less the
     largest stretch no nozzle needs) and each nozzle's U intervals ``[(k, 2)]`` within it."""
     u_iv = []
     for k, pc in zip(nozzles, pieces):
@@ -164,22 +205,8 @@ def _sweep(offsets: np.ndarray, p: np.ndarray, nozzles: tuple, pieces: list[np.n
         base = math.atan2(m[1], m[0])          # U = base - theta
         u_iv.append(np.column_stack([base - pc[:, 1], base - pc[:, 0]]))
     allv = np.vstack([iv for iv in u_iv if len(iv)])
-    lo = np.mod(allv[:, 0], 2 * math.pi)
-    hi = lo + (allv[:, 1] - allv[:, 0])
-    order = np.argsort(lo)
-    lo, hi = lo[order], hi[order]
-    # the union's largest gap on the circle: the sweep starts after it
-    reach = np.maximum.accumulate(hi)
-    gaps = np.r_[lo[1:] - reach[:-1], lo[0] + 2 * math.pi - reach[-1]]
-    g = int(np.argmax(gaps))
-    if gaps[g] <= 0:                            # the circle whole
-        u0 = lo[0]
-        u1 = u0 + 2 * math.pi
-    else:
-        u0 = lo[(g + 1) % len(lo)] + (2 * math.pi if g + 1 == len(lo) else 0.0)
-        u1 = reach[g] + 2 * math.pi
-        if u1 - u0 > 2 * math.pi:
-            u1 -= 2 * math.pi
+    u0, u1 = _covering_turn(np.mod(allv[:, 0], 2 * math.pi), np.mod(allv[:, 0], 2 * math.pi)
+                            + (allv[:, 1] - allv[:, 0]))
     out = []
     for iv in u_iv:
         if not len(iv):
@@ -225,15 +252,15 @@ def _sweep_pass(offsets: np.ndarray, p: np.ndarray, nozzles: tuple, radii: tuple
 
 
 def arc_passes(area, feature: Feature, spacing: float, solid: bool, head: Head, cfg: Config,
-               speed: float, u_now: float) -> list[CoupledPass]:
+               speed: float, u_now: float, align: float = 0.5) -> list[CoupledPass]:
     """``area`` filled with arcs about the platform axis ``spacing`` apart, two circles a sweep
     (the perimeter pair's distance first; one circle where no pair reaches), or ``[]`` where
-    the area is no ring round the axis (:func:`around_axis`)."""
+    the area is no ring round the axis (:func:`around_axis`); ``align``: see :func:`arc_radii`."""
     ring = around_axis(area)
     if ring is None:
         return []
     w = cfg.print.line_width
-    radii = arc_radii(*ring, spacing, solid)
+    radii = arc_radii(*ring, spacing, solid, align)
     deep = shapely.buffer(area, -HUG_DEPTH * w, join_style="mitre")
     shapely.prepare(deep)
     kept = [(r, pc) for r, pieces in zip(radii, circle_pieces(area, radii))

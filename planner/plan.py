@@ -21,7 +21,7 @@ from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
-from .arcs import arc_passes
+from .arcs import arc_alignments, arc_passes
 from .bridges import air_fill_jobs, overhang_perimeters
 from .gapfill import thick_line_passes
 from .solidgaps import MIN_LENGTH_W, solid_gap_passes
@@ -438,9 +438,6 @@ class LayerPlanner:
         keeps its straight lines (the one-nozzle reference plan stays what it was)."""
         if self.cfg.print.strategy != "fast" or self.head.n < 2:
             return passes
-        arcs = arc_passes(area, feature, spacing, solid, self.head, self.cfg, speed, self.u)
-        if not arcs:
-            return passes
         pc = self.cfg.print
         gaps = solid and pc.solid_gap_fill and pc.perimeters > 0
 
@@ -450,7 +447,17 @@ class LayerPlanner:
                                      ps[-1].end) if gaps and ps else []
             return self._from_cursor(list(ps) + extra)
 
-        return arcs if seconds(arcs) < seconds(passes) - 1e-6 else passes
+        best, best_s = passes, None
+        for align in arc_alignments(area, spacing, solid, pc.line_width):
+            arcs = arc_passes(area, feature, spacing, solid, self.head, self.cfg, speed, self.u,
+                              align)
+            if not arcs:
+                continue
+            best_s = seconds(passes) if best_s is None else best_s
+            t = seconds(arcs)
+            if t < best_s - 1e-6:
+                best, best_s = arcs, t
+        return best
 
     def _wavy(self, area, feature: Feature, speed: float, reg: LayerRegions) -> list[Pass]:
         """Honeycomb or gyroid (:mod:`.patterns`), scaled for ``pattern_head`` (the one-nozzle

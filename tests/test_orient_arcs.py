@@ -25,8 +25,8 @@ from mnslice.features import Feature
 from mnslice.frames import nozzle_part_positions
 from mnslice.gcode.reader import read_program
 from mnslice.planner import plan as plan_module
-from mnslice.planner.arcs import (around_axis, arc_passes, circle_pieces, pair_position,
-                                  sweep_lines)
+from mnslice.planner.arcs import (_covering_turn, around_axis, arc_passes, circle_pieces,
+                                  pair_position, sweep_lines)
 from mnslice.planner.plan import make_head
 from mnslice.cli import main
 
@@ -64,6 +64,20 @@ def test_circle_pieces_are_the_circle_inside_the_area():
     assert len(circle_pieces(area, [46.5])[0]) == 8                         # one piece between notches
     whole = circle_pieces(area, [41.0])[0]
     assert len(whole) == 1 and whole[0, 1] - whole[0, 0] == pytest.approx(2 * math.pi)
+
+
+def test_covering_turn_is_the_circle_less_its_largest_free_stretch():
+    tau = 2 * math.pi
+    lo, hi = np.array([0.1, 0.5, 3.0]), np.array([0.2, 0.6, 3.5])
+    assert _covering_turn(lo, hi) == pytest.approx((0.1, 3.5))             # free: 3.5 .. 0.1 + turn
+    # a piece past a whole turn covers the first ones (and the free stretch between them)
+    lo, hi = np.array([0.1, 0.5, 6.0]), np.array([0.2, 0.6, 6.9])
+    assert _covering_turn(lo, hi) == pytest.approx((6.0, 6.9))
+    lo, hi = np.array([0.1, 0.5, 6.0]), np.array([0.2, 0.6, 6.5])
+    assert _covering_turn(lo, hi) == pytest.approx((6.0, 0.6 + tau))
+    lo, hi = np.array([0.0, 3.0]), np.array([3.2, 6.5])
+    u0, u1 = _covering_turn(lo, hi)
+    assert u1 - u0 == pytest.approx(tau)
 
 
 def test_pair_position_puts_both_nozzles_on_their_radii():
