@@ -21,6 +21,7 @@ from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
+from .arcs import arc_alignments, arc_passes
 from .bridges import air_fill_jobs, overhang_perimeters
 from .gapfill import thick_line_passes
 from .solidgaps import MIN_LENGTH_W, solid_gap_passes
@@ -480,6 +481,7 @@ class LayerPlanner:
             else:
                 passes = _fill_area_passes(area, feature, angle, spacing, solid, head, self.cfg,
                                            idx, speed, self.u, sparse_tol=self.sparse_spacing_tol)
+                passes = self._arcs_if_faster(area, feature, spacing, solid, speed, passes)
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
@@ -487,6 +489,34 @@ class LayerPlanner:
             if solid:
                 out += self._solid_gaps(area, passes, idx)
         return out
+
+    def _arcs_if_faster(self, area, feature: Feature, spacing: float, solid: bool, speed: float,
+                        passes: list[Pass]) -> list:
+        """A ring round the platform axis in arcs (:mod:`.arcs`) where the trapezoidal estimate
+        of their rows (and the travel to them) beats ``passes``; else ``passes``. One nozzle
+        keeps its straight lines (the one-nozzle reference plan stays what it was)."""
+        if self.cfg.print.strategy != "fast" or self.head.n < 2:
+            return passes
+        pc = self.cfg.print
+        gaps = solid and pc.solid_gap_fill and pc.perimeters > 0
+
+        def seconds(ps: list) -> float:   # with the solid gap fill each leaves
+            extra = solid_gap_passes(area, ps, self.head.offsets, pc.line_width, ps[-1].u,
+                                     self._speed("gap_fill_speed", self.layer.index),
+                                     ps[-1].end) if gaps and ps else []
+            return self._from_cursor(list(ps) + extra)
+
+        best, best_s = passes, None
+        for align in arc_alignments(area, spacing, solid, pc.line_width):
+            arcs = arc_passes(area, feature, spacing, solid, self.head, self.cfg, speed, self.u,
+                              align)
+            if not arcs:
+                continue
+            best_s = seconds(passes) if best_s is None else best_s
+            t = seconds(arcs)
+            if t < best_s - 1e-6:
+                best, best_s = arcs, t
+        return best
 
     def _wavy(self, area, feature: Feature, speed: float, reg: LayerRegions) -> list[Pass]:
         """Honeycomb or gyroid (:mod:`.patterns`), scaled for ``pattern_head`` (the one-nozzle
