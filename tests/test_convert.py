@@ -76,10 +76,18 @@ def test_fixture_conversion_reads_back_inside_and_balanced(flavor, tmp_path):
     prog = read_program(out)
     assert prog.header.source == FIXTURES[flavor].name
     assert np.allclose(prog.header.transform[:2, 3], [-100.0, -100.0], atol=0.3)
-    # filament volume: re-planned and kept beads lay about what the source laid
-    src_mm3 = res.source.e.sum() * res.source.filament_area
-    ours_mm3 = sum(s["filament_mm"]) * res.cfg.filament_area
-    assert ours_mm3 == pytest.approx(src_mm3, rel=0.15)
+    # filament volume: on the layers the source lays solid, re-planned and kept beads lay what
+    # the source laid (a sparse layer is filled at our own density)
+    src = res.source
+    _, _, recs = _recovered(FIXTURES[flavor])
+    mv = prog.moves
+    solid = [k for k, rec in enumerate(recs)
+             if rec.regions.sparse.area == 0 and rec.regions.solid.area > 0]
+    assert solid
+    for k in solid:
+        src_mm3 = src.e[src.layer == k].sum() * src.filament_area
+        ours_mm3 = mv.e[mv.layer == k].sum() * res.cfg.filament_area
+        assert ours_mm3 == pytest.approx(src_mm3, rel=0.05), k
 
 
 def test_cura_fixture_solid_and_sparse_layers():
