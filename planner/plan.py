@@ -495,9 +495,9 @@ class LayerPlanner:
         """A ring round the platform axis in arcs (:mod:`.arcs`) where the trapezoidal estimate
         of their rows (and the travel to them) beats ``passes``; else ``passes``. One nozzle
         keeps its straight lines (the one-nozzle reference plan stays what it was)."""
-        if self.cfg.print.strategy != "fast" or self.head.n < 2:
-            return passes
         pc = self.cfg.print
+        if pc.strategy != "fast" or self.head.n < 2 or not pc.arc_infill:
+            return passes
         gaps = solid and pc.solid_gap_fill and pc.perimeters > 0
 
         def seconds(ps: list) -> float:   # with the solid gap fill each leaves

@@ -137,8 +137,15 @@ def test_notched_ring_infill_in_arcs_is_faster_and_inside(tmp_path, capsys, monk
                        bottom_solid_layers=1)
     arcs, straight = tmp_path / "arcs.gcode", tmp_path / "straight.gcode"
     assert main(["slice", str(mesh), "-c", str(cfg), "-o", str(arcs), "-j", "1", "-q"]) == 0
+    (tmp_path / "off").mkdir()
+    off = small_config(tmp_path / "off", layer_height=0.4, first_layer_height=0.4,
+                       top_solid_layers=1, bottom_solid_layers=1, arc_infill=False)
+    assert main(["slice", str(mesh), "-c", str(off), "-o", str(straight), "-j", "1", "-q"]) == 0
     monkeypatch.setattr(plan_module, "arc_passes", lambda *a, **k: [])
-    assert main(["slice", str(mesh), "-c", str(cfg), "-o", str(straight), "-j", "1", "-q"]) == 0
+    assert main(["slice", str(mesh), "-c", str(cfg), "-o", str(tmp_path / "no_arcs.gcode"),
+                 "-j", "1", "-q"]) == 0   # arc_infill = false is the plan without arcs
+    assert (tmp_path / "no_arcs.gcode").read_text().split("\n")[40:] == \
+        straight.read_text().split("\n")[40:]
     machine = load_config(cfg).machine
     prog = read_program(arcs)
     mv = prog.moves

@@ -211,6 +211,7 @@ class PrintConfig(_Section):
     coarse_solid_infill: bool = False  # nozzles of different sizes: the coarse ones lay the solid infill (planner.sizes)
     solid_gap_fill: bool = True    # gap fill in the strips solid lines leave, inside perimeters (planner.solidgaps)
     strip_walls: bool = True       # narrow straight islands as lines along them where faster (planner.strips)
+    arc_infill: bool = True        # rings round the platform axis filled in arcs where faster (planner.arcs)
     joint_materials: bool = True   # several materials: one band lays both groups' infill where faster (planner.groups)
     first_layer_speed: Speed = 20.0
     # planner: "thesis" = Mhatre 2019 as published (uni-directional passes, perimeter pairs
