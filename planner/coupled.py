@@ -40,6 +40,10 @@ SAME_LOOP_ARC = 1.1
 TANGENT_SLACK = 1e-4
 #: mm: hits of one circle nearer than this along the ring are one (a root at a vertex)
 HIT_MERGE = 1e-6
+#: fractions of a branch's step at which :func:`_continuous` looks for a partner on loop a
+CONTINUITY = (0.25, 0.5, 0.75)
+#: mm: a gap in reach narrower than this is no gap (a pass bridges it well within ``w / 20``)
+GAP_SLACK = 0.01
 _CHUNK = 1 << 20   # (samples x segments) pairs per block of the circle-segment test
 
 
@@ -269,6 +273,25 @@ def _lays_once(s: np.ndarray, t: np.ndarray, ring_a: Ring, ring_b: Ring, same: b
     return int(first[0]) if len(first) else len(s)
 
 
+def _continuous(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray,
+                D: float) -> np.ndarray:
+    """``(m - 1,) bool``: the step from sample ``(s_i, t_i)`` to ``(s_i+1, t_i+1)`` of a branch
+    is one stretch of the curve ``|B(t) - A(s)| = D``: points of loop b between ``t_i`` and
+    ``t_i+1`` (at ``CONTINUITY`` of the way) each have a partner on loop a's straight piece
+    between ``s_i`` and ``s_i+1`` (samples hold every vertex of loop a), within ``GAP_SLACK``. Where nozzle b sweeps
+    fast, near a tangency, :func:`_follow` may join a hit before a gap in which loop b is out
+    of reach to one after it (two holes a diagonal apart: no point of loop b between is ``D``
+    from loop a); every step of a true stretch keeps this (intermediate values)."""
+    f = np.asarray(CONTINUITY)
+    tq = t[:-1, None] + np.diff(t)[:, None] * f                                # (m - 1, q)
+    p0, p1 = ring_a.at(s[:-1]), ring_a.at(s[1:])
+    lam = circle_segment_roots(ring_b.at(tq.ravel()).reshape(*tq.shape, 2), D,
+                               p0[:, None, :], p1[:, None, :], GAP_SLACK)      # (m - 1, q, 2)
+    with np.errstate(invalid="ignore"):
+        met = ((lam >= -1e-6) & (lam <= 1.0 + 1e-6)).any(axis=-1)
+    return met.all(axis=1)
+
+
 def _within_reach(a: np.ndarray, b: np.ndarray, D: float) -> bool:
     """Whether some point of ``a (m, 2)`` and some point of ``b (k, 2)`` can be ``D`` apart,
     judged by their bounding boxes (a cheap test before the circle-segment test)."""
@@ -307,11 +330,13 @@ def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
     for idx, t, closed in _join_at_wrap(branches, n, ring_b):
         sv = np.where(idx <= n, s_wrap[np.minimum(idx, n)],
                       s[np.clip(idx - n, 0, n - 1)] + ring_a.length)
-        m = _lays_once(sv, t, ring_a, ring_b, same)
-        closed = closed and m == len(sv)
-        sv, t = sv[:m], t[:m]
-        if len(sv) >= 2 and sv[-1] - sv[0] >= min_length:
-            out.append(Coupling(sv, t, closed))
+        gaps = np.flatnonzero(~_continuous(ring_a, ring_b, sv, t, D)) + 1
+        for sv, t in zip(np.split(sv, gaps), np.split(t, gaps)):
+            m = _lays_once(sv, t, ring_a, ring_b, same)
+            whole = closed and not len(gaps) and m == len(sv)
+            sv, t = sv[:m], t[:m]
+            if len(sv) >= 2 and sv[-1] - sv[0] >= min_length:
+                out.append(Coupling(sv, t, whole))
     return sorted(out, key=lambda c: (-c.length_a, c.s[0]))
 
 
@@ -391,10 +416,23 @@ def _interpolated(u: np.ndarray, xy: np.ndarray, o: np.ndarray) -> np.ndarray:
     return q.reshape(len(u) - 1, len(tau), 2, 2)
 
 
+def _bending(ring: Ring, v: np.ndarray) -> np.ndarray:
+    """Indices of the moves between samples ``v (m,)`` (unwrapped arc positions) whose piece
+    of ``ring`` holds a vertex strictly inside (not one straight segment)."""
+    lo, hi = np.minimum(v[:-1], v[1:]), np.maximum(v[:-1], v[1:])
+    eps = 1e-9 * max(1.0, ring.length)
+
+    def index(x):                      # segment index, unwrapped by laps
+        return ring.segment(x) + len(ring.seg_len) * np.floor(x / ring.length)
+
+    return np.flatnonzero((hi - lo > eps) & (index(hi - eps) > index(lo + eps)))
+
+
 def _check(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndarray, np.ndarray]:
     """Per move: each nozzle's largest distance from its loop ``(m - 1, 2)`` (the nearest of
     the move's own straight piece and its neighbours') and its path length ``(m - 1, 2)``,
-    by dense sampling of the interpolated motion."""
+    by dense sampling of the interpolated motion; a move over a vertex of its loop (where no
+    sample could be put there) from that piece of the loop itself."""
     q = _interpolated(u, xy, o)
     k = len(s) - 1
     dev = np.empty((k, 2))
@@ -403,6 +441,10 @@ def _check(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndarray, np.n
         near = [_distance_to_segments(q[:, :, j], ends[i], ends[i + 1])
                 for i in (np.clip(np.arange(k) + step, 0, k - 1) for step in (-1, 0, 1))]
         dev[:, j] = np.minimum.reduce(near).max(axis=1)
+        for i in _bending(ring, v):     # a move over a vertex: its own piece of the loop
+            piece = ring.piece(v[i], v[i + 1])
+            qi = np.broadcast_to(q[i, :, j], (len(piece) - 1, *q.shape[1:2], 2))
+            dev[i, j] = _distance_to_segments(qi, piece[:-1], piece[1:]).min(axis=0).max()
     step = np.diff(q, axis=1)
     lengths = np.hypot(step[..., 0], step[..., 1]).sum(axis=1)
     return dev, lengths
