@@ -42,7 +42,8 @@ TANGENT_SLACK = 1e-4
 HIT_MERGE = 1e-6
 #: fractions of a branch's step at which :func:`_continuous` looks for a partner on loop a
 CONTINUITY = (0.25, 0.5, 0.75)
-#: mm: a gap in reach narrower than this is no gap (a pass bridges it well within ``w / 20``)
+#: mm: a gap in reach, or a fold that turns nozzle a back, narrower than this is none (a pass
+#: bridges it well within ``w / 20``)
 GAP_SLACK = 0.01
 _CHUNK = 1 << 20   # (samples x segments) pairs per block of the circle-segment test
 
@@ -278,18 +279,27 @@ def _continuous(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray,
     """``(m - 1,) bool``: the step from sample ``(s_i, t_i)`` to ``(s_i+1, t_i+1)`` of a branch
     is one stretch of the curve ``|B(t) - A(s)| = D``: points of loop b between ``t_i`` and
     ``t_i+1`` (at ``CONTINUITY`` of the way) each have a partner on loop a's straight piece
-    between ``s_i`` and ``s_i+1`` (samples hold every vertex of loop a), within ``GAP_SLACK``. Where nozzle b sweeps
-    fast, near a tangency, :func:`_follow` may join a hit before a gap in which loop b is out
-    of reach to one after it (two holes a diagonal apart: no point of loop b between is ``D``
-    from loop a); every step of a true stretch keeps this (intermediate values)."""
+    between ``s_i`` and ``s_i+1`` (samples hold every vertex of loop a), and those partners go
+    on along it as nozzle b goes on, within ``GAP_SLACK``. Where nozzle b sweeps fast, near a
+    tangency, :func:`_follow` may join a hit before a gap in which loop b is out of reach to
+    one after it (two holes a diagonal apart: no point of loop b between is ``D`` from loop
+    a), or step over a fold of the curve where nozzle a would have to turn back while nozzle
+    b goes on (round lobes); every step of a true stretch keeps both."""
     f = np.asarray(CONTINUITY)
     tq = t[:-1, None] + np.diff(t)[:, None] * f                                # (m - 1, q)
     p0, p1 = ring_a.at(s[:-1]), ring_a.at(s[1:])
     lam = circle_segment_roots(ring_b.at(tq.ravel()).reshape(*tq.shape, 2), D,
                                p0[:, None, :], p1[:, None, :], GAP_SLACK)      # (m - 1, q, 2)
     with np.errstate(invalid="ignore"):
-        met = ((lam >= -1e-6) & (lam <= 1.0 + 1e-6)).any(axis=-1)
-    return met.all(axis=1)
+        on = (lam >= -1e-6) & (lam <= 1.0 + 1e-6)
+    miss = np.where(on, np.abs(lam - f[None, :, None]), np.inf)
+    pick = np.take_along_axis(lam, np.argmin(miss, axis=-1)[..., None], axis=-1)[..., 0]
+    # nozzle a goes on along its piece as nozzle b does (no fold of s(t) that turns it back)
+    slack = GAP_SLACK / np.maximum(np.hypot(*(p1 - p0).T), 1e-12)
+    way = np.diff(np.column_stack([np.zeros(len(pick)), pick, np.ones(len(pick))]), axis=1)
+    with np.errstate(invalid="ignore"):
+        onward = (way >= -slack[:, None]).all(axis=1)
+    return np.isfinite(miss.min(axis=-1)).all(axis=1) & onward
 
 
 def _within_reach(a: np.ndarray, b: np.ndarray, D: float) -> bool:
@@ -451,15 +461,18 @@ def _check(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndarray, np.n
 
 
 def _segment_partner(centre: np.ndarray, radius: float, p0: np.ndarray, p1: np.ndarray,
-                     start: np.ndarray) -> np.ndarray:
-    """Per row, ``lambda (k,)`` on segment ``p0 -> p1`` at ``radius`` from ``centre (k, 2)``, on
-    the branch that passes ``p0`` from ``start (k, 2)`` (``|p0 - start| = radius``): of the two
-    roots (ordered along the segment, they never swap on a branch) the same one as ``start``'s.
-    ``nan`` where that root is off the segment."""
-    first = np.argmin(np.abs(circle_segment_roots(start, radius, p0, p1)), axis=1)
-    lam = circle_segment_roots(centre, radius, p0, p1)[np.arange(len(first)), first]
-    lam = np.where((lam >= -1e-9) & (lam <= 1.0 + 1e-9), lam, np.nan)
-    return np.clip(lam, 0.0, 1.0)
+                     guess: np.ndarray) -> np.ndarray:
+    """Per row, ``lambda (k,)`` on segment ``p0 -> p1`` at ``radius`` from ``centre (k, 2)``:
+    of the roots on the segment the one nearest ``guess (k,)`` (where the partner would be
+    were it linear in the other loop's position), ``nan`` where neither root is on it. Near a
+    tangency both roots lie on the segment and they are near each other; the one whose side of
+    the tangency the move's ends are on is the one nearer the linear guess."""
+    lam = circle_segment_roots(centre, radius, p0, p1)                       # (k, 2)
+    on = (lam >= -1e-9) & (lam <= 1.0 + 1e-9)
+    miss = np.where(on, np.abs(lam - np.asarray(guess, float)[:, None]), np.inf)
+    best = np.argmin(miss, axis=1)
+    out = lam[np.arange(len(lam)), best]
+    return np.where(np.isfinite(miss.min(axis=1)), np.clip(out, 0.0, 1.0), np.nan)
 
 
 def _at_vertices(ring: Ring, s: np.ndarray) -> np.ndarray:
@@ -481,24 +494,47 @@ def _with_b_vertices(ring_a: Ring, ring_b: Ring, c: Coupling, s: np.ndarray, t: 
     sign = c.direction
     i = np.clip(np.searchsorted(sign * t, sign * v) - 1, 0, len(t) - 2)
     lam = _segment_partner(ring_b.at(v), D, ring_a.at(s[i]), ring_a.at(s[i + 1]),
-                           ring_b.at(t[i]))
+                           (v - t[i]) / (t[i + 1] - t[i]))
     s_new = s[i] + lam * (s[i + 1] - s[i])
     ok = np.isfinite(lam) & (np.minimum(s_new - s[i], s[i + 1] - s_new) > 1e-9)
-    order = np.argsort(np.concatenate([s, s_new[ok]]), kind="stable")
-    return np.concatenate([s, s_new[ok]])[order], np.concatenate([t, v[ok]])[order]
+    ss, tt = np.concatenate([s, s_new[ok]]), np.concatenate([t, v[ok]])
+    added = np.r_[np.zeros(len(s), bool), np.ones(int(ok.sum()), bool)]
+    order = np.argsort(sign * tt, kind="stable")            # along loop b, as nozzle b goes
+    ss, tt, added = ss[order], tt[order], added[order]
+    # a vertex whose partner on loop a would turn nozzle a back (a root near a tangency, where
+    # nozzle a all but stands) is left out: the check then halves that move instead
+    keep = ~added | (ss >= np.maximum.accumulate(np.where(added, -np.inf, ss)) - 1e-12)
+    keep &= ~added | (ss <= np.minimum.accumulate(np.where(added, np.inf, ss)[::-1])[::-1] + 1e-12)
+    ss, tt, added = ss[keep], tt[keep], added[keep]
+    mono = ~added | (ss >= np.maximum.accumulate(ss) - 1e-12)
+    return ss[mono], tt[mono]
 
 
 def _split(ring_a: Ring, ring_b: Ring, s, t, bad: np.ndarray, D: float):
-    """Samples with the moves ``bad (m - 1,) bool`` halved along loop a (the partner solved on
-    loop b's straight piece of that move)."""
+    """Samples with the moves ``bad (m - 1,) bool`` halved along the loop whose nozzle goes
+    the farther in them, the partner solved on the other loop's straight piece of that move
+    (the root nearest halfway; by the other loop where that piece has none). Where nozzle b
+    sweeps its loop while nozzle a all but stands (near a tangency, round a corner) a half
+    step of ``s`` moves ``t`` by far more than half, and its root is the ill-conditioned one."""
     i = np.flatnonzero(bad)
-    s_mid = 0.5 * (s[i] + s[i + 1])
-    lam = _segment_partner(ring_a.at(s_mid), D, ring_b.at(t[i]), ring_b.at(t[i + 1]),
-                           ring_a.at(s[i]))
-    ok = np.isfinite(lam)
-    i, s_mid, lam = i[ok], s_mid[ok], lam[ok]
-    t_mid = t[i] + lam * (t[i + 1] - t[i])
-    return np.insert(s, i + 1, s_mid), np.insert(t, i + 1, t_mid)
+    by_b = np.abs(t[i + 1] - t[i]) > s[i + 1] - s[i]
+    half = np.full(len(i), 0.5)
+    s_new, t_new = np.full(len(i), np.nan), np.full(len(i), np.nan)
+    for first in (True, False):           # the loop that moves more, else the other one
+        todo = np.isnan(s_new) & (by_b == first)
+        k = i[todo]
+        t_mid = 0.5 * (t[k] + t[k + 1])
+        lam = _segment_partner(ring_b.at(t_mid), D, ring_a.at(s[k]), ring_a.at(s[k + 1]),
+                               half[todo])
+        s_new[todo], t_new[todo] = s[k] + lam * (s[k + 1] - s[k]), np.where(np.isfinite(lam), t_mid, np.nan)
+        todo = np.isnan(s_new) & (by_b != first)
+        k = i[todo]
+        s_mid = 0.5 * (s[k] + s[k + 1])
+        lam = _segment_partner(ring_a.at(s_mid), D, ring_b.at(t[k]), ring_b.at(t[k + 1]),
+                               half[todo])
+        t_new[todo], s_new[todo] = t[k] + lam * (t[k + 1] - t[k]), np.where(np.isfinite(lam), s_mid, np.nan)
+    ok = np.isfinite(s_new) & np.isfinite(t_new)
+    return np.insert(s, i[ok] + 1, s_new[ok]), np.insert(t, i[ok] + 1, t_new[ok])
 
 
 def _u_accel(du: np.ndarray, T: np.ndarray, jerk_u: float) -> np.ndarray:
@@ -532,11 +568,11 @@ def _exact(ring_a: Ring, ring_b: Ring, s, t, o, tol: float, D: float, digits: in
            max_rounds: int):
     """Samples refined until the exact states (rounded as written) keep both nozzles within
     ``tol``: ``s, t, states (m, 3), dev (m - 1, 2), lengths (m - 1, 2)``."""
-    for _ in range(max_rounds + 1):
+    for rounds in range(max_rounds + 1):
         st = np.round(_states(ring_a, ring_b, s, t, o), digits)
         dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
-        bad = (dev.max(axis=1) > tol) & (np.diff(s) > 1e-4)
-        if not bad.any():
+        bad = (dev.max(axis=1) > tol) & (np.maximum(np.diff(s), np.abs(np.diff(t))) > 1e-4)
+        if not bad.any() or rounds == max_rounds:     # the states of these samples
             break
         s, t = _split(ring_a, ring_b, s, t, bad, D)
     return s, t, st, dev, lengths
