@@ -31,8 +31,9 @@ from mnslice.frames import nozzle_part_positions, part_to_machine
 from mnslice.gcode.model import Moves
 from mnslice.analysis.timing import estimate
 
-#: samples of every move in the dense check of the interpolated motion
-CHECK_SAMPLES = 16
+#: samples of every move in the dense check of the interpolated motion (16 missed a lobe's
+#: move 0.0007 mm beyond w / 20 that a 64-sample read back found)
+CHECK_SAMPLES = 32
 #: on one loop, a partner less than this many D of arc away is the same wall or gentle curve
 #: (nozzle b in line behind nozzle a), not another stretch of the loop: not a partner
 SAME_LOOP_ARC = 1.1
@@ -41,7 +42,8 @@ TANGENT_SLACK = 1e-4
 #: mm: hits of one circle nearer than this along the ring are one (a root at a vertex)
 HIT_MERGE = 1e-6
 #: fractions of a branch's step at which :func:`_continuous` looks for a partner on loop a
-CONTINUITY = (0.25, 0.5, 0.75)
+#: (eighths: a lobe's fold of 0.1 mm fits between quarters)
+CONTINUITY = tuple(np.arange(1, 8) / 8.0)
 #: mm: a gap in reach, or a fold that turns nozzle a back, narrower than this is none (a pass
 #: bridges it well within ``w / 20``)
 GAP_SLACK = 0.01
@@ -104,9 +106,9 @@ def circle_segment_roots(centre: np.ndarray, radius: float, p0: np.ndarray,
     c = np.einsum("...i,...i->...", f, f) - radius * radius
     disc = b * b - a * c
     disc = np.where((disc < 0.0) & (disc >= -2.0 * radius * slack * a), 0.0, disc)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"):   # a segment of no length: nan
         root = np.sqrt(disc)
-    return np.stack([(-b - root) / a, (-b + root) / a], axis=-1)
+        return np.stack([(-b - root) / a, (-b + root) / a], axis=-1)
 
 
 def _hits(ring: Ring, centres: np.ndarray, radius: float) -> list[np.ndarray]:
@@ -461,14 +463,15 @@ def _check(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndarray, np.n
 
 
 def _segment_partner(centre: np.ndarray, radius: float, p0: np.ndarray, p1: np.ndarray,
-                     guess: np.ndarray) -> np.ndarray:
+                     guess: np.ndarray, anywhere: bool = False) -> np.ndarray:
     """Per row, ``lambda (k,)`` on segment ``p0 -> p1`` at ``radius`` from ``centre (k, 2)``:
     of the roots on the segment the one nearest ``guess (k,)`` (where the partner would be
     were it linear in the other loop's position), ``nan`` where neither root is on it. Near a
     tangency both roots lie on the segment and they are near each other; the one whose side of
-    the tangency the move's ends are on is the one nearer the linear guess."""
+    the tangency the move's ends are on is the one nearer the linear guess. ``anywhere``: the
+    nearest root on the segment's line, clipped to the segment (``nan`` where the line misses)."""
     lam = circle_segment_roots(centre, radius, p0, p1)                       # (k, 2)
-    on = (lam >= -1e-9) & (lam <= 1.0 + 1e-9)
+    on = np.isfinite(lam) if anywhere else (lam >= -1e-9) & (lam <= 1.0 + 1e-9)
     miss = np.where(on, np.abs(lam - np.asarray(guess, float)[:, None]), np.inf)
     best = np.argmin(miss, axis=1)
     out = lam[np.arange(len(lam)), best]
@@ -487,27 +490,23 @@ def _at_vertices(ring: Ring, s: np.ndarray) -> np.ndarray:
 def _with_b_vertices(ring_a: Ring, ring_b: Ring, c: Coupling, s: np.ndarray, t: np.ndarray,
                      D: float) -> tuple[np.ndarray, np.ndarray]:
     """Samples ``(s, t)`` with one added where ``t`` passes each vertex of loop b, so that every
-    move lays a straight piece of both loops (``s`` already holds loop a's vertices)."""
+    move lays a straight piece of both loops (``s`` already holds loop a's vertices). A vertex
+    whose partner on loop a lies back behind nozzle a (a small fold of the curve, round a lobe)
+    gets nozzle a standing where it is: the check judges how far nozzle b then is from it."""
     v = ring_b.vertices_within(min(t[0], t[-1]), max(t[0], t[-1]))
     if not len(v):
         return s, t
     sign = c.direction
     i = np.clip(np.searchsorted(sign * t, sign * v) - 1, 0, len(t) - 2)
     lam = _segment_partner(ring_b.at(v), D, ring_a.at(s[i]), ring_a.at(s[i + 1]),
-                           (v - t[i]) / (t[i + 1] - t[i]))
+                           (v - t[i]) / (t[i + 1] - t[i]), anywhere=True)
     s_new = s[i] + lam * (s[i + 1] - s[i])
-    ok = np.isfinite(lam) & (np.minimum(s_new - s[i], s[i + 1] - s_new) > 1e-9)
+    ok = np.isfinite(lam)
     ss, tt = np.concatenate([s, s_new[ok]]), np.concatenate([t, v[ok]])
-    added = np.r_[np.zeros(len(s), bool), np.ones(int(ok.sum()), bool)]
     order = np.argsort(sign * tt, kind="stable")            # along loop b, as nozzle b goes
-    ss, tt, added = ss[order], tt[order], added[order]
-    # a vertex whose partner on loop a would turn nozzle a back (a root near a tangency, where
-    # nozzle a all but stands) is left out: the check then halves that move instead
-    keep = ~added | (ss >= np.maximum.accumulate(np.where(added, -np.inf, ss)) - 1e-12)
-    keep &= ~added | (ss <= np.minimum.accumulate(np.where(added, np.inf, ss)[::-1])[::-1] + 1e-12)
-    ss, tt, added = ss[keep], tt[keep], added[keep]
-    mono = ~added | (ss >= np.maximum.accumulate(ss) - 1e-12)
-    return ss[mono], tt[mono]
+    ss, tt = np.maximum.accumulate(ss[order]), tt[order]
+    keep = np.r_[True, (np.diff(ss) > 1e-12) | (np.abs(np.diff(tt)) > 1e-12)]
+    return ss[keep], tt[keep]
 
 
 def _split(ring_a: Ring, ring_b: Ring, s, t, bad: np.ndarray, D: float):

@@ -84,3 +84,34 @@ def test_a_coupling_that_jumps_the_gap_is_judged_as_written():
     dev = _deviation(mv, offsets, a, b)
     assert dev[1] > 0.1
     assert mv.deviation[1] >= 0.9 * dev[1]
+
+
+def test_lobed_outline_couplings_stop_at_folds_and_keep_tolerance_read_back():
+    """featuretype.STL (inches), layer 100: the outer loop (its holes merged into the wall as
+    round lobes) with its inner loop, square4's side pair. Round a lobe the curve folds:
+    nozzle a would have to turn back while nozzle b goes on. The longest couplings stop
+    there and are laid within w / 20 as written (one that stepped over a fold left its loops
+    by 11 mm)."""
+    from mnslice.slicer.layers import slice_part
+    from mnslice.slicer.mesh import load_part
+    from mnslice.slicer.regions import perimeter_loops
+    from _paths import shared_model
+
+    cfg = load_config(CONFIGS / "square4.toml")
+    offsets, w = cfg.head.offset_array(), cfg.print.line_width
+    layers = slice_part(load_part(shared_model("featuretype.STL"), units="inch"), cfg.print)
+    loops = sorted((lp.points for lp in perimeter_loops(layers[100].region, cfg.print)),
+                   key=len, reverse=True)[:2]
+    assert len(loops[0]) > 300
+    pair = (0, 3)
+    d = offsets[pair[1]] - offsets[pair[0]]
+    for loop_a, loop_b in (loops, loops[::-1]):
+        cs = find_couplings(loop_a, loop_b, d, step=pairs.STEP, ratio=pairs.RATIO,
+                            min_length=10.0)
+        assert len(cs) >= 8
+        for c in cs[:8]:
+            assert np.all(np.diff(c.s) > 0) and np.all(np.diff(c.t) * c.direction > 0)
+            mv = coupled_moves(loop_a, loop_b, c, offsets, pair, line_width=w, speed=30.0,
+                               machine=cfg.machine)
+            dev = _deviation(mv, offsets, loop_a, loop_b)
+            assert np.all(dev <= w / 20.0), f"{c.length_a:.1f} mm: deviation {dev / w} w"
