@@ -1,13 +1,15 @@
 """The paths every test shares: the repository, its presets and models, and ``../shared/models``.
 
-Import as ``from _paths import ROOT, CONFIGS, MODELS, SHARED_MODELS, MNSLICE, shared_model``.
+Import as ``from _paths import ROOT, CONFIGS, MODELS, SHARED_MODELS, MNSLICE, shared_model``
+(and ``sliced_and_checked``).
 """
 
 from __future__ import annotations
 
-from pathlib import Path
-
+import json
+import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -24,3 +26,15 @@ def shared_model(name: str) -> Path:
     if not path.is_file():
         pytest.skip(f"shared test mesh {name} not found at {path} (expected ../shared/models)")
     return path
+
+
+def sliced_and_checked(mesh: Path, out: Path, preset: str, layer_height: float) -> dict:
+    """Slice ``mesh`` with ``configs/PRESET.toml`` at ``layer_height`` to ``out`` by the CLI and
+    return ``mnslice simulate --mesh --json``'s summary of the written program."""
+    config = str(CONFIGS / f"{preset}.toml")
+    subprocess.run([str(MNSLICE), str(mesh), "--config", config, "--layer-height",
+                    str(layer_height), "-o", str(out), "-q"], check=True, capture_output=True,
+                   text=True)
+    run = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(mesh), "--json",
+                          "--config", config], check=True, capture_output=True, text=True)
+    return json.loads(run.stdout)

@@ -11,8 +11,6 @@ same part with each peg planned alone.
 
 from __future__ import annotations
 
-import json
-import subprocess
 
 import numpy as np
 import pytest
@@ -29,7 +27,7 @@ from mnslice.planner.model import CoupledPass
 from mnslice.planner.plan import LayerPlanner
 from mnslice.slicer.model import Layer, Loop
 
-from _paths import CONFIGS, MNSLICE
+from _paths import CONFIGS, sliced_and_checked
 
 LAYER = 0.4
 #: the square head's diagonal: nozzles 1 and 3 lay two pegs this far apart at one platform angle
@@ -115,19 +113,14 @@ def peg_programs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("pegs")
     mesh = _pegs(folder)
     out = folder / "pegs.gcode"
-    subprocess.run([str(MNSLICE), str(mesh), "--config", str(CONFIGS / "square4.toml"),
-                    "--layer-height", str(LAYER), "-o", str(out), "-q"],
-                   check=True, capture_output=True, text=True)
-    run = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(mesh), "--json",
-                          "--config", str(CONFIGS / "square4.toml")],
-                         check=True, capture_output=True, text=True)
+    summary = sliced_and_checked(mesh, out, "square4", LAYER)
     cfg = load_config(CONFIGS / "square4.toml", {"print": {"layer_height": LAYER}})
     with pytest.MonkeyPatch.context() as mp:       # each peg's loops planned alone
         mp.setattr(plan_module, "neighbour_groups", lambda groups, *a: [[g] for g in groups])
         alone_text, _, _ = slice_to_text(mesh, cfg)
     alone = folder / "alone.gcode"
     alone.write_text(alone_text)
-    return (read_program(out), json.loads(run.stdout),
+    return (read_program(out), summary,
             estimate(read_program(alone), cfg.machine).total)
 
 
@@ -166,19 +159,14 @@ def block_programs(tmp_path_factory):
     box.apply_translation([0.0, 0.0, 0.6])
     box.export(mesh)
     out = folder / "block.gcode"
-    subprocess.run([str(MNSLICE), str(mesh), "--config", str(CONFIGS / "square4.toml"),
-                    "--layer-height", str(LAYER), "-o", str(out), "-q"],
-                   check=True, capture_output=True, text=True)
-    run = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(mesh), "--json",
-                          "--config", str(CONFIGS / "square4.toml")],
-                         check=True, capture_output=True, text=True)
+    summary = sliced_and_checked(mesh, out, "square4", LAYER)
     cfg = load_config(CONFIGS / "square4.toml", {"print": {"layer_height": LAYER}})
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(pairs, "RATIO", (0.5, 2.0))
         narrow_text, _, _ = slice_to_text(mesh, cfg)
     narrow = folder / "narrow.gcode"
     narrow.write_text(narrow_text)
-    return json.loads(run.stdout), estimate(read_program(narrow), cfg.machine).total
+    return summary, estimate(read_program(narrow), cfg.machine).total
 
 
 def test_a_block_s_loops_go_round_their_corners_in_pairs_at_the_right_flow(block_programs):

@@ -8,8 +8,6 @@ nozzles depositing, and the program is faster than the same part without coupled
 
 from __future__ import annotations
 
-import json
-import subprocess
 
 import numpy as np
 import pytest
@@ -26,7 +24,7 @@ from mnslice.planner.model import CoupledPass
 from mnslice.planner.plan import LayerPlanner
 from mnslice.slicer.model import Layer
 
-from _paths import CONFIGS, MNSLICE
+from _paths import CONFIGS, sliced_and_checked
 
 LAYER = 0.4
 
@@ -106,19 +104,14 @@ def box_programs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("box20")
     mesh = _box(folder)
     out = folder / "box.gcode"
-    subprocess.run([str(MNSLICE), str(mesh), "--config", str(CONFIGS / "square4.toml"),
-                    "--layer-height", str(LAYER), "-o", str(out), "-q"],
-                   check=True, capture_output=True, text=True)
-    run = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(mesh), "--json",
-                          "--config", str(CONFIGS / "square4.toml")],
-                         check=True, capture_output=True, text=True)
+    summary = sliced_and_checked(mesh, out, "square4", LAYER)
     cfg = load_config(CONFIGS / "square4.toml", {"print": {"layer_height": LAYER}})
     with pytest.MonkeyPatch.context() as mp:       # the straight plan: no coupled pass
         mp.setattr(plan_module, "with_coupled_pairs", lambda passes, *a, **k: passes)
         straight_text, _, _ = slice_to_text(mesh, cfg)
     straight = folder / "straight.gcode"
     straight.write_text(straight_text)
-    return read_program(out), json.loads(run.stdout), estimate(read_program(straight), cfg.machine).total
+    return read_program(out), summary, estimate(read_program(straight), cfg.machine).total
 
 
 def test_the_box_program_deposits_right(box_programs):
