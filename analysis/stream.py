@@ -28,8 +28,8 @@ from mnslice.gcode.reader import ChunkReader, last_complete_layer
 
 from .moves import moving_mask
 from .simulate import _INFILL, _PERIM, RetractState, _deposits
-from .timing import (Blocks, TrapezoidPlanner, machine_limits, move_blocks, naive_move_times,
-                     sum_by)
+from .timing import (Blocks, TrapezoidPlanner, feature_shares, machine_limits, move_blocks,
+                     naive_move_times, sum_by)
 
 #: the mesh of ``--mesh`` (part frame), set before the worker processes are forked
 _MESH: list = []
@@ -44,7 +44,9 @@ class ChunkFigures:
     layer_count: int
     blocks: Blocks
     layer: np.ndarray            # (m,) int32 the whole program's layer index, -1 outside
-    feature: np.ndarray          # (m,) int16
+    feature: np.ndarray          # (k,) int64, with ``feature_rows`` / ``feature_share`` (k,):
+    feature_rows: np.ndarray     # how each row's time goes to features (timing.feature_shares)
+    feature_share: np.ndarray
     dep: np.ndarray              # (m, n) bool
     sums: dict                   # per nozzle: deposited, filament, filament_total; lengths
     lay_dep: np.ndarray          # (L, n)
@@ -129,9 +131,10 @@ def analyse_chunk(prog, lim: dict, step_deg: float = 1.0, mesh=None) -> ChunkFig
             "lo": pts.min(axis=0) if len(pts) else None, "hi": pts.max(axis=0) if len(pts) else None,
             "r2": float(np.einsum("ij,ij->i", pts, pts).max()) if len(pts) else None,
             "features": np.unique(deposits.feature).tolist()}
+    feature_rows, feature, feature_share = feature_shares(mv)
     return ChunkFigures(rows=len(mv), first_layer=prog.first_layer, layer_count=nl, view=view,
-                        blocks=move_blocks(mv, lim),
-                        layer=layer, feature=mv.feature.astype(np.int16), dep=dep, sums=sums,
+                        blocks=move_blocks(mv, lim), layer=layer, feature=feature,
+                        feature_rows=feature_rows, feature_share=feature_share, dep=dep, sums=sums,
                         lay_dep=lay_dep, lay_fil=lay_fil, retract=retract, check=check)
 
 
@@ -215,7 +218,7 @@ class Accumulator:
                 u, inv = np.unique(f.layer[ok], return_inverse=True)
                 for L, v in zip(u.tolist(), np.bincount(inv, weights=t[ok]).tolist()):
                     self.layer_time[L] = self.layer_time.get(L, 0.0) + v
-            for k, s in sum_by(t, f.feature, self.names).items():
+            for k, s in sum_by(t[f.feature_rows] * f.feature_share, f.feature, self.names).items():
                 self.feature_time[k] = self.feature_time.get(k, 0.0) + s
             self.nozzle_time += (f.dep * t[:, None]).sum(axis=0)
             ndep = f.dep.sum(axis=1)

@@ -424,17 +424,26 @@ def feature_seconds(moves, times: np.ndarray, names) -> dict:
     :data:`NO_FEATURE`); sums to the total. Where a ``;TYPES:`` line gave a move's depositing
     nozzles different features (``Moves.features``), its time is shared among them equally
     per depositing nozzle (a pair pass laying an external and an inner perimeter: half each)."""
-    times = np.asarray(times, float)
+    rows, keys, share = feature_shares(moves)
+    return sum_by(np.asarray(times, float)[rows] * share, keys, names)
+
+
+def feature_shares(moves) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How :func:`feature_seconds` shares each move's time: ``rows``, ``keys`` (feature
+    index) and ``share`` ``(k,)``, so a feature's seconds are the sum of ``times[rows] *
+    share`` over its keys (every move once, a move of mixed features once per depositing
+    nozzle at ``1 / count``)."""
+    feature = np.asarray(moves.feature).astype(np.int64)
+    every = np.arange(len(feature))
     features = getattr(moves, "features", None)
     if features is None:
-        return sum_by(times, moves.feature, names)
+        return every, feature, np.ones(len(feature))
     dep = (moves.e > 0) & moving_mask(moves)[:, None]
     count = dep.sum(axis=1)
-    mixed = (count > 0) & np.any(dep & (features != np.asarray(moves.feature)[:, None]), axis=1)
+    mixed = (count > 0) & np.any(dep & (features != feature[:, None]), axis=1)
     rows, noz = np.nonzero(dep & mixed[:, None])
-    values = np.r_[times[~mixed], times[rows] / count[rows]]
-    keys = np.r_[np.asarray(moves.feature)[~mixed], features[rows, noz].astype(np.int64)]
-    return sum_by(values, keys, names)
+    return (np.r_[every[~mixed], rows], np.r_[feature[~mixed], features[rows, noz].astype(np.int64)],
+            np.r_[np.ones(int((~mixed).sum())), 1.0 / count[rows]])
 
 
 def layer_seconds(moves, times: np.ndarray, count: int | None = None) -> np.ndarray:

@@ -1333,8 +1333,17 @@ class _Carry:
     layers: int = 0              # layers before
     last_layer: list | None = None
     feature: int = -1            # the ;TYPE: in force
+    types: tuple | None = None   # the ;TYPES: in force (names, line), until the next ;TYPE:
     position: tuple = (0.0, 0.0, 0.0, 0.0)
     mcodes: list = field(default_factory=list)
+
+    def _carry_types(self, raw: _Raw, seeded: bool) -> None:
+        """The ;TYPES: still in force at the end of chunk ``raw`` (None once a ;TYPE: ends it)."""
+        last = raw.types_marks[-1] if raw.types_marks else None
+        if last is not None and last[1] >= len(raw.feat_marks):
+            self.types = (last[2], last[3])
+        elif len(raw.feat_marks) > int(seeded):
+            self.types = None
 
     def program(self, rd: "ChunkReader", raw: _Raw, line: int) -> Program:
         """The chunk ``raw`` (line numbers from its first line ``line``) as a :class:`Program`."""
@@ -1342,8 +1351,13 @@ class _Carry:
         if cont:   # rows before the chunk's first layer mark belong to the layer still open
             raw.layers.insert(0, list(self.last_layer))
             raw.layer_marks = [(0, 0)] + [(r, li + 1) for r, li in raw.layer_marks]
-        if self.feature >= 0:
+        seeded = self.feature >= 0
+        if seeded:   # the ;TYPE: in force opens the chunk (the ;TYPES: marks' next one moves on)
             raw.feat_marks = [(0, self.feature)] + list(raw.feat_marks)
+            raw.types_marks = [(r, j + 1, names, ln) for r, j, names, ln in raw.types_marks]
+            if self.types is not None:
+                raw.types_marks.insert(0, (0, 1, *self.types))
+        self._carry_types(raw, seeded)
         self.mcodes += raw.mcodes
         raw.mcodes, raw.comments = list(self.mcodes), rd.comments
         prog = _assemble(rd.name, rd.keys, [raw])

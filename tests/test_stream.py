@@ -53,7 +53,7 @@ def _rel(a, b):
     return abs(a - b) / max(abs(b), 1e-300)
 
 
-@pytest.mark.parametrize("size", [20_000, 150_000])
+@pytest.mark.parametrize("size", [3_000, 20_000, 150_000])
 def test_chunks_hold_the_whole_programs_rows(programs, size):
     for path in programs:
         whole = read_program(path)
@@ -65,6 +65,11 @@ def test_chunks_hold_the_whole_programs_rows(programs, size):
         lay = np.concatenate([np.where(c.moves.layer >= 0, c.moves.layer + c.first_layer, -1)
                               for c in cs])
         assert np.array_equal(lay, whole.moves.layer)
+        if whole.moves.features is not None:   # ;TYPES: runs, also where a chunk cuts one
+            got = np.vstack([c.moves.features if c.moves.features is not None else
+                             np.repeat(c.moves.feature[:, None], whole.header.nozzles, axis=1)
+                             for c in cs])
+            assert np.array_equal(got, whole.moves.features), path.name
         assert [c.first_row for c in cs] == list(np.cumsum([0] + [len(c.moves) for c in cs])[:-1])
         assert cs[-1].first_layer + len(cs[-1].layers) == len(whole.layers)
         assert cs[-1].machine_limits == whole.machine_limits
