@@ -96,20 +96,26 @@ class SizedLayers(list):
         """How much of the layer's area the coarse group's solid beads (its planner's plan of
         ``solid``, flat ends) lay outside the infill areas of ``reg``, over the walls: wide
         beads meeting a curved edge at a slant (a thin ring) reach far into them."""
+        from .arcs import sweep_lines
+        from .model import CoupledPass, Pass
         from .solidgaps import pass_beads
 
-        from .model import Pass
-
         planner = self.chooser(self.coarse, False).planner
-        passes = [p for p in planner.plan(solid).passes if isinstance(p, Pass) and len(p.spans)]
+        plan = planner.plan(solid).passes
+        passes = [p for p in plan if isinstance(p, Pass) and len(p.spans)]
+        offsets = planner.cfg.head.offset_array()
+        arcs = [shapely.linestrings(a) for p in plan if isinstance(p, CoupledPass)
+                for a in sweep_lines(p, offsets)]      # arc infill's beads (planner.arcs)
         area = solid.layer.region.area
-        if not passes or area <= 0:
+        if not (passes or arcs) or area <= 0:
             return 0.0
-        segs = pass_beads(passes, planner.cfg.head.offset_array())
         w = planner.cfg.print.line_width
-        widths = np.concatenate([np.full(len(p.spans), p.width or w) for p in passes])  # gap fill: its own
-        beads = shapely.union_all(shapely.buffer(shapely.linestrings(segs), widths / 2.0, cap_style="flat",
-                                                 join_style="mitre"))
+        lines = [shapely.linestrings(pass_beads(passes, offsets))] if passes else []
+        widths = [np.concatenate([np.full(len(p.spans), p.width or w) for p in passes])] \
+            if passes else []                                           # gap fill: its own
+        beads = shapely.union_all(shapely.buffer(np.concatenate(lines + [np.array(arcs, object)]),
+                                                 np.concatenate(widths + [np.full(len(arcs), w)]) / 2.0,
+                                                 cap_style="flat", join_style="mitre"))
         fills = [reg.solid, reg.top, reg.sparse, *(area for area, _ in reg.bridges)]
         laid = shapely.union_all([g for g in fills if g is not None])
         return float(shapely.difference(beads, laid).area / area)

@@ -58,8 +58,10 @@ def test_thesis_writes_every_travel_g1_with_u(square_programs):
     assert not [ln for ln in moves if ln.startswith("G0") and " Z" not in ln]
     travels = [ln for ln in moves if ln.startswith("G1 U")]
     assert len(travels) > 20 and all(" X" in ln and " Y" in ln and " E" not in ln for ln in travels)
-    # the fast plan keeps its G0 travels
-    assert "\nG0 U" in square_programs["fast"] and "\nG1 U" not in square_programs["fast"]
+    # the fast plan keeps its G0 travels (its G1 U lines are coordinated passes, depositing)
+    fast = square_programs["fast"].split("\n")
+    assert any(ln.startswith("G0 U") for ln in fast)
+    assert all(" E" in ln for ln in fast if ln.startswith("G1 U"))
 
 
 def test_thesis_time_is_the_moves_at_the_scripts_speeds(square_programs):

@@ -104,8 +104,8 @@ def test_line_widths_without_nozzle_diameters_must_be_the_laid_width(tmp_path):
     assert same.head.bead_widths() == [0.45] * 4
 
 
-def _solid_nozzles_and_overlap(path):
-    cfg = load_config("mixed4")
+def _solid_nozzles_and_overlap(path, **print_fields):
+    cfg = load_config("mixed4", {"print": print_fields} if print_fields else None)
     text, _, _ = slice_to_text(path, cfg)
     prog = read_program("x.gcode", text=text)
     sim = simulate(prog)
@@ -115,16 +115,21 @@ def _solid_nozzles_and_overlap(path):
 
 
 def test_coarse_solid_infill_keeps_off_a_thin_rings_walls(tmp_path):
-    """A 4 mm wide ring: the coarse pair's 0.9 mm solid beads would lay 3 % of the layer over
-    the walls (their flat ends meet the curved edges at a slant), so the fine pair lays the
-    solid infill there; a 10 mm wide ring keeps the coarse pair."""
+    """A 4 mm wide ring: the coarse pair's straight 0.9 mm solid beads would lay 3 % of the
+    layer over the walls (their flat ends meet the curved edges at a slant), so the fine pair
+    lays the solid infill there (straight lines: ``arc_infill = false``); the coarse pair's arcs
+    round the platform axis follow the walls, so with arc infill the coarse pair keeps it; a
+    10 mm wide ring keeps the coarse pair."""
     import trimesh
 
     thin = tmp_path / "thin_ring.stl"
     trimesh.creation.annulus(r_min=16.0, r_max=20.0, height=0.6, sections=128).export(thin)
-    nozzles, check = _solid_nozzles_and_overlap(thin)
+    nozzles, check = _solid_nozzles_and_overlap(thin, arc_infill=False)
     assert nozzles <= {0, 1} and nozzles
     assert check["overlap_max"] < 0.03 and check["coverage_min"] > 0.96
+    nozzles, check = _solid_nozzles_and_overlap(thin)
+    assert nozzles <= {2, 3} and nozzles
+    assert check["overlap_max"] < 0.01 and check["coverage_min"] > 0.99
     wide, _ = _solid_nozzles_and_overlap(MODELS / "ring.stl")
     assert wide <= {2, 3} and wide
 

@@ -101,7 +101,11 @@ def test_deposits_inside_and_solid_covered(tmp_path_factory, preset, model):
     assert pts[..., 0].min() >= x0 and pts[..., 0].max() <= x1
     assert pts[..., 1].min() >= y0 and pts[..., 1].max() <= y1
     assert prog.header.nozzles == cfg.head.nozzles
-    assert len(np.unique(sim.deposits.nozzle)) == cfg.head.nozzles  # every nozzle works
+    working = len(np.unique(sim.deposits.nozzle))
+    if model == "ring":   # round the platform axis: its infill in arcs, by pairs (planner.arcs)
+        assert working >= 2
+    else:
+        assert working == cfg.head.nozzles  # every nozzle works
 
 
 @pytest.mark.parametrize("preset", ["linear2", "triangle3", "square4"])
