@@ -122,38 +122,16 @@ class RecoveredLayers(list):
         for k in range(lo, hi):
             rec = self.recovered(k)
             ch = chooser.choose(rec.regions)
-            tp = self._joined(ch.toolpath, rec.kept)
+            kept = rec.kept
+            first = kept[np.isin(self.src.feature[kept], FIRST)]
+            last = kept[~np.isin(self.src.feature[kept], FIRST)]
+            tp = with_kept(ch.toolpath, first, last, self.src, self.cfg, self.centre)
             single_s = ch.single_s
-            if chooser.choosing:
+            if chooser.choosing and (len(first) or len(last)):
                 start = np.array([0.0, 0.0, rec.regions.layer.z - rec.regions.layer.height, 0.0])
-                if tp is not ch.toolpath:
-                    single_s += chooser.cycle_time(tp, start) - chooser.cycle_time(ch.toolpath, start)
-                source = self._joined(_layer_row(ch.toolpath),
-                                      np.flatnonzero(self.src.layer == k))
-                source_s = chooser.cycle_time(source, start)
-                if source_s < min(chooser.cycle_time(tp, start), single_s):
-                    # the source's own moves, laid as they were by nozzle 1, are faster
-                    out.append(replace(ch, toolpath=source, single=source, single_s=source_s))
-                    continue
+                single_s += chooser.cycle_time(tp, start) - chooser.cycle_time(ch.toolpath, start)
             out.append(replace(ch, toolpath=tp, single_s=single_s))
         return out
-
-    def _joined(self, tp, kept: np.ndarray):
-        """``tp`` with the source moves ``kept`` laid as they were (skirt, supports and wipe
-        tower first, the rest after it)."""
-        first = kept[np.isin(self.src.feature[kept], FIRST)]
-        last = kept[~np.isin(self.src.feature[kept], FIRST)]
-        return with_kept(tp, first, last, self.src, self.cfg, self.centre)
-
-
-def _layer_row(tp):
-    """A layer's toolpath with nothing on it but its layer row (the first row)."""
-    from mnslice.planner.toolpath import Toolpath
-
-    from .kept import _COLUMNS
-
-    return Toolpath(index=tp.index, print_z=tp.print_z, height=tp.height, u_shift=tp.u_shift,
-                    **{c: getattr(tp, c)[:1] for c in _COLUMNS})
 
 
 def convert_program(path: str | Path, cfg: Config, *, flavor: str | None = None,
