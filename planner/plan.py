@@ -498,12 +498,9 @@ class LayerPlanner:
         pc = self.cfg.print
         if pc.strategy != "fast" or self.head.n < 2 or not pc.arc_infill:
             return passes
-        gaps = solid and pc.solid_gap_fill and pc.perimeters > 0
 
         def seconds(ps: list) -> float:   # with the solid gap fill each leaves
-            extra = solid_gap_passes(area, ps, self.head.offsets, pc.line_width, ps[-1].u,
-                                     self._speed("gap_fill_speed", self.layer.index),
-                                     ps[-1].end) if gaps and ps else []
+            extra = self._solid_gaps_after(area, ps, self.layer.index) if solid and ps else []
             return self._from_cursor(list(ps) + extra)
 
         best, best_s = passes, None
@@ -691,15 +688,21 @@ class LayerPlanner:
         return out
 
     def _solid_gaps(self, area, passes: list[Pass], idx: int) -> list[Pass]:
-        """Gap fill over the strips of the solid ``area`` that ``passes`` leave uncovered."""
-        pc = self.cfg.print
-        if not (pc.solid_gap_fill and pc.perimeters > 0):   # (without perimeters the area's
-            return []                                        # edge is the part's own)
-        gaps = solid_gap_passes(area, passes, self.head.offsets, pc.line_width, self.u,
-                                self._speed("gap_fill_speed", idx), self.cursor)
+        """:meth:`_solid_gaps_after`, the cursor moved to where they end."""
+        gaps = self._solid_gaps_after(area, passes, idx)
         if gaps:
             self.cursor = gaps[-1].end
         return gaps
+
+    def _solid_gaps_after(self, area, passes: list[Pass], idx: int) -> list[Pass]:
+        """Gap fill over the strips of the solid ``area`` that ``passes`` leave uncovered, from
+        where they end (the cursor where there are none); the planner's state is left as it is."""
+        pc = self.cfg.print
+        if not (pc.solid_gap_fill and pc.perimeters > 0):   # (without perimeters the area's
+            return []                                        # edge is the part's own)
+        u, at = (passes[-1].u, passes[-1].end) if passes else (self.u, self.cursor)
+        return solid_gap_passes(area, passes, self.head.offsets, pc.line_width, u,
+                                self._speed("gap_fill_speed", idx), at)
 
 
 def _island_regions(reg: LayerRegions, i: int) -> LayerRegions:
