@@ -168,6 +168,14 @@ class Coupling:
         return float(abs(self.t[-1] - self.t[0]))
 
 
+def chord_swing(c: Coupling, ring_a: Ring, ring_b: Ring) -> float:
+    """Degrees the chord from nozzle a's point to nozzle b's turns along coupling ``c`` of
+    ``ring_a`` and ``ring_b`` (the platform's swing through it, its samples' extremes)."""
+    chord = ring_b.at(c.t) - ring_a.at(c.s)
+    angle = np.unwrap(np.arctan2(chord[:, 1], chord[:, 0]))
+    return float(np.degrees(angle.max() - angle.min()))
+
+
 def _samples(ring: Ring, step: float) -> np.ndarray:
     """Arc positions ``(n,)`` in ``[0, L)``: every vertex, and between them at most ``step`` apart."""
     pieces = np.maximum(1, np.ceil(ring.seg_len / step).astype(int))

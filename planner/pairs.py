@@ -25,8 +25,8 @@ from mnslice.analysis.simulate import curve_pieces
 from mnslice.analysis.timing import estimate
 from mnslice.slicer.model import Layer
 
-from .coupled import (Coupling, CoupledMoves, Ring, _check, _program, coupled_moves,
-                      find_couplings)
+from .coupled import (Coupling, CoupledMoves, Ring, _check, _program, chord_swing,
+                      coupled_moves, find_couplings)
 from .emit import emit_layer
 from .head import Head
 from .limits import limit_violation
@@ -64,6 +64,15 @@ RATIO = (0.05, 20.0)
 #: mm: a leftover piece that ends this near where a coupled pass starts (or starts where it
 #: ends) is laid on from it by nozzle 1
 JOIN = 0.02
+#: groups of more vertices than ``GREEDY_MAX_VERTICES`` (curved outlines) are searched for
+#: several couplings too, but only among those whose chord turns at most this many degrees
+#: (walls a nozzle distance apart along one outline: featuretype's top and bottom walls
+#: between its lobes): the nozzles lay them at about one platform angle, so one coupling
+#: after another costs no turning; up to ``LARGE_TRIES`` of them, none after
+#: ``LARGE_FAILS`` in a row that did not pay
+SWING_MAX, LARGE_TRIES, LARGE_FAILS = 10.0, 40, 6
+#: loop pairs whose couplings (:func:`_found`) a process keeps
+FOUND_SIZE = 64
 
 
 def toolpath_seconds(tp: Toolpath, cfg: Config) -> float:
@@ -146,6 +155,24 @@ def _rest(ring: Ring, laid: list[tuple[float, float]]) -> list[np.ndarray]:
     return out
 
 
+_FOUND: dict = {}
+
+
+def _found(ring_a: np.ndarray, ring_b: np.ndarray, d: np.ndarray, min_length: float) -> list[Coupling]:
+    """:func:`~.coupled.find_couplings` of two rings at offset ``d`` at least ``min_length``
+    long, found once at ``min(MIN_COUPLED, MIN_GREEDY)`` nozzle distances for both searches
+    (:func:`_couplings`, :func:`_all_couplings`) and kept for the loops met again (by the
+    nozzle distance alone: the couplings do not depend on ``d``'s direction)."""
+    D = float(np.hypot(*d))
+    key = (ring_a.tobytes(), ring_b.tobytes(), round(D, 9))
+    if key not in _FOUND:
+        if len(_FOUND) >= FOUND_SIZE:
+            _FOUND.clear()
+        _FOUND[key] = find_couplings(ring_a, ring_b, d, step=STEP, ratio=RATIO,
+                                     min_length=min(MIN_COUPLED, MIN_GREEDY) * D)
+    return [c for c in _FOUND[key] if c.length_a >= min_length]
+
+
 def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
     """Couplings ``(coupling, ia, ib, pair)`` of the group's rings to try, best first (ring
     ``ia`` by nozzle ``pair[0]``, ring ``ib`` by ``pair[1]``): the outer ring with the inner
@@ -160,8 +187,7 @@ def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
         d = o[pair[1]] - o[pair[0]]
         D = float(np.hypot(*d))
         for ia, ib in ((0, 1), (1, 0), (0, 0)) if len(rings) > 1 else ((0, 0),):
-            cs = find_couplings(rings[ia], rings[ib], d, step=STEP, ratio=RATIO,
-                                min_length=MIN_COUPLED * D)
+            cs = _found(rings[ia], rings[ib], d, MIN_COUPLED * D)
             if cs and cs[0].closed and ia != ib:
                 yield cs[0], ia, ib, pair
                 break
@@ -396,40 +422,47 @@ def _nearest_pair(c, ring_a: Ring, ring_b: Ring, group: list[tuple[int, int]], h
     return group[int(np.argmin(turn))]
 
 
-def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head):
+def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
+                   swing_max: float | None = None):
     """Every coupling ``(coupling, ia, ib, pairs)`` of two of the group's rings or of one
     with itself (opposite walls; an outer loop with the inner one round its corners, a hole's
     loop with another hole's), at each nozzle distance (``pairs``: the ordered nozzle pairs
     at it; both orders, sampled on ring ``ia``: a corner's extreme speed ratio is met
-    at other samples), longest first."""
+    at other samples), longest first; with ``swing_max`` only those whose chord turns at
+    most that many degrees (:func:`chord_swing`)."""
     o = head.offsets
     found = []
+    loops = [Ring(r) for r in rings] if swing_max is not None else None
     for group in groups:
         a, b = group[0]
         d = o[b] - o[a]
         D = float(np.hypot(*d))
         for ia in range(len(rings)):
             for ib in range(len(rings)):
-                for c in find_couplings(rings[ia], rings[ib], d, step=STEP, ratio=RATIO,
-                                        min_length=MIN_GREEDY * D):
-                    found.append((-c.length_a, len(found), c, ia, ib, group))
+                for c in _found(rings[ia], rings[ib], d, MIN_GREEDY * D):
+                    if swing_max is None or chord_swing(c, loops[ia], loops[ib]) <= swing_max:
+                        found.append((-c.length_a, len(found), c, ia, ib, group))
     return [row[2:] for row in sorted(found, key=lambda r: r[:2])]
 
 
 def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, layer: Layer,
-            u_now: float, straight_s):
+            u_now: float, straight_s, swing_max: float | None = None,
+            limits: tuple[int, int] = (GREEDY_TRIES, GREEDY_FAILS)):
     """Several disjoint couplings in one plan (each of a cube's loops, its opposite walls in
     turn): the longest first, each kept only where the plan with it is faster by the
     estimate than without it (``straight_s``: the straight plan's seconds, or a callable that
-    times it, called once a coupling is built). ``(plan or None, its seconds)``."""
+    times it, called once a coupling is built); ``swing_max``: of the couplings whose chord
+    turns at most this much (:func:`_all_couplings`); ``limits``: at most so many tried, none
+    after so many in a row that did not pay. ``(plan or None, its seconds)``."""
     coupled: list[CoupledPass] = []
     laid: dict[int, list[tuple[float, float]]] = {}
     best = best_time = None
     tries = fails = 0
     seen: set = set()
     lengths = [Ring(r).length for r in rings]
-    for c, ia, ib, group in _all_couplings(rings, pairs_by_distance(head), head):
-        if tries >= GREEDY_TRIES or fails >= GREEDY_FAILS:
+    most_tries, most_fails = limits
+    for c, ia, ib, group in _all_couplings(rings, pairs_by_distance(head), head, swing_max):
+        if tries >= most_tries or fails >= most_fails:
             break
         s0, s1 = float(c.s[0]), float(c.s[-1])
         t0, t1 = sorted((float(c.t[0]), float(c.t[-1])))
@@ -538,12 +571,17 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
             if len(cand) == 1 and ia != ib and len(rings) == 2:   # one pass lays both whole
                 closed = True
                 break
-    if not closed and sum(len(r) for r in rings) <= GREEDY_MAX_VERTICES:
-        # several open couplings together, each where it pays (walls: few vertices)
+    if not closed:
+        # several open couplings together, each where it pays (walls: few vertices; on
+        # curved outlines walls along them at about one platform angle)
+        large = sum(len(r) for r in rings) > GREEDY_MAX_VERTICES
         straight_s = best_time if best is None and best_time is not None else None
         many, t = _greedy(passes, rings, feats, speeds, head, cfg, layer, u_now,
                           straight_s if straight_s is not None
-                          else (lambda: _seconds(passes, layer, cfg)))
+                          else (lambda: _seconds(passes, layer, cfg)),
+                          swing_max=SWING_MAX if large else None,
+                          limits=(LARGE_TRIES, LARGE_FAILS) if large
+                          else (GREEDY_TRIES, GREEDY_FAILS))
         if many is not None and (best is None or t < best_time - 1e-6):
             best, best_time = many, t
     if cache is not None:
