@@ -38,3 +38,15 @@ def sliced_and_checked(mesh: Path, out: Path, preset: str, layer_height: float) 
     run = subprocess.run([str(MNSLICE), "simulate", str(out), "--mesh", str(mesh), "--json",
                           "--config", config], check=True, capture_output=True, text=True)
     return json.loads(run.stdout)
+
+
+def assert_deposits_right(summary: dict) -> None:
+    """A read-back summary (:func:`sliced_and_checked`) of a program that lays every bead
+    inside the part (0.1 %) at the right flow (1 %), overlap 3 % at most, coverage 99 %, no
+    deposit while retracted, retractions balanced."""
+    assert summary["outside_share"] <= 0.001
+    assert summary["overlap_max"] <= 0.03
+    assert summary["flow_error_max"] <= 0.01
+    assert summary["coverage_min"] >= 0.99
+    assert summary["violations"] == {"deposit_retracted": 0, "over_prime": 0, "unbalanced_end": 0}
+    assert summary["retract_balance_ok"]

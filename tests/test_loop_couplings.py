@@ -27,7 +27,7 @@ from mnslice.planner.model import CoupledPass
 from mnslice.planner.plan import LayerPlanner
 from mnslice.slicer.model import Layer, Loop
 
-from _paths import CONFIGS, sliced_and_checked
+from _paths import CONFIGS, assert_deposits_right, sliced_and_checked
 
 LAYER = 0.4
 #: the square head's diagonal: nozzles 1 and 3 lay two pegs this far apart at one platform angle
@@ -126,12 +126,7 @@ def peg_programs(tmp_path_factory):
 
 def test_two_pegs_a_nozzle_distance_apart_deposit_right(peg_programs):
     _, summary, _ = peg_programs
-    assert summary["outside_share"] <= 0.001
-    assert summary["overlap_max"] <= 0.03
-    assert summary["flow_error_max"] <= 0.01
-    assert summary["coverage_min"] >= 0.99
-    assert summary["violations"] == {"deposit_retracted": 0, "over_prime": 0, "unbalanced_end": 0}
-    assert summary["retract_balance_ok"]
+    assert_deposits_right(summary)
 
 
 def test_two_pegs_perimeters_are_laid_two_at_a_time_and_faster(peg_programs):

@@ -23,7 +23,7 @@ from mnslice.pipeline import slice_to_text
 from mnslice.planner import pairs
 from mnslice.planner.coupled import Ring, chord_swing, find_couplings
 
-from _paths import CONFIGS, shared_model, sliced_and_checked
+from _paths import CONFIGS, assert_deposits_right, shared_model, sliced_and_checked
 
 LAYER = 0.4
 #: featuretype's lobes: 28.5 mm apart along the wall, radius 6, centres 5.8 mm inside it (a 3 mm mouth)
@@ -144,12 +144,7 @@ def test_lobed_walls_are_laid_in_pairs_inside_the_part_at_the_right_flow(lobed_p
     """The written program read back with the mesh: every bead inside the part at the right
     flow; perimeters laid more nearly two at a time than by the old plan, and faster."""
     summary, old = lobed_programs
-    assert summary["outside_share"] <= 0.001
-    assert summary["overlap_max"] <= 0.03
-    assert summary["flow_error_max"] <= 0.01
-    assert summary["coverage_min"] >= 0.99
-    assert summary["violations"] == {"deposit_retracted": 0, "over_prime": 0, "unbalanced_end": 0}
-    assert summary["retract_balance_ok"]
+    assert_deposits_right(summary)
     # more of the walls laid two at a time than the old plan did, and faster
     assert summary["perimeter_concurrency"] >= old["perimeter_concurrency"] + 0.05
     assert summary["time_s"] < old["time_s"] - 2.0
