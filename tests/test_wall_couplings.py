@@ -83,20 +83,28 @@ def test_a_square_loops_opposite_walls_go_in_pairs_each_bead_once():
     assert pairs._seconds(plan, layer, cfg) < pairs._seconds(straight, layer, cfg) - 0.1
 
 
-def test_loops_of_many_vertices_are_not_searched_for_several_couplings(monkeypatch):
-    """A group of more than GREEDY_MAX_VERTICES vertices takes the one-coupling search alone
-    (slicing time); a square group is searched."""
+def test_loops_of_many_vertices_are_searched_for_level_couplings_alone(monkeypatch):
+    """A group of more than GREEDY_MAX_VERTICES vertices is searched for several couplings
+    only among those whose chord turns at most SWING_MAX (slicing time; walls along a curved
+    outline at one platform angle); a square group among all. Across a round loop every
+    chord turns with the loop: none is left."""
     cfg = load_config(CONFIGS / "square4.toml")
     head = LayerPlanner(cfg).head
     layer = Layer(index=5, z=1.2, height=0.2, region=shapely.MultiPolygon())
     calls = []
-    monkeypatch.setattr(pairs, "_greedy", lambda *a: calls.append(len(a[1])) or (None, 0.0))
+    monkeypatch.setattr(pairs, "_greedy", lambda *a, swing_max=None, limits=None:
+                        calls.append((len(a[1][0]), swing_max, limits)) or (None, 0.0))
     t = np.linspace(0.0, 2.0 * np.pi, pairs.GREEDY_MAX_VERTICES + 1, endpoint=False)
-    for ring in (_square(19.55), np.column_stack([9.0 * np.cos(t), 9.0 * np.sin(t)])):
+    circle = np.column_stack([30.0 * np.cos(t), 30.0 * np.sin(t)])
+    for ring in (_square(19.55), circle):
         straight = pairs.polyline_passes(ring, 0, 0.0, head.offsets, Feature.PERIMETER, 40.0)
         pairs.with_coupled_pairs(straight, [ring], [Feature.PERIMETER], [40.0], head, cfg,
                                  layer, 0.0)
-    assert calls == [1]
+    assert calls == [(4, None, (pairs.GREEDY_TRIES, pairs.GREEDY_FAILS)),
+                     (len(circle), pairs.SWING_MAX, (pairs.LARGE_TRIES, pairs.LARGE_FAILS))]
+    rings = [circle, circle * (29.55 / 30.0)]      # an outer and an inner loop: coupled round
+    assert pairs._all_couplings(rings, pairs.pairs_by_distance(head), head)
+    assert not pairs._all_couplings(rings, pairs.pairs_by_distance(head), head, pairs.SWING_MAX)
 
 
 @pytest.fixture(scope="module")
