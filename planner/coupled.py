@@ -168,12 +168,21 @@ class Coupling:
         return float(abs(self.t[-1] - self.t[0]))
 
 
-def chord_swing(c: Coupling, ring_a: Ring, ring_b: Ring) -> float:
-    """Degrees the chord from nozzle a's point to nozzle b's turns along coupling ``c`` of
-    ``ring_a`` and ``ring_b`` (the platform's swing through it, its samples' extremes)."""
-    chord = ring_b.at(c.t) - ring_a.at(c.s)
-    angle = np.unwrap(np.arctan2(chord[:, 1], chord[:, 0]))
-    return float(np.degrees(angle.max() - angle.min()))
+def chord_swings(couplings: list[Coupling], ring_a: Ring, ring_b: Ring) -> np.ndarray:
+    """Degrees ``(k,)`` the chord from nozzle a's point to nozzle b's turns along each of the
+    ``couplings`` of ``ring_a`` and ``ring_b`` (the platform's swing through it, its samples'
+    extremes; each sample's angle taken from the coupling's first within half a turn, so a
+    chord that turns further reads at least about a whole turn). One pass over all samples."""
+    if not couplings:
+        return np.zeros(0)
+    s = np.concatenate([c.s for c in couplings])
+    t = np.concatenate([c.t for c in couplings])
+    start = np.cumsum([0] + [len(c.s) for c in couplings[:-1]])
+    chord = ring_b.at(t) - ring_a.at(s)
+    angle = np.arctan2(chord[:, 1], chord[:, 0])
+    first = np.repeat(angle[start], np.diff(np.append(start, len(s))))
+    rel = np.mod(angle - first + np.pi, 2.0 * np.pi) - np.pi
+    return np.degrees(np.maximum.reduceat(rel, start) - np.minimum.reduceat(rel, start))
 
 
 def _samples(ring: Ring, step: float) -> np.ndarray:

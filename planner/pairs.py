@@ -25,7 +25,7 @@ from mnslice.analysis.simulate import curve_pieces
 from mnslice.analysis.timing import estimate
 from mnslice.slicer.model import Layer
 
-from .coupled import (Coupling, CoupledMoves, Ring, _check, _program, chord_swing,
+from .coupled import (Coupling, CoupledMoves, Ring, _check, _program, chord_swings,
                       coupled_moves, find_couplings)
 from .emit import emit_layer
 from .head import Head
@@ -70,7 +70,7 @@ JOIN = 0.02
 #: between its lobes): the nozzles lay them at about one platform angle, so one coupling
 #: after another costs no turning; up to ``LARGE_TRIES`` of them, none after
 #: ``LARGE_FAILS`` in a row that did not pay
-SWING_MAX, LARGE_TRIES, LARGE_FAILS = 10.0, 40, 6
+SWING_MAX, LARGE_TRIES, LARGE_FAILS = 10.0, 20, 3
 #: loop pairs whose couplings (:func:`_found`) a process keeps
 FOUND_SIZE = 64
 
@@ -429,7 +429,7 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
     loop with another hole's), at each nozzle distance (``pairs``: the ordered nozzle pairs
     at it; both orders, sampled on ring ``ia``: a corner's extreme speed ratio is met
     at other samples), longest first; with ``swing_max`` only those whose chord turns at
-    most that many degrees (:func:`chord_swing`)."""
+    most that many degrees (:func:`~.coupled.chord_swings`)."""
     o = head.offsets
     found = []
     loops = [Ring(r) for r in rings] if swing_max is not None else None
@@ -439,9 +439,12 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
         D = float(np.hypot(*d))
         for ia in range(len(rings)):
             for ib in range(len(rings)):
-                for c in _found(rings[ia], rings[ib], d, MIN_GREEDY * D):
-                    if swing_max is None or chord_swing(c, loops[ia], loops[ib]) <= swing_max:
-                        found.append((-c.length_a, len(found), c, ia, ib, group))
+                cs = _found(rings[ia], rings[ib], d, MIN_GREEDY * D)
+                if swing_max is not None:
+                    level = chord_swings(cs, loops[ia], loops[ib]) <= swing_max
+                    cs = [c for c, ok in zip(cs, level) if ok]
+                for c in cs:
+                    found.append((-c.length_a, len(found), c, ia, ib, group))
     return [row[2:] for row in sorted(found, key=lambda r: r[:2])]
 
 

@@ -21,7 +21,7 @@ from mnslice.analysis.stats import summarize
 from mnslice.config import load_config
 from mnslice.pipeline import slice_to_text
 from mnslice.planner import pairs
-from mnslice.planner.coupled import Ring, chord_swing, find_couplings
+from mnslice.planner.coupled import Ring, chord_swings, find_couplings
 
 from _paths import CONFIGS, assert_deposits_right, shared_model, sliced_and_checked
 
@@ -49,7 +49,7 @@ def test_a_lobed_wall_couples_with_itself_a_diagonal_along_at_one_angle():
     assert len(ring) > pairs.GREEDY_MAX_VERTICES
     cs = find_couplings(ring, ring, o[2] - o[0], step=pairs.STEP, ratio=pairs.RATIO,
                         min_length=pairs.MIN_GREEDY * 28.28)
-    swing = [chord_swing(c, Ring(ring), Ring(ring)) for c in cs]
+    swing = chord_swings(cs, Ring(ring), Ring(ring))
     level = [c for c, sw in zip(cs, swing) if sw <= pairs.SWING_MAX]
     assert len(level) >= 6
     assert max(c.length_a for c in level) >= 15.0
