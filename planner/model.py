@@ -3,7 +3,7 @@ passes into its toolpath, the hand-off to the writer)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -52,6 +52,17 @@ class Pass:
     def nozzles(self) -> np.ndarray:
         """Sorted 0-based indices of the nozzles that deposit in this pass."""
         return np.unique(self.spans[:, 0].astype(int))
+
+
+def reversed_passes(passes: list[Pass]) -> list[Pass]:
+    """``passes`` laid backwards: last first, each from its end to its origin (every nozzle's
+    spans mirrored), none chained (each primes and retracts on its own)."""
+    out = []
+    for p in reversed(passes):
+        spans = p.spans.copy()
+        spans[:, 1], spans[:, 2] = p.length - p.spans[:, 2], p.length - p.spans[:, 1]
+        out.append(replace(p, origin=p.end, direction=-p.direction, spans=spans[::-1], chain=False))
+    return out
 
 
 @dataclass(frozen=True, eq=False)

@@ -29,11 +29,11 @@ from .head import Band, Head, tiling_bands
 from .infill import Raster, band_passes, band_tiling, flatten_segments, line_segments
 from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
-from .model import LayerPlan, Pass
+from .model import LayerPlan, Pass, reversed_passes
 from .pairs import _seconds, neighbour_groups, with_coupled_pairs
 from .passes import pass_time
 from .patterns import WAVY_PATTERNS, fit_pattern, pattern_passes
-from .strips import STRIP_SAVING, edge_passes, lines_within, strip_counts, strip_islands
+from .strips import STRIP_SAVING, edge_passes, lines_within, strip_counts, strip_edge_bands, strip_islands
 
 
 @dataclass(frozen=True)
@@ -88,9 +88,10 @@ def infill_candidates(head: Head, spacing: float, layer_index: int, solid: bool,
     return out
 
 
-def pair_geometries(head: Head, spacing: float, lines: int) -> list[InfillGeometry]:
-    """Two-nozzle bands of the head's closest nozzle pairs laying lines ``j`` apart (``j`` 1
-    or 2, below ``lines``), nozzle b behind or ahead: for areas of a few lines, where a band
+def pair_geometries(head: Head, spacing: float, lines: int,
+                    apart: tuple[int, ...] = (1, 2)) -> list[InfillGeometry]:
+    """Two-nozzle bands of the head's closest nozzle pairs laying lines ``j`` apart (``j`` in
+    ``apart``, below ``lines``), nozzle b behind or ahead: for areas of a few lines, where a band
     of all nozzles cannot lay adjacent lines together (a square head's four tracks are never
     within a few line widths of each other)."""
     if head.n < 2 or lines < 2:
@@ -100,7 +101,7 @@ def pair_geometries(head: Head, spacing: float, lines: int) -> list[InfillGeomet
     close = dist <= dist.min() * (1.0 + 1e-6)
     return [InfillGeometry(head.band_at(head.spacing_angle(int(i), int(k), j * spacing, lead),
                                         members=np.array([i, k])), spacing)
-            for i, k in zip(a[close], b[close]) for j in (1, 2) if j < lines
+            for i, k in zip(a[close], b[close]) for j in apart if j < lines
             for lead in (False, True)]
 
 
@@ -658,10 +659,34 @@ class LayerPlanner:
                                       extra=tuple(pair_geometries(self.head, s, count)))
             edge = edge_passes(lines, island, self.head.offsets, s)
             lines = [replace(p, width=s, speed=outer if e else inner) for p, e in zip(lines, edge)]
-            t = self._from_cursor(lines) if lines else float("inf")
-            if t < best_s:
-                best, best_s = lines, t
+            for cand in (lines, self._strip_edges_paired(island, angle, s, count, outer, inner, idx)):
+                t = self._from_cursor(cand) if cand else float("inf")
+                if t < best_s:
+                    best, best_s = cand, t
         return best
+
+    def _strip_edges_paired(self, island, angle: float, s: float, count: int, outer: float,
+                            inner: float, idx: int) -> list[Pass]:
+        """A strip's ``count`` lines ``s`` apart with its two edge lines laid together by a pair
+        of nozzles ``count - 1`` lines apart, at the external perimeter's speed, then its inner
+        lines at the perimeters' (a pair laying an edge line and an inner one would run at the
+        slower speed twice); ``[]`` for fewer than 3 lines or a one-nozzle head."""
+        if count < 3 or self.head.n < 2:
+            return []
+        edges, middle = strip_edge_bands(island, angle, s, count)
+
+        def lines(area, speed: float, apart: tuple[int, ...], u: float) -> list[Pass]:
+            passes = _fill_area_passes(area, Feature.THIN_WALL, angle, s, True, self.head,
+                                       self.cfg, idx, speed, u,
+                                       extra=tuple(pair_geometries(self.head, s, count, apart)))
+            return [replace(p, width=s) for p in passes]
+
+        out = lines(edges, outer, (count - 1,), self.u)
+        if not out:
+            return []
+        inside = lines(middle, inner, (1, 2), out[-1].u)
+        # the middle's lines from the end the edge lines stop at, if that is faster
+        return min((out + inside, out + reversed_passes(inside)), key=self._from_cursor)
 
     def _air_fill_passes(self, reg: LayerRegions) -> list[Pass]:
         """Bridges and supports (:func:`.bridges.air_fill_jobs`), laid as infill. The same

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 import shapely
+import shapely.affinity
 
 from mnslice.frames import rotate
 
@@ -101,3 +102,15 @@ def lines_within(lines, island) -> tuple[list, list]:
     firsts = shapely.points(np.array([ln.points[0] for ln in lines]))
     inside = shapely.covered_by(firsts, grown)
     return ([ln for ln, k in zip(lines, inside) if k], [ln for ln, k in zip(lines, inside) if not k])
+
+
+def strip_edge_bands(island, angle: float, spacing: float, count: int):
+    """``(edges, middle)``: ``island`` (a strip along ``angle`` degrees, tiled by ``count``
+    lines ``spacing`` apart) cut across its width into its two edge lines' bands (a
+    MultiPolygon, each band ``spacing`` wide) and the band of the ``count - 2`` lines
+    between them."""
+    turned = shapely.affinity.rotate(island, -angle, origin=(0, 0))
+    x0, y0, x1, _ = turned.bounds
+    inner = shapely.box(x0 - 1.0, y0 + spacing, x1 + 1.0, y0 + (count - 1) * spacing)
+    middle = shapely.affinity.rotate(turned.intersection(inner), angle, origin=(0, 0))
+    return island.difference(middle), middle

@@ -79,6 +79,24 @@ def test_strip_walls_are_laid_by_pairs_and_tile_the_walls(tmp_path, preset):
     assert chk["outside_share"] <= 0.001 and chk["flow_error_max"] <= 0.01
 
 
+def test_a_strips_edge_lines_go_together_and_its_inner_lines_faster(tmp_path):
+    # four lines: the pair 3 lines apart lays both edge lines at the external perimeter's
+    # 30 mm/s, then a pair lays the two inner ones at the perimeters' 40 mm/s (a pair laying an
+    # edge line and an inner one would run at 30 mm/s twice)
+    stl = _walls(tmp_path)
+    _, program, sim, chk, _ = _read_back(stl, "square4", True)
+    dep = sim.deposits
+    thin = (dep.feature == program.feature_names.index("Thin wall")) & (dep.layer > 0)
+    per_move = np.bincount(dep.move[thin], minlength=len(program.moves))
+    together = thin & (per_move[dep.move] == 2)
+    feeds = np.round(program.moves.feed[dep.move] / 60.0)
+    fast = together & (feeds == 40.0)
+    assert dep.length[fast].sum() >= 0.3 * dep.length[together].sum()
+    # nozzle b of the fast pass 0.6 mm beside a: the inner lines; the edge pair 1.8 mm apart
+    assert chk["coverage_min"] >= 0.98 and chk["overlap_max"] <= 0.01
+    assert chk["outside_share"] <= 0.001 and chk["flow_error_max"] <= 0.01
+
+
 @pytest.mark.parametrize("preset", ["single", "linear2"])
 def test_strip_walls_never_cost_time(tmp_path, preset):
     # one nozzle, or linear2 whose loops pair their own opposite sides (planner.pairs): the
