@@ -21,7 +21,7 @@ from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
 from mnslice.slicer.model import LayerRegions, Loop
 
-from .arcs import arc_alignments, arc_passes
+from .arcs import arc_alignments, arc_passes, around_axis
 from .bridges import air_fill_jobs, overhang_perimeters
 from .gapfill import thick_line_passes
 from .solidgaps import MIN_LENGTH_W, solid_gap_passes
@@ -338,6 +338,7 @@ class LayerPlanner:
         self.pair_cache: dict = {}   # coupled-pair choices by loop group (planner.pairs)
         self.air_cache: dict = {}    # support / bridge passes by area (support repeats up a column)
         self.pattern_head = self.head  # the head honeycomb / gyroid are scaled for (planner.patterns)
+        self.sparse, self.beside = None, None   # the layer's sparse area (and grown: _sparse_beside)
 
     # ---------------------------------------------------------------- speeds
     def _speed(self, name: str, layer_index: int) -> float:
@@ -504,9 +505,7 @@ class LayerPlanner:
             return self._from_cursor(list(ps) + extra)
 
         best, best_s = passes, None
-        for align in arc_alignments(area, spacing, solid, pc.line_width):
-            arcs = arc_passes(area, feature, spacing, solid, self.head, self.cfg, speed, self.u,
-                              align)
+        for arcs in self._arc_candidates(area, feature, spacing, solid, speed):
             if not arcs:
                 continue
             best_s = seconds(passes) if best_s is None else best_s
@@ -514,6 +513,40 @@ class LayerPlanner:
             if t < best_s - 1e-6:
                 best, best_s = arcs, t
         return best
+
+    def _arc_candidates(self, area, feature: Feature, spacing: float, solid: bool, speed: float):
+        """The arc plans of ``area`` to time: the whole area on one set of radii (each of its
+        alignments), and for a solid area of several rings apart (a sloping wall's thin inner
+        and outer skins) each ring on its own radii, outermost first (the whole area's radii
+        fit one ring's edges and leave strips of gap fill along the others')."""
+        pc = self.cfg.print
+        for align in arc_alignments(area, spacing, solid, pc.line_width):
+            yield arc_passes(area, feature, spacing, solid, self.head, self.cfg, speed, self.u,
+                             align)
+        rings = _radial_groups(area) if solid else []
+        if len(rings) < 2 or any(around_axis(r) is None for r in rings):
+            return
+        out, u = [], self.u
+        for ring in rings:
+            align = self._slack_towards_sparse(ring, arc_alignments(ring, spacing, solid, pc.line_width))
+            arcs = arc_passes(ring, feature, spacing, solid, self.head, self.cfg, speed, u, align)
+            if arcs:
+                out += arcs
+                u = arcs[-1].u
+        yield out
+
+    def _slack_towards_sparse(self, ring, aligns: tuple) -> float:
+        """Of a solid ring's arc alignments (``arcs.arc_alignments``: 1 puts the width its whole
+        beads leave at its inner edge, 0 at its outer), the one whose edge lies more along the
+        layer's sparse infill (no gap fill there); the first where that does not decide."""
+        beside = self._sparse_beside()
+        if len(aligns) < 2 or beside is None:
+            return aligns[0]
+        r_min, r_max = around_axis(ring)
+        t = np.linspace(0.0, 2.0 * math.pi, 360, endpoint=False)
+        along = [shapely.contains_xy(beside, r * np.cos(t), r * np.sin(t)).mean()
+                 for r in (r_min, r_max)]
+        return 1.0 if along[0] > along[1] else 0.0 if along[1] > along[0] else aligns[0]
 
     def _wavy(self, area, feature: Feature, speed: float, reg: LayerRegions) -> list[Pass]:
         """Honeycomb or gyroid (:mod:`.patterns`), scaled for ``pattern_head`` (the one-nozzle
@@ -595,6 +628,7 @@ class LayerPlanner:
     def plan(self, reg: LayerRegions) -> LayerPlan:
         idx = reg.layer.index
         self.u, self.cursor, self.layer = 0.0, SEAM_HINT, reg.layer
+        self.sparse, self.beside = reg.sparse, None
         passes: list[Pass] = []
         for ring in reg.skirt:
             ring = rotate_to_start(np.asarray(ring, float), self.cursor)
@@ -702,7 +736,16 @@ class LayerPlanner:
             return []                                        # edge is the part's own)
         u, at = (passes[-1].u, passes[-1].end) if passes else (self.u, self.cursor)
         return solid_gap_passes(area, passes, self.head.offsets, pc.line_width, u,
-                                self._speed("gap_fill_speed", idx), at)
+                                self._speed("gap_fill_speed", idx), at, self._sparse_beside())
+
+    def _sparse_beside(self):
+        """The layer's sparse infill area grown by a line width (None where it has none),
+        once per layer: where solid infill's gap fill stops (:func:`.solidgaps.solid_gap_passes`)."""
+        if self.beside is None:
+            sparse = self.sparse if self.cfg.print.infill_density < 0.999 else None  # (else solid)
+            self.beside = (shapely.MultiPolygon() if sparse is None or sparse.is_empty else
+                           shapely.buffer(sparse, self.cfg.print.line_width, join_style="mitre"))
+        return None if self.beside.is_empty else self.beside
 
 
 def _island_regions(reg: LayerRegions, i: int) -> LayerRegions:
@@ -734,6 +777,26 @@ def _without_islands(reg: LayerRegions, islands: list[int]) -> LayerRegions:
     return replace(reg, loops=tuple(lp for lp in reg.loops if lp.island not in islands),
                    solid=outside(reg.solid), top=outside(reg.top), sparse=outside(reg.sparse),
                    thin_walls=tuple(thin), gap_fill=tuple(gaps))
+
+
+def _radial_groups(area) -> list:
+    """The polygons of ``area`` in groups whose radial extents about the platform axis overlap
+    (each a MultiPolygon), the outermost group first."""
+    polys = shapely.get_parts(area)
+    polys = polys[shapely.get_type_id(polys) == 3]
+    if len(polys) == 0:
+        return []
+    lo = shapely.distance(polys, shapely.Point(0.0, 0.0))
+    hi = np.array([np.hypot(*shapely.get_coordinates(p).T).max() for p in polys])
+    order = np.argsort(lo, kind="stable")
+    groups, reach = [[order[0]]], hi[order[0]]
+    for i in order[1:]:
+        if lo[i] <= reach:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+        reach = max(reach, hi[i]) if lo[i] <= reach else hi[i]
+    return [shapely.MultiPolygon(list(polys[g])) for g in reversed(groups)]
 
 
 def _width_across(area, angle: float) -> float:

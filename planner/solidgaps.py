@@ -58,12 +58,16 @@ def uncovered(area, passes, offsets: np.ndarray, w: float):
 
 
 def solid_gap_passes(area, passes, offsets: np.ndarray, w: float, u: float, speed: float,
-                     cursor) -> list[Pass]:
+                     cursor, beside=None) -> list[Pass]:
     """Nozzle-1 ``Gap fill`` passes over the strips of the solid ``area`` that ``passes``
-    leave uncovered (see the module docstring), nearest first from ``cursor``."""
+    leave uncovered (see the module docstring), nearest first from ``cursor``; none inside
+    ``beside`` (the sparse infill next to the area, grown: a solid skin's edge towards sparse
+    infill has no perimeter bead to close up to, as PrusaSlicer fills no gap there)."""
     if area is None or area.is_empty:
         return []
     left = uncovered(area, passes, offsets, w)
+    if beside is not None and not left.is_empty:
+        left = shapely.difference(left, beside)
     if left.is_empty or left.area < MIN_LENGTH_W * w * w / 4.0:
         return []
     lines = [ln for ln in thick_lines(left, w / 4.0, 2.0 * w)
