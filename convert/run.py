@@ -111,8 +111,10 @@ class RecoveredLayers(list):
             src = self.src
             moved = self._moved = SourceProgram(**{**src.__dict__, "a": src.a - self.centre,
                                                    "b": src.b - self.centre})
-        return recover_layer(moved, k, self.cfg.print.line_width, self.max_depth, self.w_ext,
-                             self.overlap)
+        pc = self.cfg.print
+        reach = pc.line_width / pc.infill_density if 0.0 < pc.infill_density < 0.999 else 0.0
+        return recover_layer(moved, k, pc.line_width, self.max_depth, self.w_ext,
+                             self.overlap, reach)
 
     def choose_chunk(self, lo: int, hi: int, chooser) -> list:
         """The chosen plan of each layer ``lo..hi-1`` with its kept source moves joined on."""

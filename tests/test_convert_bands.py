@@ -86,3 +86,36 @@ def test_rings_on_their_own_radii_beat_one_set_of_radii_by_the_estimate():
     def seconds(ps):
         return planner._from_cursor(ps + planner._solid_gaps_after(reg.solid, ps, 12))
     assert seconds(own) < 0.9 * seconds(whole)
+
+
+def _two_layer_source(below_sparse: bool):
+    """A made-up source: layer 0 sparse infill lines 2 mm apart over x, y in [0, 20] (or none:
+    a void), layer 1 bridge lines over x, y in [2, 18]."""
+    from mnslice.convert.source import SourceProgram
+
+    ys0 = np.arange(0.0, 20.01, 2.0) if below_sparse else np.zeros(0)
+    ys1 = np.arange(2.0, 18.01, 0.45)
+    a = np.vstack([np.column_stack([np.zeros_like(ys0), ys0]), np.column_stack([np.full_like(ys1, 2.0), ys1])])
+    b = np.vstack([np.column_stack([np.full_like(ys0, 20.0), ys0]), np.column_stack([np.full_like(ys1, 18.0), ys1])])
+    layer = np.r_[np.zeros(len(ys0), int), np.ones(len(ys1), int)]
+    feature = np.r_[np.full(len(ys0), int(Feature.INTERNAL_INFILL)), np.full(len(ys1), int(Feature.BRIDGE_INFILL))]
+    k = len(a)
+    src = SourceProgram("s.gcode", "prusaslicer", a, b, layer, feature, np.ones(k), np.full(k, 1800.0),
+                        np.full(k, 0.45), 2 * np.arange(k), [(0, 0.2, 0.2), (1, 0.4, 0.2)], 1.75, {})
+    return src, np.flatnonzero(layer == 1)
+
+
+def test_bridges_over_the_sparse_infill_below_are_solid_infill_over_a_void_bridges():
+    from mnslice.convert.recover import _over_sparse
+
+    src, bridge = _two_layer_source(below_sparse=True)
+    assert _over_sparse(bridge, src, 1, 2.0)          # PrusaSlicer's internal bridge
+    assert not _over_sparse(bridge, src, 1, 0.0)      # (off: no sparse density)
+    void, bridge = _two_layer_source(below_sparse=False)
+    assert not _over_sparse(bridge, void, 1, 2.0)     # nothing below: a bridge
+    # sparse lines only round a 12 mm cavity: the bridge over it stays one
+    src, bridge = _two_layer_source(below_sparse=True)
+    mid = 0.5 * (src.a + src.b)
+    hole = (src.layer == 0) & (np.abs(mid[:, 1] - 10.0) < 6.5)
+    src.feature[hole] = int(Feature.GAP_FILL)
+    assert not _over_sparse(bridge, src, 1, 2.0)
