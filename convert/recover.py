@@ -34,7 +34,6 @@ GRID = 1e-5         # mm: the grid beads are snapped to where GEOS fails on them
 SLIVER = 0.3         # line widths: fill pieces narrower than twice this are dropped
 MAX_OVERLAP = 0.25   # line widths: the most the fill reaches under the loops (PrusaSlicer's
                      # default infill_overlap)
-INTERNAL_SHARE = 0.9  # share of a layer's bridge length over the sparse infill below: solid
 BRIDGE_CLOSE = 1.0   # line widths: a bridge's area closes over gaps up to twice this between
                      # its lines and their turns (bridge lines lie wider apart than w)
 _PERIMETERS = (int(Feature.EXTERNAL_PERIMETER), int(Feature.PERIMETER))
@@ -347,25 +346,25 @@ def _bridges(idx: np.ndarray, src: SourceProgram, w: float, room,
     return (out, idx[owner >= 0]) if out else ((), none)
 
 
-def _over_sparse(idx: np.ndarray, src: SourceProgram, k: int, reach: float) -> bool:
-    """Whether the bridge moves ``idx`` of layer ``k`` lie over the layer below's sparse
-    infill: at least ``INTERNAL_SHARE`` of their length within ``reach`` (its line spacing)
-    of its moves. PrusaSlicer bridges its solid skins over sparse infill ("internal bridges");
-    the planner lays solid infill there, as over its own sparse layers. A bridge over a void
-    (a cavity, the air beside a wall) lies farther from it and stays a bridge."""
-    if len(idx) == 0 or reach <= 0 or k == 0:
+def _bridges_nothing(idx: np.ndarray, src: SourceProgram, k: int, w: float, reach: float,
+                     section) -> bool:
+    """Whether the source's bridge moves ``idx`` of layer ``k`` bridge nothing by mnslice's own
+    rule (:func:`mnslice.slicer.overhang.bridges`: air pieces anchored on two or more sides)
+    over the layer below, its beads closed across ``reach`` (its sparse infill's spacing).
+    PrusaSlicer bridges every skin over sparse infill ("internal bridges") and every bottom
+    surface over an overhang held on one side (a torus' first layers); the planner lays solid
+    infill there (with overhang perimeters over the air), as on its own layers. A bridge
+    across a void between walls, or over nothing at all, stays one."""
+    from mnslice.slicer.overhang import bridges, unheld
+
+    below = np.flatnonzero(src.layer == k - 1) if k > 0 else np.zeros(0, int)
+    if len(idx) == 0 or len(below) == 0 or section.is_empty:
         return False
-    below = np.flatnonzero((src.layer == k - 1) & (src.feature == int(Feature.INTERNAL_INFILL)))
-    below = below[np.hypot(*(src.b[below] - src.a[below]).T) > GRID]
-    if len(below) == 0:
-        return False
-    near = shapely.buffer(_polylines(below, src), reach)
-    shapely.prepare(near)
-    t = np.linspace(0.0, 1.0, 9)[:, None, None]
-    pts = (src.a[idx] + t * (src.b[idx] - src.a[idx])).reshape(-1, 2)      # (9 k, 2) samples
-    inside = shapely.contains_xy(near, pts[:, 0], pts[:, 1]).reshape(9, -1).mean(axis=0)
-    length = np.hypot(*(src.b[idx] - src.a[idx]).T)
-    return float((inside * length).sum()) >= INTERNAL_SHARE * float(length.sum())
+    r = max(reach, 2.0 * w) / 2.0
+    held = shapely.buffer(shapely.buffer(_beads(below, src, w), r, join_style="mitre",
+                                         mitre_limit=3.0), -r, join_style="mitre", mitre_limit=3.0)
+    air = unheld(_spanned(idx, src, w, section), held, w / 2.0)
+    return not bridges(air, section, held, w)
 
 
 def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
@@ -373,8 +372,8 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
                   sparse_reach: float = 0.0) -> RecoveredLayer:
     """Layer ``k`` of ``src`` for the planner at line width ``w``; its fill and bridge areas
     reach ``overlap`` mm under the beads around them, as the source's infill did
-    (:func:`fill_overlap`); bridges over the layer below's sparse infill (within
-    ``sparse_reach``, its spacing; 0: none taken so) are solid infill (:func:`_over_sparse`)."""
+    (:func:`fill_overlap`); bridges that bridge nothing over the layer below (its sparse
+    infill's spacing ``sparse_reach`` closed) are solid infill (:func:`_bridges_nothing`)."""
     index, z, h = src.layers[k]
     rows = np.flatnonzero(src.layer == k)
     per = rows[np.isin(src.feature[rows], _LOOP_ROLES)]
@@ -398,12 +397,12 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
     overlap = max(overlap - gap, 0.0)   # the source's infill reaches as far as it did
     infill = rows[np.isin(src.feature[rows], _INFILL)]
     bridge = rows[src.feature[rows] == int(Feature.BRIDGE_INFILL)]
-    if _over_sparse(bridge, src, k, sparse_reach):   # internal bridges: solid infill
-        infill, bridge = np.sort(np.concatenate([infill, bridge])), bridge[:0]
     others = np.setdiff1d(rows, np.concatenate([in_loops, infill, bridge]))
     solid = top = sparse = empty
     replanned = np.zeros(0, int)
     bridges: tuple = ()
+    if _bridges_nothing(bridge, src, k, w, sparse_reach, section):   # solid infill
+        infill, bridge = np.sort(np.concatenate([infill, bridge])), bridge[:0]
     if not section.is_empty and (len(infill) or len(bridge)):
         taken = _on_grid(shapely.union, _loop_beads(loops, w), _beads(others, src, w))
         room = _on_grid(shapely.difference, section, taken)

@@ -240,10 +240,12 @@ def _source_coverage(src_path: Path, mesh: Path, res) -> dict:
 
 @pytest.mark.slow
 def test_prusaslicer_bridges_replanned_at_our_width_cover_as_the_source(tmp_path):
-    """The source's bridges (wider beads than the contract width) are re-planned as our own
-    ``Bridge infill``: every solid layer covers within 1 point of the source's own coverage
-    (kept bridges read back at the header width left 8 points of gaps), and every bridge bead
-    has the header's flow."""
+    """The source's bridges (wider beads than the contract width) are re-planned at our width:
+    every solid layer covers within 1 point of the source's own coverage (kept bridges read
+    back at the header width left 8 points of gaps), and every bead there has the header's
+    flow. The step's two bridged layers (22 and 47) bridge over the sparse infill below
+    (PrusaSlicer's internal bridges): they are solid infill, as mnslice lays over its own
+    sparse layers (``recover._over_sparse``; a bridge over a void stays one)."""
     from mnslice.analysis.simulate import simulate
 
     cfg = load_config("linear2")
@@ -261,7 +263,9 @@ def test_prusaslicer_bridges_replanned_at_our_width_cover_as_the_source(tmp_path
     assert max(drops.values()) <= 0.01, drops
     dep = simulate(prog).deposits
     hdr = prog.header
-    sel = (dep.feature == prog.feature_names.index("Bridge infill")) & (dep.length > 0.05)
+    assert not (dep.feature == prog.feature_names.index("Bridge infill")).any()
+    sel = (dep.feature == prog.feature_names.index("Solid infill")) & (dep.length > 0.05) & \
+        np.isin(dep.layer, bridged)
     assert set(np.unique(dep.layer[sel]).tolist()) == set(bridged)
     h = np.array([L[2] for L in prog.layers])[dep.layer[sel]]
     ratio = dep.e[sel] / dep.length[sel] / (hdr.line_width * h / (math.pi * (hdr.filament_diameter / 2) ** 2))

@@ -105,17 +105,22 @@ def _two_layer_source(below_sparse: bool):
     return src, np.flatnonzero(layer == 1)
 
 
-def test_bridges_over_the_sparse_infill_below_are_solid_infill_over_a_void_bridges():
-    from mnslice.convert.recover import _over_sparse
+def test_bridges_that_bridge_nothing_below_are_solid_infill_over_a_void_bridges():
+    from mnslice.convert.recover import _bridges_nothing
 
+    section = shapely.MultiPolygon([shapely.box(0.0, 0.0, 20.0, 20.0)])
     src, bridge = _two_layer_source(below_sparse=True)
-    assert _over_sparse(bridge, src, 1, 2.0)          # PrusaSlicer's internal bridge
-    assert not _over_sparse(bridge, src, 1, 0.0)      # (off: no sparse density)
+    assert _bridges_nothing(bridge, src, 1, 0.45, 2.0, section)        # PrusaSlicer's internal bridge
+    assert not _bridges_nothing(bridge, src, 1, 0.45, 0.0, section)    # (its sparse gaps not closed)
     void, bridge = _two_layer_source(below_sparse=False)
-    assert not _over_sparse(bridge, void, 1, 2.0)     # nothing below: a bridge
-    # sparse lines only round a 12 mm cavity: the bridge over it stays one
+    assert not _bridges_nothing(bridge, void, 1, 0.45, 2.0, section)   # nothing below: a bridge
+    # sparse lines only either side of a 12 mm cavity: the bridge across it stays one
     src, bridge = _two_layer_source(below_sparse=True)
     mid = 0.5 * (src.a + src.b)
-    hole = (src.layer == 0) & (np.abs(mid[:, 1] - 10.0) < 6.5)
-    src.feature[hole] = int(Feature.GAP_FILL)
-    assert not _over_sparse(bridge, src, 1, 2.0)
+    src.feature[(src.layer == 0) & (np.abs(mid[:, 1] - 10.0) < 6.5)] = int(Feature.GAP_FILL)
+    src.layer[(src.layer == 0) & (np.abs(mid[:, 1] - 10.0) < 6.5)] = 2   # (not below any more)
+    assert not _bridges_nothing(bridge, src, 1, 0.45, 2.0, section)
+    # a skin over a ledge held on one side only (a torus' first layers): solid infill
+    src, bridge = _two_layer_source(below_sparse=True)
+    src.layer[(src.layer == 0) & (mid[:, 1] > 12.0)] = 2
+    assert _bridges_nothing(bridge, src, 1, 0.45, 2.0, section)
