@@ -25,6 +25,8 @@ from .model import CoupledPass, Pass
 
 #: centre lines shorter than this many bead widths are not laid
 MIN_LENGTH_W = 3.0
+#: mm: the grid a difference is taken on where GEOS fails on it
+GRID = 1e-5
 
 
 def pass_beads(passes, offsets: np.ndarray) -> np.ndarray:
@@ -67,7 +69,11 @@ def solid_gap_passes(area, passes, offsets: np.ndarray, w: float, u: float, spee
         return []
     left = uncovered(area, passes, offsets, w)
     if beside is not None and not left.is_empty:
-        left = shapely.difference(left, beside)
+        try:
+            left = shapely.difference(left, beside)
+        except shapely.errors.GEOSException:   # a robustness failure: on a fine grid
+            left = shapely.difference(shapely.make_valid(left), shapely.make_valid(beside),
+                                      grid_size=GRID)
     if left.is_empty or left.area < MIN_LENGTH_W * w * w / 4.0:
         return []
     lines = [ln for ln in thick_lines(left, w / 4.0, 2.0 * w)
