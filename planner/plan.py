@@ -793,9 +793,10 @@ def _radial_groups(area) -> list:
     for i in order[1:]:
         if lo[i] <= reach:
             groups[-1].append(i)
+            reach = max(reach, hi[i])
         else:
             groups.append([i])
-        reach = max(reach, hi[i]) if lo[i] <= reach else hi[i]
+            reach = hi[i]
     return [shapely.MultiPolygon(list(polys[g])) for g in reversed(groups)]
 
 
