@@ -346,11 +346,34 @@ def _bridges(idx: np.ndarray, src: SourceProgram, w: float, room,
     return (out, idx[owner >= 0]) if out else ((), none)
 
 
+def _bridges_nothing(idx: np.ndarray, src: SourceProgram, k: int, w: float, reach: float,
+                     section) -> bool:
+    """Whether the source's bridge moves ``idx`` of layer ``k`` bridge nothing by mnslice's own
+    rule (:func:`mnslice.slicer.overhang.bridges`: air pieces anchored on two or more sides)
+    over the layer below, its beads closed across ``reach`` (its sparse infill's spacing).
+    PrusaSlicer bridges every skin over sparse infill ("internal bridges") and every bottom
+    surface over an overhang held on one side (a torus' first layers); the planner lays solid
+    infill there (with overhang perimeters over the air), as on its own layers. A bridge
+    across a void between walls, or over nothing at all, stays one."""
+    from mnslice.slicer.overhang import bridges, unheld
+
+    below = np.flatnonzero(src.layer == k - 1) if k > 0 else np.zeros(0, int)
+    if len(idx) == 0 or len(below) == 0 or section.is_empty:
+        return False
+    r = max(reach, 2.0 * w) / 2.0
+    held = shapely.buffer(shapely.buffer(_beads(below, src, w), r, join_style="mitre",
+                                         mitre_limit=3.0), -r, join_style="mitre", mitre_limit=3.0)
+    air = unheld(_spanned(idx, src, w, section), held, w / 2.0)
+    return not bridges(air, section, held, w)
+
+
 def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
-                  w_ext: tuple[float, float] | None = None, overlap: float = 0.0) -> RecoveredLayer:
+                  w_ext: tuple[float, float] | None = None, overlap: float = 0.0,
+                  sparse_reach: float = 0.0) -> RecoveredLayer:
     """Layer ``k`` of ``src`` for the planner at line width ``w``; its fill and bridge areas
     reach ``overlap`` mm under the beads around them, as the source's infill did
-    (:func:`fill_overlap`)."""
+    (:func:`fill_overlap`); bridges that bridge nothing over the layer below (its sparse
+    infill's spacing ``sparse_reach`` closed) are solid infill (:func:`_bridges_nothing`)."""
     index, z, h = src.layers[k]
     rows = np.flatnonzero(src.layer == k)
     per = rows[np.isin(src.feature[rows], _LOOP_ROLES)]
@@ -378,6 +401,8 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
     solid = top = sparse = empty
     replanned = np.zeros(0, int)
     bridges: tuple = ()
+    if _bridges_nothing(bridge, src, k, w, sparse_reach, section):   # solid infill
+        infill, bridge = np.sort(np.concatenate([infill, bridge])), bridge[:0]
     if not section.is_empty and (len(infill) or len(bridge)):
         taken = _on_grid(shapely.union, _loop_beads(loops, w), _beads(others, src, w))
         room = _on_grid(shapely.difference, section, taken)
@@ -399,6 +424,7 @@ def recover_layer(src: SourceProgram, k: int, w: float, max_depth: int,
                 continue
             cover = float(length[mine].sum()) * w / max(piece.area, 1e-12)
             feats = src.feature[infill[mine]]
+            feats = np.where(feats == int(Feature.BRIDGE_INFILL), int(Feature.SOLID_INFILL), feats)
             if src.flavor == "slic3r":   # one role for every infill: solid where it covers
                 (s_parts if cover > SOLID_COVER else p_parts).append(piece)
                 continue
