@@ -86,12 +86,13 @@ def bench_warm(path: Path, scale: float, repeat: int) -> float:
     return best
 
 
-def cli_run(cmd: list[str], repeat: int) -> tuple[float | None, float | None, str]:
+def cli_run(cmd: list[str], repeat: int,
+            timeout: float = 600) -> tuple[float | None, float | None, str]:
     """Best wall and best CPU seconds (user + sys of the process and its children) of ``cmd``."""
     best_wall = best_cpu = None
     for _ in range(repeat):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        wall, why = run_timed(cmd)
+        wall, why = run_timed(cmd, timeout=timeout)
         if wall is None:
             return None, None, why
         after = resource.getrusage(resource.RUSAGE_CHILDREN)

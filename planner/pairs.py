@@ -146,6 +146,32 @@ def _rest(ring: Ring, laid: list[tuple[float, float]]) -> list[np.ndarray]:
     return out
 
 
+#: ring pairs whose couplings :func:`_found` keeps (per process)
+FOUND_CACHE_SIZE = 4096
+_FOUND: dict = {}
+
+
+def _found(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, min_length: float) -> list[Coupling]:
+    """``find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO, min_length=min_length)``,
+    remembered: the same rings recur (in a group alone and joined with a neighbour, in the one-
+    coupling search and the greedy one, up a prismatic part at other platform angles). Found
+    once down to the shorter of the two searches' lengths (``MIN_GREEDY`` nozzle distances),
+    longer ones kept by the same test (``find_couplings`` only drops the short at the end)."""
+    a, b = np.asarray(loop_a, float), np.asarray(loop_b, float)
+    key = (a.shape, a.tobytes(), b.shape, b.tobytes(), np.asarray(d, float).tobytes())
+    found = _FOUND.get(key)
+    if found is None:
+        shortest = MIN_GREEDY * float(np.hypot(*d))
+        if len(_FOUND) >= FOUND_CACHE_SIZE:
+            _FOUND.clear()
+        found = _FOUND[key] = (shortest, find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO,
+                                                        min_length=shortest))
+    shortest, cs = found
+    if min_length < shortest:
+        return find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO, min_length=min_length)
+    return [c for c in cs if c.s[-1] - c.s[0] >= min_length]
+
+
 def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
     """Couplings ``(coupling, ia, ib, pair)`` of the group's rings to try, best first (ring
     ``ia`` by nozzle ``pair[0]``, ring ``ib`` by ``pair[1]``): the outer ring with the inner
@@ -160,8 +186,7 @@ def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
         d = o[pair[1]] - o[pair[0]]
         D = float(np.hypot(*d))
         for ia, ib in ((0, 1), (1, 0), (0, 0)) if len(rings) > 1 else ((0, 0),):
-            cs = find_couplings(rings[ia], rings[ib], d, step=STEP, ratio=RATIO,
-                                min_length=MIN_COUPLED * D)
+            cs = _found(rings[ia], rings[ib], d, MIN_COUPLED * D)
             if cs and cs[0].closed and ia != ib:
                 yield cs[0], ia, ib, pair
                 break
@@ -410,8 +435,7 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head):
         D = float(np.hypot(*d))
         for ia in range(len(rings)):
             for ib in range(len(rings)):
-                for c in find_couplings(rings[ia], rings[ib], d, step=STEP, ratio=RATIO,
-                                        min_length=MIN_GREEDY * D):
+                for c in _found(rings[ia], rings[ib], d, MIN_GREEDY * D):
                     found.append((-c.length_a, len(found), c, ia, ib, group))
     return [row[2:] for row in sorted(found, key=lambda r: r[:2])]
 

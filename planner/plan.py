@@ -352,11 +352,12 @@ class LayerPlanner:
             groups = sorted(groups, key=lambda g: (g[0].island, -g[0].depth))
         for joined in neighbour_groups(groups, head, pc.strategy):
             u_now, cursor = self.u, self.cursor
-            together = self._joined_passes(joined, layer_index) if len(joined) > 1 else None
+            straight: dict = {}    # the groups' straight plans, for the joined plan and alone
+            together = self._joined_passes(joined, layer_index, straight) if len(joined) > 1 else None
             self.u, self.cursor = u_now, cursor
             passes = []
             for group in joined:   # each group alone, as where no neighbour is near
-                r, f, v, p = self._straight_group(group, layer_index)
+                r, f, v, p = self._straight_group(group, layer_index, straight)
                 p = with_coupled_pairs(p, r, f, v, head, self.cfg, self.layer, self.u,
                                        self.pair_cache)
                 if p:
@@ -372,14 +373,15 @@ class LayerPlanner:
             out += passes
         return out
 
-    def _joined_passes(self, joined: list[list[Loop]], layer_index: int) -> list | None:
+    def _joined_passes(self, joined: list[list[Loop]], layer_index: int,
+                       straight: dict | None = None) -> list | None:
         """Neighbouring loop groups (``pairs.neighbour_groups``) as one group for
         ``with_coupled_pairs`` (their straight plans one after the other, from the cursor):
         its plan with couplings of one group's loops with the other's, or None where it has
-        no coupled pass."""
+        no coupled pass (``straight``: see :meth:`_straight_group`)."""
         u_now, rings, feats, speeds, passes = self.u, [], [], [], []
         for group in joined:
-            r, f, v, p = self._straight_group(group, layer_index)
+            r, f, v, p = self._straight_group(group, layer_index, straight)
             rings, feats, speeds, passes = rings + r, feats + f, speeds + v, passes + p
             if p:
                 self.u, self.cursor = p[-1].u, p[-1].end
@@ -387,9 +389,22 @@ class LayerPlanner:
                                   self.layer, u_now, self.pair_cache)
         return None if plan is passes else plan
 
-    def _straight_group(self, group: list[Loop], layer_index: int):
+    def _straight_group(self, group: list[Loop], layer_index: int, memo: dict | None = None):
         """A loop group's rings (from the cursor), features, speeds and its plan without coupled
-        passes: one loop by nozzle 1, two by the perimeter pair (:meth:`_pair_passes`)."""
+        passes: one loop by nozzle 1, two by the perimeter pair (:meth:`_pair_passes`).
+        ``memo`` keeps them by group, platform angle and cursor (a group planned alone from
+        where the joined plan planned it gets the same)."""
+        key = (id(group), np.float64(self.u).tobytes(),
+               None if self.cursor is None else np.asarray(self.cursor, float).tobytes())
+        if memo is not None and key in memo:
+            return memo[key]
+        out = self._straight_group_planned(group, layer_index)
+        if memo is not None:
+            memo[key] = out
+        return out
+
+    def _straight_group_planned(self, group: list[Loop], layer_index: int):
+        """:meth:`_straight_group`, planned."""
         head = self.head
         rings = [rotate_to_start(lp.points, self.cursor) for lp in group]
         feats = [Feature.EXTERNAL_PERIMETER if lp.depth == 0 else Feature.PERIMETER for lp in group]
@@ -473,7 +488,7 @@ class LayerPlanner:
         for area, feature, spacing, solid, speed_name in jobs:
             if area is None or area.is_empty:
                 continue
-            speed = self._speed(speed_name, idx)
+            speed, gaps = self._speed(speed_name, idx), None
             if pc.infill_pattern == "concentric":
                 passes = self._concentric(area, feature, spacing, speed, idx)
             elif pc.infill_pattern in WAVY_PATTERNS and feature is Feature.INTERNAL_INFILL:
@@ -481,39 +496,44 @@ class LayerPlanner:
             else:
                 passes = _fill_area_passes(area, feature, angle, spacing, solid, head, self.cfg,
                                            idx, speed, self.u, sparse_tol=self.sparse_spacing_tol)
-                passes = self._arcs_if_faster(area, feature, spacing, solid, speed, passes)
+                passes, gaps = self._arcs_if_faster(area, feature, spacing, solid, speed, passes)
             if passes:
                 self.u = passes[-1].u
                 self.cursor = passes[-1].end
             out += passes
             if solid:
-                out += self._solid_gaps(area, passes, idx)
+                out += self._solid_gaps(area, passes, idx, gaps)
         return out
 
     def _arcs_if_faster(self, area, feature: Feature, spacing: float, solid: bool, speed: float,
-                        passes: list[Pass]) -> list:
+                        passes: list[Pass]) -> tuple[list, list | None]:
         """A ring round the platform axis in arcs (:mod:`.arcs`) where the trapezoidal estimate
         of their rows (and the travel to them) beats ``passes``; else ``passes``. One nozzle
-        keeps its straight lines (the one-nozzle reference plan stays what it was)."""
+        keeps its straight lines (the one-nozzle reference plan stays what it was). With the
+        plan, its solid gap fill where it was computed to time it (else None)."""
         pc = self.cfg.print
         if pc.strategy != "fast" or self.head.n < 2 or not pc.arc_infill:
-            return passes
+            return passes, None
 
-        def seconds(ps: list) -> float:   # with the solid gap fill each leaves
-            extra = self._solid_gaps_after(area, ps, self.layer.index) if solid and ps else []
-            return self._from_cursor(list(ps) + extra)
+        def timed(ps: list, bound: float = math.inf):   # seconds with the solid gap fill it
+            # leaves, and that fill; the fill not made where ``ps`` alone take ``bound`` or more
+            if solid and ps and self._from_cursor(ps) >= bound:
+                return math.inf, None
+            extra = self._solid_gaps_after(area, ps, self.layer.index) if solid and ps else None
+            return self._from_cursor(list(ps) + (extra or [])), extra
 
-        best, best_s = passes, None
+        best, best_s, best_gaps = passes, None, None
         for align in arc_alignments(area, spacing, solid, pc.line_width):
             arcs = arc_passes(area, feature, spacing, solid, self.head, self.cfg, speed, self.u,
                               align)
             if not arcs:
                 continue
-            best_s = seconds(passes) if best_s is None else best_s
-            t = seconds(arcs)
+            if best_s is None:
+                best_s, best_gaps = timed(passes)
+            t, extra = timed(arcs, best_s - 1e-6)
             if t < best_s - 1e-6:
-                best, best_s = arcs, t
-        return best
+                best, best_s, best_gaps = arcs, t, extra
+        return best, best_gaps
 
     def _wavy(self, area, feature: Feature, speed: float, reg: LayerRegions) -> list[Pass]:
         """Honeycomb or gyroid (:mod:`.patterns`), scaled for ``pattern_head`` (the one-nozzle
@@ -687,9 +707,10 @@ class LayerPlanner:
                 out += self._solid_gaps(area, passes, idx)
         return out
 
-    def _solid_gaps(self, area, passes: list[Pass], idx: int) -> list[Pass]:
-        """:meth:`_solid_gaps_after`, the cursor moved to where they end."""
-        gaps = self._solid_gaps_after(area, passes, idx)
+    def _solid_gaps(self, area, passes: list[Pass], idx: int, gaps: list | None = None) -> list[Pass]:
+        """:meth:`_solid_gaps_after` (``gaps`` where already computed for ``passes``), the
+        cursor moved to where they end."""
+        gaps = self._solid_gaps_after(area, passes, idx) if gaps is None else gaps
         if gaps:
             self.cursor = gaps[-1].end
         return gaps
