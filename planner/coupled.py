@@ -202,6 +202,10 @@ def _follow(s: np.ndarray, hits: list[np.ndarray], slopes: list[np.ndarray], rin
     n = len(s) - 1
     for i in range(n + 1):
         h, g = hits[i % n], slopes[i % n]
+        if not len(h) or not active:     # every branch ends here, or every hit starts one
+            done += active
+            active = [[i, [float(t)], float(gg), 0.0] for t, gg in zip(h, g)] if i < n else []
+            continue
         ds = s[i] - s[i - 1]
         taken = np.zeros(len(h), bool)
         last = np.array([br[1][-1] for br in active])                   # (k,) every branch
