@@ -71,8 +71,6 @@ JOIN = 0.02
 #: after another costs no turning; up to ``LARGE_TRIES`` of them, none after
 #: ``LARGE_FAILS`` in a row that did not pay
 SWING_MAX, LARGE_TRIES, LARGE_FAILS = 10.0, 20, 3
-#: loop pairs whose couplings (:func:`_found`) a process keeps
-FOUND_SIZE = 64
 
 
 def toolpath_seconds(tp: Toolpath, cfg: Config) -> float:
@@ -155,22 +153,30 @@ def _rest(ring: Ring, laid: list[tuple[float, float]]) -> list[np.ndarray]:
     return out
 
 
+#: ring pairs whose couplings :func:`_found` keeps (per process)
+FOUND_CACHE_SIZE = 4096
 _FOUND: dict = {}
 
 
-def _found(ring_a: np.ndarray, ring_b: np.ndarray, d: np.ndarray, min_length: float) -> list[Coupling]:
-    """:func:`~.coupled.find_couplings` of two rings at offset ``d`` at least ``min_length``
-    long, found once at ``min(MIN_COUPLED, MIN_GREEDY)`` nozzle distances for both searches
-    (:func:`_couplings`, :func:`_all_couplings`) and kept for the loops met again (by the
-    nozzle distance alone: the couplings do not depend on ``d``'s direction)."""
-    D = float(np.hypot(*d))
-    key = (ring_a.tobytes(), ring_b.tobytes(), round(D, 9))
-    if key not in _FOUND:
-        if len(_FOUND) >= FOUND_SIZE:
+def _found(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, min_length: float) -> list[Coupling]:
+    """``find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO, min_length=min_length)``,
+    remembered: the same rings recur (in a group alone and joined with a neighbour, in the one-
+    coupling search and the greedy one, up a prismatic part at other platform angles). Found
+    once down to the shorter of the two searches' lengths (``MIN_GREEDY`` nozzle distances),
+    longer ones kept by the same test (``find_couplings`` only drops the short at the end)."""
+    a, b = np.asarray(loop_a, float), np.asarray(loop_b, float)
+    key = (a.shape, a.tobytes(), b.shape, b.tobytes(), np.asarray(d, float).tobytes())
+    found = _FOUND.get(key)
+    if found is None:
+        shortest = MIN_GREEDY * float(np.hypot(*d))
+        if len(_FOUND) >= FOUND_CACHE_SIZE:
             _FOUND.clear()
-        _FOUND[key] = find_couplings(ring_a, ring_b, d, step=STEP, ratio=RATIO,
-                                     min_length=min(MIN_COUPLED, MIN_GREEDY) * D)
-    return [c for c in _FOUND[key] if c.length_a >= min_length]
+        found = _FOUND[key] = (shortest, find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO,
+                                                        min_length=shortest))
+    shortest, cs = found
+    if min_length < shortest:
+        return find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO, min_length=min_length)
+    return [c for c in cs if c.s[-1] - c.s[0] >= min_length]
 
 
 def _couplings(rings, pairs: list[tuple[int, int]], head: Head, most: int):
