@@ -713,8 +713,9 @@ class LayerPlanner:
                                       extra=tuple(pair_geometries(self.head, s, count)))
             edge = edge_passes(lines, island, self.head.offsets, s)
             lines = [replace(p, width=s, speed=outer if e else inner) for p, e in zip(lines, edge)]
-            for cand in (lines, self._strip_edges_paired(island, angle, s, count, outer, inner, idx)):
-                t = self._from_cursor(cand) if cand else float("inf")
+            t = self._from_cursor(lines) if lines else float("inf")
+            paired, t_paired = self._strip_edges_paired(island, angle, s, count, outer, inner, idx)
+            for cand, t in ((lines, t), (paired, t_paired)):
                 if t < best_s:
                     best, best_s = cand, t
         return best
@@ -724,9 +725,10 @@ class LayerPlanner:
         """A strip's ``count`` lines ``s`` apart with its two edge lines laid together by a pair
         of nozzles ``count - 1`` lines apart, at the external perimeter's speed, then its inner
         lines at the perimeters' (a pair laying an edge line and an inner one would run at the
-        slower speed twice); ``[]`` for fewer than 3 lines or a one-nozzle head."""
+        slower speed twice); with its estimated seconds from the cursor (``[]`` and infinity for
+        fewer than 3 lines or a one-nozzle head)."""
         if count < 3 or self.head.n < 2:
-            return []
+            return [], float("inf")
         edges, middle = strip_edge_bands(island, angle, s, count)
 
         def lines(area, speed: float, apart: tuple[int, ...], u: float) -> list[Pass]:
@@ -737,10 +739,12 @@ class LayerPlanner:
 
         out = lines(edges, outer, (count - 1,), self.u)
         if not out:
-            return []
+            return [], float("inf")
         inside = lines(middle, inner, (1, 2), out[-1].u)
         # the middle's lines from the end the edge lines stop at, if that is faster
-        return min((out + inside, out + reversed_passes(inside)), key=self._from_cursor)
+        timed = [(self._from_cursor(c), i, c) for i, c in enumerate((out + inside, out + reversed_passes(inside)))]
+        t, _, best = min(timed)
+        return best, t
 
     def _air_fill_passes(self, reg: LayerRegions) -> list[Pass]:
         """Bridges and supports (:func:`.bridges.air_fill_jobs`), laid as infill. The same
