@@ -13,7 +13,9 @@ and ``Wipe tower`` are outside the part by design and are left out of every figu
 - A **solid layer** is one that has deposits but no ``Internal infill`` deposit (so its fill is
   ``Solid infill`` / ``Top solid infill`` only). On solid layers
   ``coverage`` = area(union of beads ∩ region) / area(region); on every layer
-  ``overlap`` = (sum of bead areas − area of their union) / area(region).
+  ``overlap`` = (sum of bead areas − area of their union) / area(region). The union is taken on
+  the ``tolerances.GEOS_GRID`` grid: GEOS's floating-point overlay can lose a whole bead beside one
+  whose edge it touches.
   ``coverage_min`` is the lowest over solid layers, ``overlap_max`` the largest over every layer
   (``nan`` if none).
 - ``air_share`` / ``air_mm``: length laid over nothing (:mod:`.air`), every feature. A program
@@ -36,6 +38,7 @@ import shapely
 
 from mnslice.slicer.layers import section_polygons
 from mnslice.slicer.mesh import read_closed_mesh
+from mnslice.tolerances import GEOS_GRID
 
 from .polylines import join_pieces, polyline_ids
 from .simulate import bead_widths, variable_width_mask
@@ -156,7 +159,7 @@ def chunk_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.
             area = float(region.area)
             if area > 0:   # overlap on every layer, coverage on solid ones
                 beads = _beads(dep, sel, variable, widths, nozzle_widths)
-                union = shapely.union_all(beads)
+                union = shapely.union_all(beads, grid_size=GEOS_GRID)
                 rec["overlap"] = float(max(shapely.area(beads).sum() - union.area, 0.0) / area)
                 ovl_vals.append(rec["overlap"])
                 if solid:

@@ -25,12 +25,12 @@ import shapely
 
 from mnslice.features import Feature
 from mnslice.slicer.model import Layer, LayerRegions, Loop
+from mnslice.tolerances import GEOS_GRID as GRID
 
 from .source import SourceProgram
 
 CLOSE_GAP = 2.0      # line widths: a perimeter chain ending this near its start is a loop
 SOLID_COVER = 0.6    # share of a fill piece the source's infill beads cover: solid fill
-GRID = 1e-5         # mm: the grid beads are snapped to where GEOS fails on them
 SLIVER = 0.3         # line widths: fill pieces narrower than twice this are dropped
 MAX_OVERLAP = 0.25   # line widths: the most the fill reaches under the loops (PrusaSlicer's
                      # default infill_overlap)

@@ -137,6 +137,20 @@ def test_deposition_check_mesh(tmp_path):
     assert res["flow_error_max"] < 1e-4
 
 
+def test_beads_that_only_touch_read_no_overlap():
+    """fixed_top's top solid patch (linear2, layer 49): GEOS's floating-point union returned
+    7.2 mm2 of these touching beads as overlap (3.4 % of the layer); the check unites on a grid."""
+    import shapely
+
+    from mnslice.analysis.check import deposition_check
+
+    s = simulate(read_program(DATA / "touching_beads.gcode"))
+    region = shapely.box(-50, -10, 50, 10)
+    res = deposition_check(s, [shapely.MultiPolygon([region])])
+    assert res["overlap_max"] * region.area < 0.01      # mm2: the beads only touch
+    assert res["outside_mm"] == 0.0
+
+
 @pytest.mark.parametrize("gap, groups, expect_polylines", [
     (0.0, [0, 0, 0], 1),       # touching, one group: one polyline
     (5e-7, [0, 0, 0], 1),      # within JOIN_TOL

@@ -18,6 +18,10 @@ ARC_TOL = 0.002
 #: left-most wins (``planner.loops.rotate_to_start``). Well below any bead, well above the
 #: rounding of offset polygons' coordinates.
 SEAM_TIE_TOL = 1e-6
+#: mm: the fixed-precision grid beads are united on. GEOS's floating-point overlay can return a
+#: whole bead as the overlap of two that only touch (edges 1e-15 mm apart): fixed_top's layer 49
+#: read 3.4 % overlap that way, 0.1 % on this grid.
+GEOS_GRID = 1e-5
 
 #: mm: gaps up to this wide between the beads of a layer still hold the layer above (air share)
 AIR_GAP = 3.0

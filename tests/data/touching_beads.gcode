@@ -1,0 +1,88 @@
+; Layer 49's top solid patch of fixed_top (linear2, U = 360): 29 beads that only touch. GEOS's
+; floating-point union lost whole beads here (7.2 mm2 read as overlap); see tests/test_simulate.py.
+; mnslice:contract = 2
+; mnslice:nozzles = 2
+; mnslice:offsets = 0,0 20,0
+; mnslice:nozzle_diameters = 0.4 0.4
+; mnslice:filament_diameter = 1.75
+; mnslice:line_width = 0.45
+; mnslice:layer_height = 0.2
+; mnslice:first_layer_height = 0.2
+; mnslice:platform_radius = 100
+; mnslice:travel_limits = -150,150 -150,150
+; mnslice:transform = 1 0 0 0 0 1 0 -5 0 0 1 60.001301
+; mnslice:source = fixed_top.ply
+; mnslice:layout = linear
+; mnslice:strategy = fast
+; mnslice:units = mm
+; mnslice:scale = 1
+; mnslice:rotate = 0
+G21 ; millimetres
+G90 ; absolute positions
+M83 ; relative extrusion
+;LAYER_CHANGE
+;Z:0.2
+;HEIGHT:0.2
+;LAYER:0
+G0 U360 X6.264 Y-4.1 Z0.2 F7200
+;TYPE:Top solid infill
+G1 E0.8:0 F2100
+G1 X6.264 Y4.1 E0.30682:0 F1800
+G0 X5.814 Y4.1 F7200
+G1 X5.814 Y-4.1 E0.30682:0 F1800
+G0 X5.364 Y-4.1 F7200
+G1 X5.364 Y4.1 E0.30682:0 F1800
+G0 X4.914 Y4.1 F7200
+G1 X4.914 Y-4.1 E0.30682:0 F1800
+G0 X4.464 Y-4.1 F7200
+G1 X4.464 Y4.057 E0.30522:0 F1800
+G0 X4.014 Y3.999 F7200
+G1 X4.014 Y-4.1 E0.30305:0 F1800
+G0 X3.564 Y-4.1 F7200
+G1 X3.564 Y3.941 E0.30088:0 F1800
+G0 X3.114 Y3.908 F7200
+G1 X3.114 Y-4.1 E0.29964:0 F1800
+G0 X2.664 Y-4.1 F7200
+G1 X2.664 Y3.908 E0.29964:0 F1800
+G0 X2.214 Y3.908 F7200
+G1 X2.214 Y-4.1 E0.29964:0 F1800
+G0 X1.764 Y-4.1 F7200
+G1 X1.764 Y3.908 E0.29964:0 F1800
+G0 X1.314 Y3.908 F7200
+G1 X1.314 Y-4.1 E0.29964:0 F1800
+G0 X0.864 Y-4.1 F7200
+G1 X0.864 Y3.908 E0.29964:0 F1800
+G0 X0.414 Y3.908 F7200
+G1 X0.414 Y-4.1 E0.29964:0 F1800
+G0 X-0.036 Y-4.1 F7200
+G1 X-0.036 Y3.908 E0.29964:0 F1800
+G0 X-0.486 Y3.908 F7200
+G1 X-0.486 Y-4.1 E0.29964:0 F1800
+G0 X-0.936 Y-4.1 F7200
+G1 X-0.936 Y3.908 E0.29964:0 F1800
+G0 X-1.386 Y3.908 F7200
+G1 X-1.386 Y-4.1 E0.29964:0 F1800
+G0 X-1.836 Y-4.1 F7200
+G1 X-1.836 Y3.908 E0.29964:0 F1800
+G0 X-2.286 Y3.908 F7200
+G1 X-2.286 Y-4.1 E0.29964:0 F1800
+G0 X-2.736 Y-4.1 F7200
+G1 X-2.736 Y3.908 E0.29964:0 F1800
+G0 X-3.186 Y3.908 F7200
+G1 X-3.186 Y-4.1 E0.29964:0 F1800
+G0 X-3.636 Y-4.1 F7200
+G1 X-3.636 Y3.95 E0.30121:0 F1800
+G0 X-4.086 Y4.008 F7200
+G1 X-4.086 Y-4.1 E0.30338:0 F1800
+G0 X-4.536 Y-4.1 F7200
+G1 X-4.536 Y4.066 E0.30555:0 F1800
+G0 X-4.986 Y4.1 F7200
+G1 X-4.986 Y-4.1 E0.30682:0 F1800
+G0 X-5.436 Y-4.1 F7200
+G1 X-5.436 Y4.1 E0.30682:0 F1800
+G0 X-5.886 Y4.1 F7200
+G1 X-5.886 Y-4.1 E0.30682:0 F1800
+G0 X-6.336 Y-4.1 F7200
+G1 X-6.336 Y3.817 E0.29624:0 F1800
+G1 E-0.8:0 F2100
+G0 X22.5 Y-4.1 F7200
