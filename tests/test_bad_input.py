@@ -243,7 +243,7 @@ def test_inch_warning_is_one_line(tmp_path, meshes):
     assert len(lines) == 1 and lines[0].startswith("warning:") and "--units inch" in lines[0], se
 
 
-@pytest.mark.parametrize("units", ["mm", "inch"])
+@pytest.mark.parametrize("units", ["mm", pytest.param("inch", marks=pytest.mark.slow)])
 def test_featuretype_in_inches(units, tmp_path, capsys):
     """featuretype.STL is 5 x 2.5 x 1.4 inches: in mm it warns (exit 0), with --units inch it fits."""
     part = shared("featuretype.STL")

@@ -153,6 +153,7 @@ def test_inputs_folder_glob_and_errors(tmp_path):
         plan_jobs([tmp_path], [tmp_path / "nope.toml"], tmp_path)
 
 
+@pytest.mark.slow
 def test_dask_scheduler_same_summary(run_j2, cfgs, tmp_path):
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,

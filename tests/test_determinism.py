@@ -49,7 +49,7 @@ def test_in_process_twice(model, config, first_runs, tmp_path):
     assert a.stat().st_size > 1000
 
 
-@pytest.mark.parametrize("seed", ["0", "12345"])
+@pytest.mark.parametrize("seed", ["0", pytest.param("12345", marks=pytest.mark.slow)])
 def test_subprocess_other_hash_seed(seed, first_runs, tmp_path):
     """All four cases in one subprocess per hash seed (one interpreter start each)."""
     if not MNSLICE.exists():

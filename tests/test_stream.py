@@ -154,6 +154,7 @@ def test_chunked_deposits_equal_the_simulation(programs):
         np.allclose(figs["primed_mm"], sim.primed_mm)
 
 
+@pytest.mark.slow
 def test_chunked_check_equals_the_whole_programs(tmp_path, monkeypatch):
     stl = MODELS / "square_25.stl"
     path = _slice(tmp_path, stl, "square4")
