@@ -16,7 +16,7 @@ import shapely
 
 from mnslice.tolerances import AIR_GAP, SUPPORT_CONTACT
 
-from .check import _bead_lines
+from .check import bead_lines
 
 _OVER_AIR = ("Bridge infill", "Overhang perimeter")
 _SUPPORT = ("Support material", "Support material interface")
@@ -25,7 +25,7 @@ _QUAD = 4  # quarter-circle segments of the grown beads (an estimate, not a cove
 
 def _held(dep, sel: np.ndarray, w: float):
     """The area held by the beads ``sel``: beads closed over ``AIR_GAP`` gaps, grown by w / 2."""
-    lines = _bead_lines(dep, sel)
+    lines = bead_lines(dep, sel)
     if len(lines) == 0:
         return None
     r = AIR_GAP / 2.0

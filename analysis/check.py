@@ -43,7 +43,7 @@ from mnslice.tolerances import GEOS_GRID
 from .polylines import join_pieces, polyline_ids
 from .simulate import bead_widths, variable_width_mask
 
-_EXCLUDED = ("Skirt/Brim", "Support material", "Support material interface", "Wipe tower")
+EXCLUDED_FEATURES = ("Skirt/Brim", "Support material", "Support material interface", "Wipe tower")
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ def layer_regions(program, mesh_or_regions) -> list:
     return section_polygons(mesh, heights)
 
 
-def _bead_lines(dep, sel: np.ndarray, with_nozzles: bool = False):
+def bead_lines(dep, sel: np.ndarray, with_nozzles: bool = False):
     """Join touching consecutive pieces of each nozzle into LineStrings: array of geometries
     (and, ``with_nozzles``, each line's nozzle)."""
     idx = np.flatnonzero(sel)
@@ -101,7 +101,7 @@ def _beads(dep, sel: np.ndarray, variable: np.ndarray, widths: np.ndarray,
     """The bead polygons of the deposits ``sel``: joined lines as wide as their nozzle's
     beads (``nozzle_widths (n,)``), and every variable-width piece on its own with its width
     (``widths (d,)``)."""
-    lines, line_nozzle = _bead_lines(dep, sel & ~variable, with_nozzles=True)
+    lines, line_nozzle = bead_lines(dep, sel & ~variable, with_nozzles=True)
     beads = shapely.buffer(lines, nozzle_widths[line_nozzle] / 2.0, cap_style="flat",
                            join_style="mitre")
     var = np.flatnonzero(sel & variable)
@@ -131,7 +131,7 @@ def chunk_check(sim, mesh_or_regions, tol: float = 0.1, min_flow_len: float = 0.
     else:
         regions = layer_regions(prog, mesh_or_regions)
     names = prog.feature_names
-    excl = [names.index(f) for f in _EXCLUDED if f in names]
+    excl = [names.index(f) for f in EXCLUDED_FEATURES if f in names]
     infill_id = names.index("Internal infill")
     nozzle_widths = hdr.nozzle_widths   # (n,) each nozzle's bead width (contract 2: line_widths)
     keep = ~np.isin(dep.feature, excl)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 import shapely
 
-from .check import _EXCLUDED
+from .check import EXCLUDED_FEATURES
 
 
 def outside_by_nozzle(sim, regions: dict[int, list], tol: float = 0.1) -> dict[int, float]:
@@ -22,7 +22,7 @@ def outside_by_nozzle(sim, regions: dict[int, list], tol: float = 0.1) -> dict[i
     something and is not in ``regions`` counts all of it as outside."""
     prog, dep = sim.program, sim.deposits
     names = prog.feature_names
-    keep = ~np.isin(dep.feature, [names.index(f) for f in _EXCLUDED if f in names])
+    keep = ~np.isin(dep.feature, [names.index(f) for f in EXCLUDED_FEATURES if f in names])
     out = {}
     for k in range(int(prog.header.nozzles)):
         mine = keep & (dep.nozzle == k)

@@ -18,13 +18,13 @@ import shapely
 from mnslice.errors import GcodeError
 from mnslice.slicer.layers import section_polygons
 
-from .check import PartMesh, _bead_lines, _EXCLUDED, deposition_check, load_part_mesh
+from .check import PartMesh, bead_lines, EXCLUDED_FEATURES, deposition_check, load_part_mesh
 from .materialcheck import nozzle_regions, outside_by_nozzle
 
 
 def _source_meshes(sources: list[str], meshes: list[Path]) -> dict[str, tuple]:
     """``{source: (vertices, faces)}`` in mesh coordinates, each source matched to one file."""
-    from mnslice.plates import _threemf_nodes, contract_name
+    from mnslice.plates import threemf_nodes, contract_name
 
     files = {contract_name(p.name): p for p in meshes}
     wanted = {s.split(":", 1)[0] for s in sources}
@@ -40,7 +40,7 @@ def _source_meshes(sources: list[str], meshes: list[Path]) -> dict[str, tuple]:
         if not obj:
             out[s] = files[file]
             continue
-        found = [(v, f, T) for name, T, v, f in _threemf_nodes(files[file]) if name == obj]
+        found = [(v, f, T) for name, T, v, f in threemf_nodes(files[file]) if name == obj]
         if not found:
             raise GcodeError(f"--mesh: {file} has no object {obj}")
         out[s] = found[0][:2]
@@ -82,7 +82,7 @@ def plate_check(sim, meshes, tol: float = 0.1) -> dict:
     whole = deposition_check(sim, union, tol)
     dep = sim.deposits
     names = prog.feature_names
-    excl = np.isin(dep.feature, [names.index(f) for f in _EXCLUDED if f in names])
+    excl = np.isin(dep.feature, [names.index(f) for f in EXCLUDED_FEATURES if f in names])
     mid = shapely.points((dep.a + dep.b) / 2.0)
     dist = np.full((len(regions), len(mid)), np.inf)
     for i, reg in enumerate(regions):
@@ -101,7 +101,7 @@ def plate_check(sim, meshes, tol: float = 0.1) -> dict:
                          "overlap_max": chk["overlap_max"], "outside_mm": chk["outside_mm"]})
         for li in range(len(heights)):
             sel = mine & (dep.layer == li)
-            beads = shapely.union_all(shapely.buffer(_bead_lines(dep, sel), w / 2.0, cap_style="flat",
+            beads = shapely.union_all(shapely.buffer(bead_lines(dep, sel), w / 2.0, cap_style="flat",
                                                      join_style="mitre")) if sel.any() else None
             for j, other in enumerate(regions):
                 if j == i or other[li].is_empty:

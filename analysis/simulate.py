@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from mnslice.features import INFILL_NAMES, PERIMETER_NAMES
 from mnslice.frames import machine_to_part, nozzle_part_positions
 
 from mnslice.gcode.model import Deposits
@@ -26,8 +27,6 @@ from mnslice.tolerances import CURVE_TOL, E_TOL
 
 from .moves import moving_mask, turning_mask
 
-_INFILL = ("Internal infill", "Solid infill", "Top solid infill")
-_PERIM = ("External perimeter", "Perimeter")
 #: the features whose beads may be other than the line width (contract 2: ``w / 4`` to ``2 w``)
 VARIABLE_WIDTH = ("Gap fill", "Thin wall")
 
@@ -108,7 +107,7 @@ def curve_pieces(start: np.ndarray, end: np.ndarray, rows: np.ndarray, offs: np.
     return rid, pc, p1, qa, qb, seg, lens
 
 
-def _deposits(program, dep: np.ndarray, step_deg: float) -> Deposits:
+def deposits_of(program, dep: np.ndarray, step_deg: float) -> Deposits:
     mv = program.moves
     offs = np.asarray(program.header.offsets, float)
     n = offs.shape[0]
@@ -256,8 +255,8 @@ def infill_perimeter_length(program, deposits: Deposits, layer: int | None = Non
     """Deposited centreline length of infill and of perimeters (Rip's terms, thesis eq. 22),
     over all layers or one ``layer``."""
     names = list(program.feature_names)
-    infill_ids = [names.index(f) for f in _INFILL if f in names]
-    perim_ids = [names.index(f) for f in _PERIM if f in names]
+    infill_ids = [names.index(f) for f in INFILL_NAMES if f in names]
+    perim_ids = [names.index(f) for f in PERIMETER_NAMES if f in names]
     length = deposits.length
     mask = np.ones(len(length), bool) if layer is None else deposits.layer == layer
     return (float(length[mask & np.isin(deposits.feature, infill_ids)].sum()),
@@ -297,7 +296,7 @@ def simulate(program, times: np.ndarray | None = None, step_deg: float = 1.0) ->
     delta = mv.end - mv.start
     moves_xyu = moving_mask(mv)
     dep = (mv.e > 0) & moves_xyu[:, None]
-    deposits = _deposits(program, dep, step_deg)
+    deposits = deposits_of(program, dep, step_deg)
     viol, retracted, primed, final = _state_machine(program, dep, moves_xyu)
     length = deposits.length
     deposited = np.bincount(deposits.nozzle, weights=length, minlength=n)[:n]

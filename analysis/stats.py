@@ -11,8 +11,9 @@ import numpy as np
 from mnslice.config import MachineConfig
 
 from mnslice.errors import GcodeError
+from mnslice.features import PERIMETER_NAMES
 from mnslice.gcode.reader import ChunkReader, cut_short_text, read_program
-from .simulate import _PERIM, curve_pieces, simulate
+from .simulate import curve_pieces, simulate
 from .timing import estimate, estimate_naive, time_by_layer
 
 
@@ -36,7 +37,7 @@ def perimeter_lengths(program, sim) -> tuple[float, float]:
     """``(laid, head)`` of :func:`perimeter_concurrency` (``sim``: ``depositing``, ``deposits``)."""
     prog = program
     names = list(prog.feature_names)
-    ids = [names.index(f) for f in _PERIM if f in names]
+    ids = [names.index(f) for f in PERIMETER_NAMES if f in names]
     mv = prog.moves
     on = np.isin(mv.feature, ids) & sim.depositing.any(axis=1)
     head_mm = np.hypot(*(mv.end[:, :2] - mv.start[:, :2]).T)

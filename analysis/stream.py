@@ -24,10 +24,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from mnslice.features import INFILL_NAMES, PERIMETER_NAMES
 from mnslice.gcode.reader import ChunkReader, last_complete_layer
 
 from .moves import moving_mask
-from .simulate import _INFILL, _PERIM, RetractState, _deposits
+from .simulate import RetractState, deposits_of
 from .timing import (Blocks, TrapezoidPlanner, feature_shares, machine_limits, move_blocks,
                      naive_move_times, sum_by)
 
@@ -85,10 +86,10 @@ def analyse_chunk(prog, lim: dict, step_deg: float = 1.0, mesh=None) -> ChunkFig
     n = mv.e.shape[1]
     moving = moving_mask(mv)
     dep = (mv.e > 0) & moving[:, None]
-    deposits = _deposits(prog, dep, step_deg)
+    deposits = deposits_of(prog, dep, step_deg)
     length = deposits.length
     names = prog.feature_names
-    infill, perim = _ids(names, _INFILL), _ids(names, _PERIM)
+    infill, perim = _ids(names, INFILL_NAMES), _ids(names, PERIMETER_NAMES)
     on_perim = np.isin(deposits.feature, perim)
     nl = len(prog.layers)
     lay_dep, lay_fil = np.zeros((nl, n)), np.zeros((nl, n))

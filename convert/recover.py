@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from mnslice.features import Feature
+from mnslice.features import INFILL_FEATURES, PERIMETER_FEATURES, Feature
 from mnslice.slicer.model import Layer, LayerRegions, Loop
 from mnslice.tolerances import GEOS_GRID as GRID
 
@@ -36,10 +36,10 @@ MAX_OVERLAP = 0.25   # line widths: the most the fill reaches under the loops (P
                      # default infill_overlap)
 BRIDGE_CLOSE = 1.0   # line widths: a bridge's area closes over gaps up to twice this between
                      # its lines and their turns (bridge lines lie wider apart than w)
-_PERIMETERS = (int(Feature.EXTERNAL_PERIMETER), int(Feature.PERIMETER))
+_PERIMETERS = tuple(int(f) for f in PERIMETER_FEATURES)
 _OVERHANG = int(Feature.OVERHANG_PERIMETER)
 _LOOP_ROLES = (*_PERIMETERS, _OVERHANG)
-_INFILL = (int(Feature.INTERNAL_INFILL), int(Feature.SOLID_INFILL), int(Feature.TOP_SOLID_INFILL))
+_INFILL = tuple(int(f) for f in INFILL_FEATURES)
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ at the one-nozzle plan's first point with the platform at 0, and after the layer
 there, the platform turning the short way to a whole turn (what the cross-layer step makes of
 the next layer's start). The smaller time wins; a tie goes to the simpler plan: nozzle 1
 alone, then its walls with multi-nozzle infill, then the other mix, then the multi-nozzle plan.
-The rough cost (``plan._plan_cost``) prunes inside the planner only: it is far from the real
+The rough cost (``plan.plan_cost``) prunes inside the planner only: it is far from the real
 time (a stop penalty per loop edge) and never decides here. Here the one-nozzle plan is not
 even made when the multi-nozzle toolpath's concurrent deposition saves more than ``MARGIN`` of
 its time (time of each row x the nozzles beyond the first laying on it: nozzle 1 alone would
@@ -68,7 +68,7 @@ def _row_move(start: np.ndarray, end: np.ndarray, feed: float, n: int) -> Moves:
                  line=np.full(1, -1), rapid=np.ones(1, bool))
 
 
-def _first_point(tp: Toolpath) -> np.ndarray:
+def first_point(tp: Toolpath) -> np.ndarray:
     """``(2,)`` the layer's first travel target (nozzle 1, machine frame)."""
     rows = np.flatnonzero((tp.kind == MoveKind.TRAVEL) & ((tp.words & WORD_XY) != 0))
     return tp.xy[rows[0]] if len(rows) else np.zeros(2)
@@ -132,7 +132,7 @@ class LayerChooser:
         single = others[0]
         if not self._fits(single):
             return LayerChoice(tp, None, 0.0, t_alone_est)
-        start = np.array([*_first_point(single), reg.layer.z - reg.layer.height, 0.0])
+        start = np.array([*first_point(single), reg.layer.z - reg.layer.height, 0.0])
         kept = [c for c in others if c is single or self._fits(c)] + [tp]
         times = [self.cycle_time(c, start) for c in kept]
         best = min(range(len(kept)), key=lambda i: (times[i], i))  # a tie: the simpler plan

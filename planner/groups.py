@@ -31,9 +31,9 @@ import numpy as np
 from mnslice.config import Config, config_from_dict
 from mnslice.frames import rotate, track_offsets
 
-from .head import TILING_LATERAL_TOL, Head, _tiles
+from .head import TILING_LATERAL_TOL, Head, tiles_once
 from .infill import head_line_passes
-from .loops import _nearest_angle
+from .loops import nearest_angle
 from .model import Pass
 from .toolpath import MoveKind, Toolpath
 
@@ -163,7 +163,7 @@ def joint_bands(head: Head, groups: list[tuple[int, ...]], spacing: float, angle
     t = rotate(np.array([1.0, 0.0]), angle)
     out = []
     for phi in phis:
-        u = _nearest_angle(float(phi) - angle, u_now)
+        u = nearest_angle(float(phi) - angle, u_now)
         lat, ahead = track_offsets(head.offsets, u, t)
         fits, blocks = [], set()
         for members in groups:
@@ -171,7 +171,7 @@ def joint_bands(head: Head, groups: list[tuple[int, ...]], spacing: float, angle
             mem = mem[np.argsort(lat[mem], kind="stable")]
             r = (lat[mem] - lat[mem[0]]) / spacing
             rank = np.rint(r).astype(int)
-            if np.abs(r - rank).max() * spacing > TILING_LATERAL_TOL or (m > 1 and not _tiles(rank)):
+            if np.abs(r - rank).max() * spacing > TILING_LATERAL_TOL or (m > 1 and not tiles_once(rank)):
                 break
             blocks.add(int(np.gcd.reduce(rank[1:])) if m > 1 else 1)
             fits.append((mem, rank))
@@ -212,13 +212,13 @@ def joint_fill_passes(areas: list, groups: list[tuple[int, ...]], feature, angle
     """The cheapest (rough cost) joint plan of the groups' ``areas`` (one each, same order):
     every joint band, the first group's raster on its usual grid, then a few block phases for
     the best band; ``[]`` when the groups have no joint band."""
-    from .plan import _plan_cost, _raster, _raster_y0
+    from .plan import plan_cost, _raster, raster_y0
 
     bands = joint_bands(head, groups, spacing, angle, u_now)
     if not bands:
         return []
     w = cfg.print.line_width
-    y0 = _raster_y0(areas[0], angle, spacing, solid)
+    y0 = raster_y0(areas[0], angle, spacing, solid)
     serpentine = cfg.print.strategy == "fast"
     best, best_cost, best_band, best_rasters = [], np.inf, None, None
     for band in bands:
@@ -226,7 +226,7 @@ def joint_fill_passes(areas: list, groups: list[tuple[int, ...]], feature, angle
         rasters = [_raster(area, angle, spacing, y0 + band.lateral[mem[0]] - ref, w, solid)
                    for area, (mem, _) in zip(areas, band.groups)]
         passes = joint_band_passes(band, rasters, feature, speed, serpentine)
-        cost = _plan_cost(passes, cfg, u_now)
+        cost = plan_cost(passes, cfg, u_now)
         if passes and cost < best_cost - 1e-9:
             best, best_cost, best_band, best_rasters = passes, cost, band, rasters
     if best_band is None:
@@ -235,7 +235,7 @@ def joint_fill_passes(areas: list, groups: list[tuple[int, ...]], feature, angle
     step = max(1, -(-block // JOINT_PHASES))
     for phase in range(step, block, step):
         passes = joint_band_passes(best_band, best_rasters, feature, speed, serpentine, phase)
-        cost = _plan_cost(passes, cfg, u_now)
+        cost = plan_cost(passes, cfg, u_now)
         if cost < best_cost - 1e-9:
             best, best_cost = passes, cost
     return best

@@ -146,7 +146,7 @@ TILING_STEP_DEG = 0.002      # the scan of machine directions for tiling bands (
 TILING_LATERAL_TOL = 1e-4    # mm: how far a nozzle's track may lie from its line
 
 
-def _tiles(rank: np.ndarray) -> bool:
+def tiles_once(rank: np.ndarray) -> bool:
     """Whether the line offsets ``rank (n,)`` (first 0) tile the lines: over their greatest
     common divisor they are a complete residue system mod n."""
     n = len(rank)
@@ -168,7 +168,7 @@ def _line_fit(offsets: np.ndarray, phi: np.ndarray, spacing: float):
 def tiling_bands(head: Head, spacing: float, rel_tol: float) -> tuple[tuple[Band, float], ...]:
     """``(band, line spacing)`` of every machine direction (mod 180) where all the head's
     nozzles lay tracks on lines ``s`` apart, ``s`` within ``rel_tol`` of ``spacing``, each
-    line laid once (:func:`_tiles`): the tracks need not be equally spaced, only whole
+    line laid once (:func:`tiles_once`): the tracks need not be equally spaced, only whole
     numbers of lines apart. The best direction of each set of line offsets, sorted by it."""
     step = math.radians(TILING_STEP_DEG)
     phi = np.arange(0.0, math.pi, step)
@@ -183,7 +183,7 @@ def tiling_bands(head: Head, spacing: float, rel_tol: float) -> tuple[tuple[Band
         j = int(np.argmin(e))
         key = tuple(r[j].astype(int).tolist())
         ok = e[j] < TILING_LATERAL_TOL and abs(sf[j] / spacing - 1.0) <= rel_tol
-        if ok and (key not in found or e[j] < found[key][2]) and _tiles(r[j].astype(int)):
+        if ok and (key not in found or e[j] < found[key][2]) and tiles_once(r[j].astype(int)):
             found[key] = (float(ph[j]), float(sf[j]), float(e[j]))
     rows = sorted(found.values())
     return tuple((head.band_at(math.degrees(ph) % 360.0), sf) for ph, sf, _ in rows)

@@ -135,7 +135,7 @@ def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: floa
         t = (a1[i] - a0[i]) / lengths[i]
         nrm = np.array([-t[1], t[0]])
         phi = head.spacing_angle(a, b, (g - 1) * spacing, lead=False)
-        u = _nearest_angle(phi - math.degrees(math.atan2(t[1], t[0])), u)
+        u = nearest_angle(phi - math.degrees(math.atan2(t[1], t[0])), u)
         lateral, _ = track_offsets(offsets, u, t)
         base = a0[i] - lateral[a] * nrm
         seg = []
@@ -174,6 +174,6 @@ def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: floa
     return passes, u
 
 
-def _nearest_angle(target: float, current: float) -> float:
+def nearest_angle(target: float, current: float) -> float:
     """``target`` shifted by whole turns to lie within 180 degrees of ``current``."""
     return target + 360.0 * round((current - target) / 360.0)

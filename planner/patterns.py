@@ -38,9 +38,9 @@ import shapely
 from mnslice.features import Feature
 from mnslice.frames import rotate
 
-from .head import Band, Head, _tiles
+from .head import Band, Head, tiles_once
 from .infill import band_tiling
-from .loops import _nearest_angle
+from .loops import nearest_angle
 from .model import Pass
 from .passes import MIN_SPAN
 
@@ -241,7 +241,7 @@ def _tiling_subset(members: list[int], rows: dict[int, int]) -> tuple[int, ...]:
     for size in range(len(rest), 0, -1):
         for combo in itertools.combinations(rest, size):
             rank = np.array([0] + [rows[k] for k in combo])
-            if _tiles(rank):
+            if tiles_once(rank):
                 return (0, *combo)
     return (0,)
 
@@ -517,7 +517,7 @@ def pattern_passes(area, feature: Feature, fit: PatternFit, head: Head, angle_de
         u = u_now
         for rc in classes:
             if len(f.members) > 1:
-                u = _nearest_angle(f.beta_deg - rc.alpha_deg, u)
+                u = nearest_angle(f.beta_deg - rc.alpha_deg, u)
             out += class_passes(area, rc, f, u, feature, speed, phase)
         return out
 

@@ -27,7 +27,7 @@ from .gapfill import thick_line_passes
 from .solidgaps import MIN_LENGTH_W, solid_gap_passes
 from .head import Band, Head, tiling_bands
 from .infill import Raster, band_passes, band_tiling, flatten_segments, line_segments
-from .loops import (_nearest_angle, group_loop_passes, match_edges, rotate_to_start,
+from .loops import (nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
 from .model import LayerPlan, Pass, reversed_passes
 from .pairs import _seconds, neighbour_groups, with_coupled_pairs
@@ -126,7 +126,7 @@ def _band_for(head: Head, geo: InfillGeometry, angle: float, u_now: float) -> tu
     if head.n == 1:
         return geo.band, 0.0
     t = rotate(np.array([1.0, 0.0]), angle)
-    u = _nearest_angle(geo.band.phi_deg - angle, u_now)
+    u = nearest_angle(geo.band.phi_deg - angle, u_now)
     lat, ahead = track_offsets(head.offsets, u, t)
     out = np.isnan(geo.band.lateral)               # nozzles not in the band stay out of it
     return Band(geo.band.phi_deg, geo.band.pitch, np.where(out, np.nan, lat),
@@ -158,7 +158,7 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     def raster(spacing: float) -> Raster:
         key = round(spacing, 9)
         if key not in rasters:
-            rasters[key] = _raster(area, angle, spacing, _raster_y0(area, angle, spacing, solid), w,
+            rasters[key] = _raster(area, angle, spacing, raster_y0(area, angle, spacing, solid), w,
                                    solid)
         return rasters[key]
 
@@ -174,7 +174,7 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
         return build(*cands[0])
     # the cheapest candidate, then the cheapest phase for it: where the blocks of n*m lines
     # start matters at the area's edges
-    scored = [(_plan_cost(ps, cfg, u_now), i, ps) for i, (h, g) in enumerate(cands)
+    scored = [(plan_cost(ps, cfg, u_now), i, ps) for i, (h, g) in enumerate(cands)
               for ps in [build(h, g)]]
     cost, i, best = min(scored, key=lambda r: (r[0], r[1]))
     h, geo = cands[i]
@@ -182,7 +182,7 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     tries = 1 if strategy == "thesis" else (4 if solid else 8)
     for phase in range(max(1, -(-block // tries)), block, max(1, -(-block // tries))):
         passes = build(h, geo, phase=phase)
-        c = _plan_cost(passes, cfg, u_now)
+        c = plan_cost(passes, cfg, u_now)
         if c < cost - 1e-9:
             best, cost = passes, c
     if round(geo.spacing, 9) == round(spacing_wanted, 9):
@@ -193,7 +193,7 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     if missed.is_empty:
         return best
     wanted = _raster(missed, angle, spacing_wanted,
-                     _raster_y0(area, angle, spacing_wanted, solid), w, solid)
+                     raster_y0(area, angle, spacing_wanted, solid), w, solid)
     return best + build(alone, cands[-1][1], r=wanted, u_at=best[-1].u if best else u_now)
 
 
@@ -202,7 +202,7 @@ def _others_lay(passes: list[Pass]) -> bool:
     return any(len(p.spans) and bool((p.spans[:, 0] != 0).any()) for p in passes)
 
 
-def _raster_y0(area, angle: float, spacing: float, solid: bool) -> float:
+def raster_y0(area, angle: float, spacing: float, solid: bool) -> float:
     """Lateral position of line 0: solid areas start half a spacing inside their lowest point
     (in the frame rotated by ``-angle``), sparse ones on a grid fixed to the part frame."""
     if not solid:
@@ -267,7 +267,7 @@ def _unreached(area, raster: Raster):
     return shapely.MultiPolygon(list(np.delete(polys, np.unique(reached))))
 
 
-def _plan_cost(passes: list[Pass], cfg: Config, u_now: float) -> float:
+def plan_cost(passes: list[Pass], cfg: Config, u_now: float) -> float:
     """Estimated seconds: passes, stops, travels and rotations (for choosing among plans)."""
     if not passes:
         return 0.0
@@ -445,7 +445,7 @@ class LayerPlanner:
                                               min_edge, self.u)
             if len(options) == 1:
                 return passes
-            cost = _plan_cost(passes, self.cfg, self.u)
+            cost = plan_cost(passes, self.cfg, self.u)
             if cost < best_cost - 1e-9:
                 best, best_cost = passes, cost
         return best
@@ -578,7 +578,7 @@ class LayerPlanner:
             fit = fit.alone()
         return pattern_passes(area, feature, fit, self.head, pc.infill_angle, reg.layer.index,
                               reg.layer.z, pc.line_width, speed, self.u,
-                              lambda ps: _plan_cost(ps, self.cfg, self.u))
+                              lambda ps: plan_cost(ps, self.cfg, self.u))
 
     def _concentric(self, area, feature: Feature, spacing: float, speed: float, idx: int) -> list[Pass]:
         """Rings of ``area`` every ``spacing`` (the first ``spacing/2`` inside), in nozzle groups."""

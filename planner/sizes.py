@@ -127,7 +127,7 @@ class SizedLayers(list):
     def choose_chunk(self, lo: int, hi: int, chooser) -> list:
         from mnslice.slicer.regions import make_regions
 
-        from .choose import LayerChoice, _first_point
+        from .choose import LayerChoice, first_point
         from .emit import emit_layer
 
         offsets = self.cfg.head.offset_array()
@@ -153,7 +153,7 @@ class SizedLayers(list):
                     parts.append(lift_toolpath(self.chooser(self.fine, False).choose(sparse).toolpath,
                                                self.fine, offsets))
             tp = joined_layer(parts)
-            start = np.array([*_first_point(single), reg.layer.z - reg.layer.height, 0.0])
+            start = np.array([*first_point(single), reg.layer.z - reg.layer.height, 0.0])
             t_single, t_mixed = chooser.cycle_time(single, start), chooser.cycle_time(tp, start)
             best = single if t_single <= t_mixed else tp
             out.append(LayerChoice(best, single, min(t_single, t_mixed), t_single))

@@ -23,7 +23,7 @@ from .model import Layer, Part
 EMPTY = shapely.MultiPolygon()
 
 
-def _as_multipolygon(geom) -> shapely.MultiPolygon:
+def as_multipolygon(geom) -> shapely.MultiPolygon:
     """Any (multi)polygonal/collection geometry -> MultiPolygon of its polygon parts."""
     if geom is None or geom.is_empty:
         return shapely.MultiPolygon()
@@ -66,7 +66,7 @@ def rings_to_multipolygon(rings: list[np.ndarray], min_area: float = 1e-9) -> sh
         return shapely.MultiPolygon()
     polys = shapely.make_valid(polys) if not shapely.is_valid(polys).all() else polys
     if len(polys) == 1:
-        return _as_multipolygon(shapely.orient_polygons(polys[0]))
+        return as_multipolygon(shapely.orient_polygons(polys[0]))
     # containment: a ring's representative point inside another (larger) ring
     pts = shapely.point_on_surface(polys)
     tree = shapely.STRtree(polys)
@@ -90,8 +90,8 @@ def rings_to_multipolygon(rings: list[np.ndarray], min_area: float = 1e-9) -> sh
             result.append(shapely.difference(polys[o], shapely.union_all(hs)))
         else:
             result.append(polys[o])
-    mp = _as_multipolygon(shapely.union_all(result) if len(result) > 1 else result[0])
-    return _sort_islands(_as_multipolygon(shapely.orient_polygons(mp)))
+    mp = as_multipolygon(shapely.union_all(result) if len(result) > 1 else result[0])
+    return _sort_islands(as_multipolygon(shapely.orient_polygons(mp)))
 
 
 def _sections_trimesh(vertices: np.ndarray, faces: np.ndarray, heights: np.ndarray) -> list[shapely.MultiPolygon]:

@@ -20,7 +20,7 @@ import shapely
 
 from mnslice.frames import rotate
 
-from .regions import NOISE, _clean, _drop_tiny, _opening
+from .regions import NOISE, clean_polygons, drop_tiny, opening_of
 
 BRIDGE_ANGLES = np.arange(0.0, 180.0, 15.0)   # directions tried (degrees)
 BRIDGE_MIN_SCORE = 0.5    # share of the air length whose line has both ends anchored
@@ -38,7 +38,7 @@ def unheld(region, below, margin: float, min_area: float = 0.0) -> shapely.Multi
     else:
         grown = shapely.buffer(below, margin, join_style="mitre", mitre_limit=3.0)
         out = shapely.difference(region, grown)
-    out = _clean(_opening(out, NOISE)) if not out.is_empty else EMPTY
+    out = clean_polygons(opening_of(out, NOISE)) if not out.is_empty else EMPTY
     if out.is_empty or min_area <= 0:
         return out
     parts = np.asarray(out.geoms)
@@ -104,7 +104,7 @@ def bridges(air, region, below, w: float, fixed_angle: float | None = None,
             continue
         reach = shapely.intersection(shapely.buffer(piece, ANCHOR_WIDTHS * w, join_style="mitre",
                                                     mitre_limit=3.0), within)
-        reach = _clean(reach)
+        reach = clean_polygons(reach)
         if reach.is_empty:
             continue
         spacing = max(w, math.sqrt(piece.area) / 20.0)
@@ -136,10 +136,10 @@ def with_air(reg, below, cfg):
     air = unheld(layer.region, below.region, 0.5 * w)
     if air.is_empty:
         return replace(reg, **extra)
-    fill = _clean(shapely.union(reg.solid, reg.sparse))
+    fill = clean_polygons(shapely.union(reg.solid, reg.sparse))
     found = []
     if not fill.is_empty:
-        fill_air = _clean(shapely.intersection(fill, air))
+        fill_air = clean_polygons(shapely.intersection(fill, air))
         found = bridges(fill_air, layer.region, below.region, w, cfg.bridge_angle, within=fill)
     if not found:
         return replace(reg, air=air, **extra)
@@ -148,7 +148,7 @@ def with_air(reg, below, cfg):
     def minus(g):
         if g.is_empty:
             return g
-        return _drop_tiny(_opening(shapely.difference(g, cut), w / 8.0), 0.1 * w * w)
+        return drop_tiny(opening_of(shapely.difference(g, cut), w / 8.0), 0.1 * w * w)
 
     return replace(reg, air=air, bridges=tuple(found), solid=minus(reg.solid), top=minus(reg.top),
                    sparse=minus(reg.sparse), **extra)

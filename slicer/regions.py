@@ -13,7 +13,7 @@ import shapely
 
 from mnslice.config import PrintConfig
 
-from .layers import _as_multipolygon
+from .layers import as_multipolygon
 from .model import Layer, LayerRegions, Loop
 from .walls import WallGaps, gap_area, gap_beads, next_loop_polygons
 
@@ -31,24 +31,24 @@ def _inset(geoms, d: float):
     return shapely.buffer(geoms, -d, join_style="mitre", mitre_limit=MITRE_LIMIT)
 
 
-def _opening(geom, r: float):
+def opening_of(geom, r: float):
     return shapely.buffer(shapely.buffer(geom, -r, join_style="mitre", mitre_limit=MITRE_LIMIT),
                           r, join_style="mitre", mitre_limit=MITRE_LIMIT)
 
 
-def _clean(geom) -> shapely.MultiPolygon:
+def clean_polygons(geom) -> shapely.MultiPolygon:
     """Polygon parts only, CCW shells / CW holes."""
-    mp = _as_multipolygon(geom)
+    mp = as_multipolygon(geom)
     if mp.is_empty:
         return mp
-    return _as_multipolygon(shapely.orient_polygons(mp))
+    return as_multipolygon(shapely.orient_polygons(mp))
 
 
 def _simplified(region: shapely.MultiPolygon) -> shapely.MultiPolygon:
     """The region without near-collinear vertices (``PRE_SIMPLIFY``): cheaper offsets."""
     if region.is_empty:
         return region
-    out = _clean(shapely.simplify(region, PRE_SIMPLIFY))
+    out = clean_polygons(shapely.simplify(region, PRE_SIMPLIFY))
     return out if not out.is_empty else region
 
 
@@ -88,7 +88,7 @@ def _perimeters(region: shapely.MultiPolygon, cfg: PrintConfig
         else:
             gap = shapely.union(gap, between)
         if d == cfg.perimeters:
-            fill = _clean(shapely.intersection(shapely.union_all(outer), covered))
+            fill = clean_polygons(shapely.intersection(shapely.union_all(outer), covered))
             break
         if shapely.is_empty(off).all():
             break
@@ -195,8 +195,8 @@ def _skin(fill, cov, fill_region, window_regions):
     return shapely.difference(fill, cov)
 
 
-def _drop_tiny(geom, min_area: float) -> shapely.MultiPolygon:
-    mp = _clean(geom)
+def drop_tiny(geom, min_area: float) -> shapely.MultiPolygon:
+    mp = clean_polygons(geom)
     if mp.is_empty:
         return mp
     parts = np.asarray(mp.geoms)
@@ -229,7 +229,7 @@ def brim_loops(region: shapely.MultiPolygon, cfg: PrintConfig) -> tuple[np.ndarr
     outline = shapely.union_all(shapely.polygons(shapely.get_exterior_ring(islands)))
     out = []
     for j in range(int(math.ceil(cfg.brim_width / w - 1e-9))):
-        g = _clean(shapely.simplify(shapely.buffer(outline, w / 2.0 + j * w, join_style="mitre",
+        g = clean_polygons(shapely.simplify(shapely.buffer(outline, w / 2.0 + j * w, join_style="mitre",
                                                    mitre_limit=MITRE_LIMIT), SIMPLIFY_TOL))
         for poly in g.geoms:
             out += [np.asarray(r.coords)[:-1] for r in (poly.exterior, *poly.interiors)]
@@ -268,8 +268,8 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
             if kt > 0:
                 cov = coverage.get(i + 1, i + 1 + kt)
                 top = _skin(fill, cov, region, regions[i + 1:i + 1 + kt])
-                top = _drop_tiny(_opening(top, NOISE), min_area)
-                top = _clean(shapely.intersection(top, fill)) if not top.is_empty else top
+                top = drop_tiny(opening_of(top, NOISE), min_area)
+                top = clean_polygons(shapely.intersection(top, fill)) if not top.is_empty else top
         else:
             top = empty
             bottom = empty
@@ -280,22 +280,22 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
                 cov = coverage.get(i - kb, i)
                 bottom = _skin(fill, cov, region, regions[max(i - kb, 0):i])
             solid = shapely.union(top, bottom) if not top.is_empty else bottom
-            solid = _drop_tiny(_opening(solid, NOISE), min_area) if not solid.is_empty else solid
+            solid = drop_tiny(opening_of(solid, NOISE), min_area) if not solid.is_empty else solid
             if solid.is_empty:
                 solid = top = empty
                 sparse = fill
             else:
-                solid = _clean(shapely.intersection(solid, fill))
+                solid = clean_polygons(shapely.intersection(solid, fill))
                 if not top.is_empty:
-                    top = _drop_tiny(_opening(shapely.intersection(top, solid), NOISE), 1e-6)
-                sparse = _drop_tiny(_opening(shapely.difference(fill, solid), NOISE), 1e-6)
+                    top = drop_tiny(opening_of(shapely.intersection(top, solid), NOISE), 1e-6)
+                sparse = drop_tiny(opening_of(shapely.difference(fill, solid), NOISE), 1e-6)
                 if sparse.is_empty:  # solid == fill up to rounding: use fill exactly
                     top = fill if abs(top.area - solid.area) < 1e-6 else top
                     solid = fill
         brim = brim_loops(region, cfg) if i == 0 else ()
         skirt = () if i else skirt_loops(shapely.buffer(region, cfg.brim_width) if brim else region, cfg)
-        reg = LayerRegions(layer=layer, loops=loops, solid=_clean(solid), top=_clean(top),
-                           sparse=_clean(sparse), skirt=skirt, brim=brim, thin_walls=gaps.thin,
+        reg = LayerRegions(layer=layer, loops=loops, solid=clean_polygons(solid), top=clean_polygons(top),
+                           sparse=clean_polygons(sparse), skirt=skirt, brim=brim, thin_walls=gaps.thin,
                            gap_fill=gaps.gap)
         out.append(with_air(reg, layers[i - 1] if i > 0 else None, cfg))
     return out

@@ -27,7 +27,7 @@ from mnslice.config import PrintConfig
 
 from .model import Layer
 from .overhang import EMPTY, bridges, unheld
-from .regions import NOISE, _clean, _drop_tiny, _opening, _ranges
+from .regions import NOISE, clean_polygons, drop_tiny, opening_of, _ranges
 
 SHADOW_SIMPLIFY = 0.02  # mm: the part's shadow (buildplate) is simplified by this much
 
@@ -47,14 +47,14 @@ def support_needed(layers: list[Layer], cfg: PrintConfig) -> list[shapely.MultiP
         air = unheld(region, below.region, 0.5 * w)
         bridged = [a for a, _ in bridges(air, region, below.region, w, cfg.bridge_angle)]
         if bridged:
-            steep = _clean(shapely.difference(steep, shapely.union_all(bridged)))
-            steep = _drop_tiny(_opening(steep, NOISE), w * w / 4.0) if not steep.is_empty else steep
+            steep = clean_polygons(shapely.difference(steep, shapely.union_all(bridged)))
+            steep = drop_tiny(opening_of(steep, NOISE), w * w / 4.0) if not steep.is_empty else steep
         if steep.is_empty:
             out.append(EMPTY)
             continue
         step = unheld(region, below.region, NOISE)
         contact = shapely.intersection(step, shapely.buffer(steep, margin + 2 * NOISE))
-        out.append(_clean(contact))
+        out.append(clean_polygons(contact))
     return out
 
 
@@ -85,25 +85,25 @@ def support_areas(layers: list[Layer], cfg: PrintConfig,
             continue
         region = layers[k].region
         if not region.is_empty:
-            column = _clean(shapely.difference(column, region))
+            column = clean_polygons(shapely.difference(column, region))
         if shadow[k] is not None and not column.is_empty:
-            column = _clean(shapely.difference(column, shadow[k]))
+            column = clean_polygons(shapely.difference(column, shadow[k]))
         if column.is_empty:
             continue
         keep_out = shapely.buffer(region, cfg.support_xy_gap + w / 2.0, join_style="mitre",
                                   mitre_limit=3.0) if not region.is_empty else EMPTY
-        area = _clean(shapely.difference(column, keep_out))
-        area = _drop_tiny(_opening(area, w / 4.0), w * w) if not area.is_empty else area
+        area = clean_polygons(shapely.difference(column, keep_out))
+        area = drop_tiny(opening_of(area, w / 4.0), w * w) if not area.is_empty else area
         if area.is_empty:
             continue
         top = EMPTY
         if k_int > 0:
             top = shapely.union_all([r for r in recent if not r.is_empty]) if any(
                 not r.is_empty for r in recent) else EMPTY
-            top = _clean(shapely.intersection(area, shapely.buffer(top, w))) if not top.is_empty else EMPTY
-            top = _drop_tiny(top, w * w) if not top.is_empty else top
-        base = _clean(shapely.difference(area, top)) if not top.is_empty else area
-        base = _drop_tiny(_opening(base, NOISE), w * w) if not base.is_empty else base
+            top = clean_polygons(shapely.intersection(area, shapely.buffer(top, w))) if not top.is_empty else EMPTY
+            top = drop_tiny(top, w * w) if not top.is_empty else top
+        base = clean_polygons(shapely.difference(area, top)) if not top.is_empty else area
+        base = drop_tiny(opening_of(base, NOISE), w * w) if not base.is_empty else base
         out[k] = (base, top)
     return out
 
@@ -113,7 +113,7 @@ def _shadows(layers: list[Layer]) -> list:
     out, acc = [], EMPTY
     for layer in layers:
         if not layer.region.is_empty:
-            acc = _clean(shapely.simplify(_union(acc, layer.region), SHADOW_SIMPLIFY))
+            acc = clean_polygons(shapely.simplify(_union(acc, layer.region), SHADOW_SIMPLIFY))
         out.append(acc)
     return out
 

@@ -312,7 +312,7 @@ def test_joint_bands_tile_each_groups_lines_and_keep_each_nozzle_in_its_area():
 
     from mnslice.features import Feature
     from mnslice.planner.groups import joint_band_passes, joint_bands, joint_fill_passes
-    from mnslice.planner.plan import _raster, _raster_y0, make_head
+    from mnslice.planner.plan import _raster, raster_y0, make_head
 
     cfg = _cfg(MATERIALS)
     head = make_head(cfg)
@@ -330,7 +330,7 @@ def test_joint_bands_tile_each_groups_lines_and_keep_each_nozzle_in_its_area():
     star = shapely.Polygon(np.column_stack([r * np.cos(a), r * np.sin(a)])).buffer(-1.0, join_style="mitre")
     disc = shapely.Point(0, 0).buffer(29.0, 128).difference(star.buffer(2.0, join_style="mitre"))
     areas = [shapely.MultiPolygon([disc]), shapely.MultiPolygon([star])]
-    y0 = _raster_y0(areas[0], 0.0, s, True)
+    y0 = raster_y0(areas[0], 0.0, s, True)
     for b in bands[::4]:
         ref = b.lateral[b.groups[0][0][0]]
         rasters = [_raster(area, 0.0, s, y0 + b.lateral[mem[0]] - ref, s, True)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import shapely
 
-from mnslice.analysis.check import _bead_lines, deposition_check
+from mnslice.analysis.check import bead_lines, deposition_check
 from mnslice.analysis.simulate import simulate
 from mnslice.analysis.timing import estimate
 from mnslice.config import load_config
@@ -107,7 +107,7 @@ def _sparse_coverage(sim, regions, w: float) -> list[float]:
     infill = sim.program.feature_names.index("Internal infill")
     out = []
     for li, reg in enumerate(regions):
-        lines = _bead_lines(dep, (dep.layer == li) & (dep.feature == infill))
+        lines = bead_lines(dep, (dep.layer == li) & (dep.feature == infill))
         union = shapely.union_all(shapely.buffer(lines, w / 2.0, cap_style="flat", join_style="mitre"))
         out.append(shapely.intersection(union, reg.sparse).area / reg.sparse.area)
     return out

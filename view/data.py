@@ -545,7 +545,7 @@ def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000,
     time, scaled to its layer's trapezoidal time. Returns ``(payload, layers with content)``."""
     import multiprocessing
 
-    from mnslice.analysis.simulate import _deposits
+    from mnslice.analysis.simulate import deposits_of
     from mnslice.analysis.stream import stream_figures
     from mnslice.gcode.reader import ChunkReader
 
@@ -576,7 +576,7 @@ def stream_view_data(path, *, jobs: int = 1, max_vertices: int = 2_000_000,
                 continue
             mv = prog.moves
             dep = (mv.e > 0) & moving_mask(mv)[:, None]
-            deposits = _deposits(prog, dep, 1.0)
+            deposits = deposits_of(prog, dep, 1.0)
             shift = prog.first_layer
             moves = Moves(**{**mv.__dict__, "layer": np.where(mv.layer >= 0, mv.layer + shift, -1)})
             deposits = Deposits(**{**deposits.__dict__,

@@ -73,6 +73,9 @@ FEATURE_COLORS = (
 )
 INFILL_FEATURES = (Feature.INTERNAL_INFILL, Feature.SOLID_INFILL, Feature.TOP_SOLID_INFILL)
 PERIMETER_FEATURES = (Feature.EXTERNAL_PERIMETER, Feature.PERIMETER)
+#: their ``;TYPE:`` names (readers of programs work by name)
+INFILL_NAMES = tuple(f.label for f in INFILL_FEATURES)
+PERIMETER_NAMES = tuple(f.label for f in PERIMETER_FEATURES)
 
 _BY_NAME = {name: i for i, name in enumerate(FEATURE_NAMES)}
 

@@ -160,7 +160,7 @@ class MaterialLayers(list):
         """``choice`` (the groups one after another) or, where the trapezoidal estimate says
         it is faster, the groups' walls one after another and their infill laid together
         (:func:`mnslice.planner.groups.joint_infill_passes`); the same start for both."""
-        from mnslice.planner.choose import LayerChooser, _first_point
+        from mnslice.planner.choose import LayerChooser, first_point
         from mnslice.planner.emit import emit_layer
         from mnslice.planner.groups import joined_layer, joint_infill_passes
         from mnslice.planner.groups import lift_toolpath as lift
@@ -177,7 +177,7 @@ class MaterialLayers(list):
         joint = joined_layer(walls + [emit_layer(LayerPlan(self[i], tuple(passes)), self.cfg)])
         if self._whole is None:
             self._whole = LayerChooser(self.cfg)
-        start = np.array([*_first_point(choice.toolpath), self[i].z - self[i].height, 0.0])
+        start = np.array([*first_point(choice.toolpath), self[i].z - self[i].height, 0.0])
         t_seq = self._whole.cycle_time(choice.toolpath, start)
         t_joint = self._whole.cycle_time(joint, start)
         if t_joint < t_seq and self._whole._fits(joint):
@@ -253,7 +253,7 @@ def copies_program(sources: list[MaterialSource], cfg: Config, count: int, *, jo
     from mnslice.errors import PlanError
     from mnslice.slicer.layers import slice_part
 
-    from .plates import PlateError, PlateSource, _program_seconds, footprint, plate_arrangements
+    from .plates import PlateError, PlateSource, program_seconds, footprint, plate_arrangements
 
     if count == 1:
         return materials_program(sources, cfg, jobs=jobs, extra=extra)
@@ -273,7 +273,7 @@ def copies_program(sources: list[MaterialSource], cfg: Config, count: int, *, jo
         except PlanError as err:   # this arrangement breaks a machine limit
             refused = refused or err
             continue
-        secs = _program_seconds(res.text, cfg) if len(cands) > 1 else 0.0
+        secs = program_seconds(res.text, cfg) if len(cands) > 1 else 0.0
         if best is None or secs < best[0]:
             best = (secs, name, res)
     if best is None:

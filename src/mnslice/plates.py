@@ -324,7 +324,7 @@ def load_sources(path: str | Path, *, units: str = "mm", scale: float = 1.0,
     from mnslice.slicer.mesh import load_part
 
     p = Path(path)
-    nodes = _threemf_nodes(p) if _is_multi_object_3mf(p) else []
+    nodes = threemf_nodes(p) if _is_multi_object_3mf(p) else []
     if len(nodes) <= 1:
         part = load_part(p, units=units, scale=scale, rotate_deg=rotate_deg, machine=machine)
         return [PlateSource(contract_name(p.name), part)]
@@ -343,7 +343,7 @@ def distinct_objects(sources: list[PlateSource], prefix: str = "") -> list[Plate
     return out
 
 
-def _threemf_nodes(path: Path) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+def threemf_nodes(path: Path) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
     """``(object name, (4, 4) placement, vertices, faces)`` of each placed object of a 3MF, in
     the file's node order."""
     import trimesh
@@ -455,7 +455,7 @@ def copy_margin_plate(cfg: Config) -> float:
     return (p.skirt_distance + p.line_width) if p.skirt_loops > 0 else p.line_width / 2.0
 
 
-def _program_seconds(text: str, cfg: Config) -> float:
+def program_seconds(text: str, cfg: Config) -> float:
     from mnslice.analysis.timing import estimate
     from mnslice.gcode.reader import read_program
 
@@ -691,7 +691,7 @@ def plate_program(sources: list[PlateSource], cfg: Config, *, keep_placement: bo
             continue
         if not _on_platform(parts, sources, cfg):
             continue
-        secs = _program_seconds(text, cfg) if len(cands) > 1 else 0.0
+        secs = program_seconds(text, cfg) if len(cands) > 1 else 0.0
         if best is None or secs < best[0]:
             best = (secs, name, text, parts, n_layers)
     if best is None and refused is not None:
