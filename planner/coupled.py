@@ -111,8 +111,9 @@ def circle_segment_roots(centre: np.ndarray, radius: float, p0: np.ndarray,
         return np.stack([(-b - root) / a, (-b + root) / a], axis=-1)
 
 
-def _hits(ring: Ring, centres: np.ndarray, radius: float) -> list[np.ndarray]:
-    """Per centre ``(n, 2)``: the sorted arc positions on ``ring`` at distance ``radius``.
+def _hits(ring: Ring, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The arc positions on ``ring`` at distance ``radius`` from centres ``(n, 2)``: ``rows (p,)``
+    (the centre of each, increasing) and ``ts (p,)`` (sorted within a centre).
 
     Candidates first (a segment meets the circle only if its midpoint lies within half its
     length of it: one matrix product per block), then the roots of those pairs alone."""
@@ -140,8 +141,7 @@ def _hits(ring: Ring, centres: np.ndarray, radius: float) -> list[np.ndarray]:
     order = np.lexsort((ts, rows))
     rows, ts = rows[order], ts[order]
     again = np.r_[np.zeros(min(len(ts), 1), bool), (rows[1:] == rows[:-1]) & (np.diff(ts) < HIT_MERGE)]
-    rows, ts = rows[~again], ts[~again]
-    return np.split(ts, np.searchsorted(rows, np.arange(1, n)))
+    return rows[~again], ts[~again]
 
 
 @dataclass(frozen=True)
@@ -206,45 +206,52 @@ def _slopes(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray) -> np.ndar
         return np.where(np.abs(den) > 1e-12, num / den, np.inf)
 
 
-def _follow(s: np.ndarray, hits: list[np.ndarray], slopes: list[np.ndarray], ring_b: Ring,
-            ratio: tuple[float, float]):
+def _follow(s: np.ndarray, ts: np.ndarray, slopes: np.ndarray, starts: np.ndarray,
+            period: float, ratio: tuple[float, float]):
     """Branches through the hits: ``[(first sample index, t list unwrapped)]``.
 
-    ``s (n + 1,)`` ends with the wrap sample (``L_A``; its hits are sample 0's); ``slopes``
-    holds ``dt/ds`` at every hit. Each branch goes on to the next sample's hit nearest its
-    prediction (``t + dt/ds ds``; the best predicted pairs first) whose step keeps ``|dt/ds|``
-    within ``ratio`` and its sign; hits that no branch takes start new branches."""
+    ``s (n + 1,)`` ends with the wrap sample (``L_A``; its hits are sample 0's); sample ``i``'s
+    hits on loop b (length ``period``) are ``ts[starts[i]:starts[i + 1]]`` (``starts (n + 1,)``),
+    ``slopes`` holds ``dt/ds`` at every hit. Each branch goes on to the next sample's hit
+    nearest its prediction (``t + dt/ds ds``; the best predicted pairs first, ties by branch
+    then hit) whose step keeps ``|dt/ds|`` within ``ratio`` and its sign; hits that no branch
+    takes start new branches. Python floats: a sample holds a few hits and branches, where
+    numpy's per-call cost is most of the time."""
     lo, hi = ratio
+    s, ts, slopes, starts = s.tolist(), ts.tolist(), slopes.tolist(), starts.tolist()
+    half = 0.5 * period
     done, active = [], []                # branch: [i0, t list, slope at last hit, step sign]
     n = len(s) - 1
     for i in range(n + 1):
-        h, g = hits[i % n], slopes[i % n]
-        if not len(h) or not active:     # every branch ends here, or every hit starts one
+        here = range(starts[i % n], starts[i % n + 1])
+        if not here or not active:       # every branch ends here, or every hit starts one
             done += active
-            active = [[i, [float(t)], float(gg), 0.0] for t, gg in zip(h, g)] if i < n else []
+            active = [[i, [ts[j]], slopes[j], 0.0] for j in here] if i < n else []
             continue
         ds = s[i] - s[i - 1]
-        taken = np.zeros(len(h), bool)
-        last = np.array([br[1][-1] for br in active])                   # (k,) every branch
-        slope = np.array([br[2] for br in active])
-        sign = np.array([br[3] for br in active])
-        steps = ring_b.wrap_diff(h[None, :] - last[:, None])             # (k, hits)
-        r = np.abs(steps) / ds
-        ok = (r >= lo) & (r <= hi) & (steps * sign[:, None] >= 0)
-        cost = np.where(ok, np.abs(steps - slope[:, None] * ds), np.inf)
-        keep = []
-        while len(h) and np.isfinite(cost).any():
-            k, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+        allowed = []                     # (cost, branch, hit, step) of the allowed steps
+        for k, (_, t, slope, sign) in enumerate(active):
+            for j in here:
+                step = (ts[j] - t[-1] + half) % period - half     # the short way round
+                r = abs(step) / ds
+                if lo <= r <= hi and step * sign >= 0:
+                    cost = abs(step - slope * ds)
+                    if cost < math.inf:
+                        allowed.append((cost, k, j, step))
+        allowed.sort()
+        moved, taken, keep = set(), set(), []
+        for _, k, j, step in allowed:
+            if k in moved or j in taken:
+                continue
             br = active[k]
-            br[1].append(br[1][-1] + float(steps[k, j]))
-            br[2], br[3] = float(g[j]), math.copysign(1.0, steps[k, j])
+            br[1].append(br[1][-1] + step)
+            br[2], br[3] = slopes[j], math.copysign(1.0, step)
             keep.append(br)
-            taken[j] = True
-            cost[k, :] = np.inf
-            cost[:, j] = np.inf
-        done += [br for br in active if not any(br is b for b in keep)]
+            moved.add(k)
+            taken.add(j)
+        done += [br for k, br in enumerate(active) if k not in moved]
         if i < n:
-            keep += [[i, [float(t)], float(gg), 0.0] for t, gg in zip(h[~taken], g[~taken])]
+            keep += [[i, [ts[j]], slopes[j], 0.0] for j in here if j not in taken]
         active = keep
     return [(br[0], br[1]) for br in done + active]
 
@@ -297,22 +304,23 @@ def _lays_once(s: np.ndarray, t: np.ndarray, ring_a: Ring, ring_b: Ring, same: b
     return int(first[0]) if len(first) else len(s)
 
 
-def _continuous(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray,
-                D: float) -> np.ndarray:
-    """``(m - 1,) bool``: the step from sample ``(s_i, t_i)`` to ``(s_i+1, t_i+1)`` of a branch
-    is one stretch of the curve ``|B(t) - A(s)| = D``: points of loop b between ``t_i`` and
-    ``t_i+1`` (at ``CONTINUITY`` of the way) each have a partner on loop a's straight piece
-    between ``s_i`` and ``s_i+1`` (samples hold every vertex of loop a), and those partners go
+def _continuous(ring_a: Ring, ring_b: Ring, s0: np.ndarray, s1: np.ndarray, t0: np.ndarray,
+                t1: np.ndarray, D: float) -> np.ndarray:
+    """``(k,) bool``: the step from sample ``(s0, t0)`` to ``(s1, t1)`` of a branch (``(k,)``
+    each: every step of every branch at once) is one stretch of the curve
+    ``|B(t) - A(s)| = D``: points of loop b between ``t0`` and ``t1`` (at ``CONTINUITY`` of
+    the way) each have a partner on loop a's straight piece between ``s0`` and ``s1`` (samples
+    hold every vertex of loop a), and those partners go
     on along it as nozzle b goes on, within ``GAP_SLACK``. Where nozzle b sweeps fast, near a
     tangency, :func:`_follow` may join a hit before a gap in which loop b is out of reach to
     one after it (two holes a diagonal apart: no point of loop b between is ``D`` from loop
     a), or step over a fold of the curve where nozzle a would have to turn back while nozzle
     b goes on (round lobes); every step of a true stretch keeps both."""
     f = np.asarray(CONTINUITY)
-    tq = t[:-1, None] + np.diff(t)[:, None] * f                                # (m - 1, q)
-    p0, p1 = ring_a.at(s[:-1]), ring_a.at(s[1:])
+    tq = t0[:, None] + (t1 - t0)[:, None] * f                                 # (k, q)
+    p0, p1 = ring_a.at(s0), ring_a.at(s1)
     lam = circle_segment_roots(ring_b.at(tq.ravel()).reshape(*tq.shape, 2), D,
-                               p0[:, None, :], p1[:, None, :], GAP_SLACK)      # (m - 1, q, 2)
+                               p0[:, None, :], p1[:, None, :], GAP_SLACK)      # (k, q, 2)
     with np.errstate(invalid="ignore"):
         on = (lam >= -1e-6) & (lam <= 1.0 + 1e-6)
     miss = np.where(on, np.abs(lam - f[None, :, None]), np.inf)
@@ -351,19 +359,27 @@ def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
     same = loop_a is loop_b or (np.shape(loop_a) == np.shape(loop_b)
                                 and np.array_equal(loop_a, loop_b))
     s = _samples(ring_a, step)
-    hits = _hits(ring_b, ring_a.at(s), D)
+    rows, ts = _hits(ring_b, ring_a.at(s), D)
     if same:
-        hits = [h[np.abs(ring_a.wrap_diff(h - si)) >= SAME_LOOP_ARC * D] for si, h in zip(s, hits)]
+        far = np.abs(ring_a.wrap_diff(ts - s[rows])) >= SAME_LOOP_ARC * D
+        rows, ts = rows[far], ts[far]
+    if not len(ts):
+        return []
     n = len(s)
     s_wrap = np.append(s, ring_a.length)
+    slopes = _slopes(ring_a, ring_b, s[rows], ts)
+    branches = _follow(s_wrap, ts, slopes, np.searchsorted(rows, np.arange(n + 1)),
+                       ring_b.length, ratio)
+    joined = [(np.where(idx <= n, s_wrap[np.minimum(idx, n)],
+                        s[np.clip(idx - n, 0, n - 1)] + ring_a.length), t, closed)
+              for idx, t, closed in _join_at_wrap(branches, n, ring_b)]
+    steps = [np.concatenate(col) for col in zip(*((sv[:-1], sv[1:], t[:-1], t[1:])
+                                                  for sv, t, _ in joined))]
+    onward = np.split(_continuous(ring_a, ring_b, *steps, D),
+                      np.cumsum([len(sv) - 1 for sv, _, _ in joined])[:-1])
     out = []
-    slopes = np.split(_slopes(ring_a, ring_b, np.repeat(s, [len(h) for h in hits]),
-                              np.concatenate(hits)), np.cumsum([len(h) for h in hits])[:-1])
-    branches = _follow(s_wrap, hits, slopes, ring_b, ratio)
-    for idx, t, closed in _join_at_wrap(branches, n, ring_b):
-        sv = np.where(idx <= n, s_wrap[np.minimum(idx, n)],
-                      s[np.clip(idx - n, 0, n - 1)] + ring_a.length)
-        gaps = np.flatnonzero(~_continuous(ring_a, ring_b, sv, t, D)) + 1
+    for (sv, t, closed), ok in zip(joined, onward):
+        gaps = np.flatnonzero(~ok) + 1
         for sv, t in zip(np.split(sv, gaps), np.split(t, gaps)):
             m = _lays_once(sv, t, ring_a, ring_b, same)
             whole = closed and not len(gaps) and m == len(sv)
