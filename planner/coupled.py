@@ -41,6 +41,9 @@ SAME_LOOP_ARC = 1.1
 TANGENT_SLACK = 1e-4
 #: mm: hits of one circle nearer than this along the ring are one (a root at a vertex)
 HIT_MERGE = 1e-6
+#: mm: a run of samples with hits this much shorter than a coupling's least length may still
+#: hold one (:func:`_in_long_runs` sums arc positions in another order than the coupling)
+RUN_SLACK = 1e-6
 #: fractions of a branch's step at which :func:`_continuous` looks for a partner on loop a
 #: (eighths: a lobe's fold of 0.1 mm fits between quarters)
 CONTINUITY = tuple(np.arange(1, 8) / 8.0)
@@ -290,6 +293,30 @@ def _join_at_wrap(branches, n: int, ring_b: Ring):
     return out
 
 
+def _in_long_runs(s: np.ndarray, rows: np.ndarray, length: float,
+                  min_length: float) -> np.ndarray:
+    """``(p,) bool`` of the hits ``rows (p,)`` (their samples' indices into ``s (n,)``, arc
+    positions on a loop of ``length``): the hit's sample lies in a run of consecutive samples
+    with hits (round the loop) at least ``min_length`` long (less ``RUN_SLACK``). A branch of
+    :func:`_follow` holds a hit at each of its samples, so every coupling lies within one such
+    run: hits outside them start branches too short to keep (a cheap exact test first)."""
+    n = len(s)
+    has = np.zeros(n, bool)
+    has[rows] = True
+    if has.all():
+        return np.ones(len(rows), bool)
+    gap = int(np.flatnonzero(~has)[0])
+    order = (np.arange(n) + gap + 1) % n                   # from a sample without hits: no
+    pos = s[order] + np.where(order <= gap, length, 0.0)   # run wraps round in this order
+    on = has[order]
+    first = on & ~np.r_[False, on[:-1]]
+    last = on & ~np.r_[on[1:], False]
+    long = pos[last] - pos[first] >= min_length - RUN_SLACK                # (runs,)
+    keep = np.zeros(n, bool)
+    keep[order] = on & long[np.maximum(np.cumsum(first) - 1, 0)]
+    return keep[rows]
+
+
 def _lays_once(s: np.ndarray, t: np.ndarray, ring_a: Ring, ring_b: Ring, same: bool) -> int:
     """Samples of the longest prefix in which no piece of a loop is laid twice (nozzle b within
     one lap of loop b; on one loop, the arcs laid by a and by b apart)."""
@@ -363,6 +390,9 @@ def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
     if same:
         far = np.abs(ring_a.wrap_diff(ts - s[rows])) >= SAME_LOOP_ARC * D
         rows, ts = rows[far], ts[far]
+    if len(ts):
+        long = _in_long_runs(s, rows, ring_a.length, min_length)
+        rows, ts = rows[long], ts[long]
     if not len(ts):
         return []
     n = len(s)
@@ -373,6 +403,9 @@ def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
     joined = [(np.where(idx <= n, s_wrap[np.minimum(idx, n)],
                         s[np.clip(idx - n, 0, n - 1)] + ring_a.length), t, closed)
               for idx, t, closed in _join_at_wrap(branches, n, ring_b)]
+    joined = [(sv, t, closed) for sv, t, closed in joined if sv[-1] - sv[0] >= min_length]
+    if not joined:   # (the stretches below are pieces of these)
+        return []
     steps = [np.concatenate(col) for col in zip(*((sv[:-1], sv[1:], t[:-1], t[1:])
                                                   for sv, t, _ in joined))]
     onward = np.split(_continuous(ring_a, ring_b, *steps, D),
