@@ -73,13 +73,14 @@ def overhang_perimeters(passes: list, air, speed: float) -> list:
     if air is None or air.is_empty or not passes:
         return passes
     shapely.prepare(air)
+    lines = shapely.linestrings(np.stack([[p.origin, p.end] for p in passes]))   # (k,)
+    touch = shapely.intersects(air, lines)           # all at once: most passes miss the air
     out = []
-    for p in passes:
+    for p, line, over in zip(passes, lines, touch):
         if int(p.feature) not in _PERIMETERS:
             out.append(p)
             continue
         if isinstance(p, CoupledPass):
-            line = shapely.linestrings(np.stack([p.origin, p.end]))
             if p.length > 0 and shapely.length(shapely.intersection(line, air)) > 0.5 * float(
                     np.hypot(*(p.end - p.origin))):
                 p = replace(p, feature=Feature.OVERHANG_PERIMETER)
@@ -88,8 +89,7 @@ def overhang_perimeters(passes: list, air, speed: float) -> list:
         if p.length < MIN_AIR_RUN:
             out.append(p)
             continue
-        line = shapely.linestrings(np.stack([p.origin, p.end]))
-        if not shapely.intersects(air, line):
+        if not over:
             out.append(p)
             continue
         intervals = _air_intervals(line, air)
