@@ -360,13 +360,38 @@ def _continuous(ring_a: Ring, ring_b: Ring, s0: np.ndarray, s1: np.ndarray, t0: 
     return np.isfinite(miss.min(axis=-1)).all(axis=1) & onward
 
 
-def _within_reach(a: np.ndarray, b: np.ndarray, D: float) -> bool:
-    """Whether some point of ``a (m, 2)`` and some point of ``b (k, 2)`` can be ``D`` apart,
-    judged by their bounding boxes (a cheap test before the circle-segment test)."""
-    lo_a, hi_a, lo_b, hi_b = a.min(axis=0), a.max(axis=0), b.min(axis=0), b.max(axis=0)
+def within_reach(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray,
+                 D: float) -> np.ndarray:
+    """Whether some point of a box ``lo_a .. hi_a`` and some point of a box ``lo_b .. hi_b``
+    (``(..., 2)`` each, broadcast) can be ``D`` apart: ``(...) bool`` (a loop's bounding box:
+    a cheap test before the circle-segment test)."""
     gap = np.maximum(0.0, np.maximum(lo_a - hi_b, lo_b - hi_a))
     span = np.maximum(hi_a, hi_b) - np.minimum(lo_a, lo_b)
-    return float(np.hypot(*gap)) <= D <= float(np.hypot(*span))
+    return (np.hypot(gap[..., 0], gap[..., 1]) <= D) & (D <= np.hypot(span[..., 0], span[..., 1]))
+
+
+def reach_matrix(loops: list[np.ndarray], D: float) -> np.ndarray:
+    """``(m, m) bool``: :func:`within_reach` of every two of ``loops`` (each ``(k, 2)``) at once
+    (where it is False, :func:`find_couplings` finds none)."""
+    lo = np.array([np.asarray(lp, float).min(axis=0) for lp in loops]).reshape(-1, 2)
+    hi = np.array([np.asarray(lp, float).max(axis=0) for lp in loops]).reshape(-1, 2)
+    return within_reach(lo[:, None], hi[:, None], lo[None], hi[None], D)
+
+
+#: rings :func:`find_couplings` keeps (per process): one loop meets many partners and offsets
+RING_CACHE_SIZE = 1024
+_RINGS: dict = {}
+
+
+def _ring(points: np.ndarray) -> Ring:
+    """``Ring(points)``, remembered by the points' bytes."""
+    key = (points.shape, points.tobytes())
+    ring = _RINGS.get(key)
+    if ring is None:
+        if len(_RINGS) >= RING_CACHE_SIZE:
+            _RINGS.clear()
+        ring = _RINGS[key] = Ring(points)
+    return ring
 
 
 def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
@@ -380,9 +405,10 @@ def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
     within ``ratio`` times nozzle a's. Stretches shorter than ``min_length`` (on loop a) are
     dropped. Sorted longest first."""
     D = float(np.hypot(*np.asarray(d, float)))
-    if not _within_reach(np.asarray(loop_a, float), np.asarray(loop_b, float), D):
+    a, b = np.asarray(loop_a, float), np.asarray(loop_b, float)
+    if not within_reach(a.min(axis=0), a.max(axis=0), b.min(axis=0), b.max(axis=0), D):
         return []
-    ring_a, ring_b = Ring(loop_a), Ring(loop_b)
+    ring_a, ring_b = _ring(a), _ring(b)
     same = loop_a is loop_b or (np.shape(loop_a) == np.shape(loop_b)
                                 and np.array_equal(loop_a, loop_b))
     s = _samples(ring_a, step)

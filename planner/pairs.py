@@ -26,7 +26,7 @@ from mnslice.analysis.timing import estimate
 from mnslice.slicer.model import Layer
 
 from .coupled import (Coupling, CoupledMoves, Ring, _check, _program, chord_swings,
-                      coupled_moves, find_couplings)
+                      coupled_moves, find_couplings, reach_matrix)
 from .emit import emit_layer
 from .head import Head
 from .limits import limit_violation
@@ -443,9 +443,10 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
         a, b = group[0]
         d = o[b] - o[a]
         D = float(np.hypot(*d))
+        reach = reach_matrix(rings, D)
         for ia in range(len(rings)):
             for ib in range(len(rings)):
-                cs = _found(rings[ia], rings[ib], d, MIN_GREEDY * D)
+                cs = _found(rings[ia], rings[ib], d, MIN_GREEDY * D) if reach[ia, ib] else []
                 if swing_max is not None:
                     level = chord_swings(cs, loops[ia], loops[ib]) <= swing_max
                     cs = [c for c, ok in zip(cs, level) if ok]
