@@ -161,14 +161,16 @@ _FOUND: dict = {}
 def _found(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, min_length: float) -> list[Coupling]:
     """``find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO, min_length=min_length)``,
     remembered: the same rings recur (in a group alone and joined with a neighbour, in the one-
-    coupling search and the greedy one, up a prismatic part at other platform angles). Found
+    coupling search and the greedy one, up a prismatic part at other platform angles), and
+    offsets of one length (a square head's sides) find the same couplings: kept by ``|d|``. Found
     once down to the shorter of the two searches' lengths (``MIN_GREEDY`` nozzle distances),
     longer ones kept by the same test (``find_couplings`` only drops the short at the end)."""
     a, b = np.asarray(loop_a, float), np.asarray(loop_b, float)
-    key = (a.shape, a.tobytes(), b.shape, b.tobytes(), np.asarray(d, float).tobytes())
+    D = float(np.hypot(*np.asarray(d, float)))   # (all find_couplings takes of d)
+    key = (a.shape, a.tobytes(), b.shape, b.tobytes(), D)
     found = _FOUND.get(key)
     if found is None:
-        shortest = MIN_GREEDY * float(np.hypot(*d))
+        shortest = MIN_GREEDY * D
         if len(_FOUND) >= FOUND_CACHE_SIZE:
             _FOUND.clear()
         found = _FOUND[key] = (shortest, find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO,
