@@ -673,21 +673,23 @@ def _exact(ring_a: Ring, ring_b: Ring, s, t, o, tol: float, D: float, digits: in
     return s, t, st, dev, lengths
 
 
-def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, tol: float, digits: int):
+def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, checked: tuple,
+              tol: float, digits: int):
     """States ``(m, 3)`` smoothed where that keeps both nozzles within ``tol`` (the exact ones
     elsewhere): on polygonal loops the exact head position jitters by a fraction of ``tol``
-    from vertex to vertex, and the firmware plans by the X/Y speed of each move."""
+    from vertex to vertex, and the firmware plans by the X/Y speed of each move. With their
+    :func:`_check` ``(dev, lengths)`` (``checked``: the exact states')."""
     if len(s) < 4:
-        return exact
+        return exact, checked
     smooth = _local_quadratic(s, _states(ring_a, ring_b, s, t, o))
     use = np.ones(len(s), bool)
     use[[0, -1]] = False                       # the stretch starts and ends exactly
     while True:
         st = np.round(np.where(use[:, None], smooth, exact), digits)
-        dev, _ = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
         ends = np.union1d(*[np.flatnonzero(dev.max(axis=1) > tol) + k for k in (0, 1)])
         if not use[ends].any():                # within tol, or as exact as it gets
-            return st
+            return st, (dev, lengths)
         use[ends] = False
 
 
@@ -735,10 +737,15 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
     s, t = _with_b_vertices(ring_a, ring_b, coupling, coupling.s[keep], coupling.t[keep], D)
     tol = line_width / 20.0
     s, t, exact, dev, lengths = _exact(ring_a, ring_b, s, t, o, tol, D, digits, max_rounds)
-    smooth = _smoothed(ring_a, ring_b, s, t, o, exact, tol, digits)
-    best = None
-    for st in (exact, smooth, _held(smooth, 0.25 * tol), _held(smooth, 0.5 * tol)):
-        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+    smooth, checked = _smoothed(ring_a, ring_b, s, t, o, exact, (dev, lengths), tol, digits)
+    tried = [(exact, (dev, lengths)), (smooth, checked),
+             (_held(smooth, 0.25 * tol), None), (_held(smooth, 0.5 * tol), None)]
+    best, seen = None, []
+    for st, checked in tried:
+        if any(np.array_equal(st, other) for other in seen):   # the same states: no faster
+            continue
+        seen.append(st)
+        dev, lengths = checked or _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
         if st is not exact and dev.max() > tol:
             continue
         T, feed = _timed(st, lengths, speed, machine)
