@@ -221,14 +221,20 @@ def _follow(s: np.ndarray, ts: np.ndarray, slopes: np.ndarray, starts: np.ndarra
     takes start new branches. Python floats: a sample holds a few hits and branches, where
     numpy's per-call cost is most of the time."""
     lo, hi = ratio
+    n = len(s) - 1
+    count = np.diff(starts)
+    with_hits = np.flatnonzero(count).tolist() + ([n] if count[0] else [])   # (n: sample 0's)
     s, ts, slopes, starts = s.tolist(), ts.tolist(), slopes.tolist(), starts.tolist()
     half = 0.5 * period
     done, active = [], []                # branch: [i0, t list, slope at last hit, step sign]
-    n = len(s) - 1
-    for i in range(n + 1):
-        here = range(starts[i % n], starts[i % n + 1])
-        if not here or not active:       # every branch ends here, or every hit starts one
+    last = -2
+    for i in with_hits:
+        if i != last + 1:                # samples without hits since: every branch ended
             done += active
+            active = []
+        last = i
+        here = range(starts[i % n], starts[i % n + 1])
+        if not active:                   # every hit starts a branch
             active = [[i, [ts[j]], slopes[j], 0.0] for j in here] if i < n else []
             continue
         ds = s[i] - s[i - 1]
