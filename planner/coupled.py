@@ -41,6 +41,9 @@ SAME_LOOP_ARC = 1.1
 TANGENT_SLACK = 1e-4
 #: mm: hits of one circle nearer than this along the ring are one (a root at a vertex)
 HIT_MERGE = 1e-6
+#: mm: a run of samples with hits this much shorter than a coupling's least length may still
+#: hold one (:func:`_in_long_runs` sums arc positions in another order than the coupling)
+RUN_SLACK = 1e-6
 #: fractions of a branch's step at which :func:`_continuous` looks for a partner on loop a
 #: (eighths: a lobe's fold of 0.1 mm fits between quarters)
 CONTINUITY = tuple(np.arange(1, 8) / 8.0)
@@ -111,8 +114,9 @@ def circle_segment_roots(centre: np.ndarray, radius: float, p0: np.ndarray,
         return np.stack([(-b - root) / a, (-b + root) / a], axis=-1)
 
 
-def _hits(ring: Ring, centres: np.ndarray, radius: float) -> list[np.ndarray]:
-    """Per centre ``(n, 2)``: the sorted arc positions on ``ring`` at distance ``radius``.
+def _hits(ring: Ring, centres: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """The arc positions on ``ring`` at distance ``radius`` from centres ``(n, 2)``: ``rows (p,)``
+    (the centre of each, increasing) and ``ts (p,)`` (sorted within a centre).
 
     Candidates first (a segment meets the circle only if its midpoint lies within half its
     length of it: one matrix product per block), then the roots of those pairs alone."""
@@ -140,8 +144,7 @@ def _hits(ring: Ring, centres: np.ndarray, radius: float) -> list[np.ndarray]:
     order = np.lexsort((ts, rows))
     rows, ts = rows[order], ts[order]
     again = np.r_[np.zeros(min(len(ts), 1), bool), (rows[1:] == rows[:-1]) & (np.diff(ts) < HIT_MERGE)]
-    rows, ts = rows[~again], ts[~again]
-    return np.split(ts, np.searchsorted(rows, np.arange(1, n)))
+    return rows[~again], ts[~again]
 
 
 @dataclass(frozen=True)
@@ -206,45 +209,58 @@ def _slopes(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray) -> np.ndar
         return np.where(np.abs(den) > 1e-12, num / den, np.inf)
 
 
-def _follow(s: np.ndarray, hits: list[np.ndarray], slopes: list[np.ndarray], ring_b: Ring,
-            ratio: tuple[float, float]):
+def _follow(s: np.ndarray, ts: np.ndarray, slopes: np.ndarray, starts: np.ndarray,
+            period: float, ratio: tuple[float, float]):
     """Branches through the hits: ``[(first sample index, t list unwrapped)]``.
 
-    ``s (n + 1,)`` ends with the wrap sample (``L_A``; its hits are sample 0's); ``slopes``
-    holds ``dt/ds`` at every hit. Each branch goes on to the next sample's hit nearest its
-    prediction (``t + dt/ds ds``; the best predicted pairs first) whose step keeps ``|dt/ds|``
-    within ``ratio`` and its sign; hits that no branch takes start new branches."""
+    ``s (n + 1,)`` ends with the wrap sample (``L_A``; its hits are sample 0's); sample ``i``'s
+    hits on loop b (length ``period``) are ``ts[starts[i]:starts[i + 1]]`` (``starts (n + 1,)``),
+    ``slopes`` holds ``dt/ds`` at every hit. Each branch goes on to the next sample's hit
+    nearest its prediction (``t + dt/ds ds``; the best predicted pairs first, ties by branch
+    then hit) whose step keeps ``|dt/ds|`` within ``ratio`` and its sign; hits that no branch
+    takes start new branches. Python floats: a sample holds a few hits and branches, where
+    numpy's per-call cost is most of the time."""
     lo, hi = ratio
-    done, active = [], []                # branch: [i0, t list, slope at last hit, step sign]
     n = len(s) - 1
-    for i in range(n + 1):
-        h, g = hits[i % n], slopes[i % n]
-        if not len(h) or not active:     # every branch ends here, or every hit starts one
+    count = np.diff(starts)
+    with_hits = np.flatnonzero(count).tolist() + ([n] if count[0] else [])   # (n: sample 0's)
+    s, ts, slopes, starts = s.tolist(), ts.tolist(), slopes.tolist(), starts.tolist()
+    half = 0.5 * period
+    done, active = [], []                # branch: [i0, t list, slope at last hit, step sign]
+    last = -2
+    for i in with_hits:
+        if i != last + 1:                # samples without hits since: every branch ended
             done += active
-            active = [[i, [float(t)], float(gg), 0.0] for t, gg in zip(h, g)] if i < n else []
+            active = []
+        last = i
+        here = range(starts[i % n], starts[i % n + 1])
+        if not active:                   # every hit starts a branch
+            active = [[i, [ts[j]], slopes[j], 0.0] for j in here] if i < n else []
             continue
         ds = s[i] - s[i - 1]
-        taken = np.zeros(len(h), bool)
-        last = np.array([br[1][-1] for br in active])                   # (k,) every branch
-        slope = np.array([br[2] for br in active])
-        sign = np.array([br[3] for br in active])
-        steps = ring_b.wrap_diff(h[None, :] - last[:, None])             # (k, hits)
-        r = np.abs(steps) / ds
-        ok = (r >= lo) & (r <= hi) & (steps * sign[:, None] >= 0)
-        cost = np.where(ok, np.abs(steps - slope[:, None] * ds), np.inf)
-        keep = []
-        while len(h) and np.isfinite(cost).any():
-            k, j = np.unravel_index(int(np.argmin(cost)), cost.shape)
+        allowed = []                     # (cost, branch, hit, step) of the allowed steps
+        for k, (_, t, slope, sign) in enumerate(active):
+            for j in here:
+                step = (ts[j] - t[-1] + half) % period - half     # the short way round
+                r = abs(step) / ds
+                if lo <= r <= hi and step * sign >= 0:
+                    cost = abs(step - slope * ds)
+                    if cost < math.inf:
+                        allowed.append((cost, k, j, step))
+        allowed.sort()
+        moved, taken, keep = set(), set(), []
+        for _, k, j, step in allowed:
+            if k in moved or j in taken:
+                continue
             br = active[k]
-            br[1].append(br[1][-1] + float(steps[k, j]))
-            br[2], br[3] = float(g[j]), math.copysign(1.0, steps[k, j])
+            br[1].append(br[1][-1] + step)
+            br[2], br[3] = slopes[j], math.copysign(1.0, step)
             keep.append(br)
-            taken[j] = True
-            cost[k, :] = np.inf
-            cost[:, j] = np.inf
-        done += [br for br in active if not any(br is b for b in keep)]
+            moved.add(k)
+            taken.add(j)
+        done += [br for k, br in enumerate(active) if k not in moved]
         if i < n:
-            keep += [[i, [float(t)], float(gg), 0.0] for t, gg in zip(h[~taken], g[~taken])]
+            keep += [[i, [ts[j]], slopes[j], 0.0] for j in here if j not in taken]
         active = keep
     return [(br[0], br[1]) for br in done + active]
 
@@ -283,6 +299,30 @@ def _join_at_wrap(branches, n: int, ring_b: Ring):
     return out
 
 
+def _in_long_runs(s: np.ndarray, rows: np.ndarray, length: float,
+                  min_length: float) -> np.ndarray:
+    """``(p,) bool`` of the hits ``rows (p,)`` (their samples' indices into ``s (n,)``, arc
+    positions on a loop of ``length``): the hit's sample lies in a run of consecutive samples
+    with hits (round the loop) at least ``min_length`` long (less ``RUN_SLACK``). A branch of
+    :func:`_follow` holds a hit at each of its samples, so every coupling lies within one such
+    run: hits outside them start branches too short to keep (a cheap exact test first)."""
+    n = len(s)
+    has = np.zeros(n, bool)
+    has[rows] = True
+    if has.all():
+        return np.ones(len(rows), bool)
+    gap = int(np.flatnonzero(~has)[0])
+    order = (np.arange(n) + gap + 1) % n                   # from a sample without hits: no
+    pos = s[order] + np.where(order <= gap, length, 0.0)   # run wraps round in this order
+    on = has[order]
+    first = on & ~np.r_[False, on[:-1]]
+    last = on & ~np.r_[on[1:], False]
+    long = pos[last] - pos[first] >= min_length - RUN_SLACK                # (runs,)
+    keep = np.zeros(n, bool)
+    keep[order] = on & long[np.maximum(np.cumsum(first) - 1, 0)]
+    return keep[rows]
+
+
 def _lays_once(s: np.ndarray, t: np.ndarray, ring_a: Ring, ring_b: Ring, same: bool) -> int:
     """Samples of the longest prefix in which no piece of a loop is laid twice (nozzle b within
     one lap of loop b; on one loop, the arcs laid by a and by b apart)."""
@@ -297,22 +337,23 @@ def _lays_once(s: np.ndarray, t: np.ndarray, ring_a: Ring, ring_b: Ring, same: b
     return int(first[0]) if len(first) else len(s)
 
 
-def _continuous(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray,
-                D: float) -> np.ndarray:
-    """``(m - 1,) bool``: the step from sample ``(s_i, t_i)`` to ``(s_i+1, t_i+1)`` of a branch
-    is one stretch of the curve ``|B(t) - A(s)| = D``: points of loop b between ``t_i`` and
-    ``t_i+1`` (at ``CONTINUITY`` of the way) each have a partner on loop a's straight piece
-    between ``s_i`` and ``s_i+1`` (samples hold every vertex of loop a), and those partners go
+def _continuous(ring_a: Ring, ring_b: Ring, s0: np.ndarray, s1: np.ndarray, t0: np.ndarray,
+                t1: np.ndarray, D: float) -> np.ndarray:
+    """``(k,) bool``: the step from sample ``(s0, t0)`` to ``(s1, t1)`` of a branch (``(k,)``
+    each: every step of every branch at once) is one stretch of the curve
+    ``|B(t) - A(s)| = D``: points of loop b between ``t0`` and ``t1`` (at ``CONTINUITY`` of
+    the way) each have a partner on loop a's straight piece between ``s0`` and ``s1`` (samples
+    hold every vertex of loop a), and those partners go
     on along it as nozzle b goes on, within ``GAP_SLACK``. Where nozzle b sweeps fast, near a
     tangency, :func:`_follow` may join a hit before a gap in which loop b is out of reach to
     one after it (two holes a diagonal apart: no point of loop b between is ``D`` from loop
     a), or step over a fold of the curve where nozzle a would have to turn back while nozzle
     b goes on (round lobes); every step of a true stretch keeps both."""
     f = np.asarray(CONTINUITY)
-    tq = t[:-1, None] + np.diff(t)[:, None] * f                                # (m - 1, q)
-    p0, p1 = ring_a.at(s[:-1]), ring_a.at(s[1:])
+    tq = t0[:, None] + (t1 - t0)[:, None] * f                                 # (k, q)
+    p0, p1 = ring_a.at(s0), ring_a.at(s1)
     lam = circle_segment_roots(ring_b.at(tq.ravel()).reshape(*tq.shape, 2), D,
-                               p0[:, None, :], p1[:, None, :], GAP_SLACK)      # (m - 1, q, 2)
+                               p0[:, None, :], p1[:, None, :], GAP_SLACK)      # (k, q, 2)
     with np.errstate(invalid="ignore"):
         on = (lam >= -1e-6) & (lam <= 1.0 + 1e-6)
     miss = np.where(on, np.abs(lam - f[None, :, None]), np.inf)
@@ -325,13 +366,38 @@ def _continuous(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray,
     return np.isfinite(miss.min(axis=-1)).all(axis=1) & onward
 
 
-def _within_reach(a: np.ndarray, b: np.ndarray, D: float) -> bool:
-    """Whether some point of ``a (m, 2)`` and some point of ``b (k, 2)`` can be ``D`` apart,
-    judged by their bounding boxes (a cheap test before the circle-segment test)."""
-    lo_a, hi_a, lo_b, hi_b = a.min(axis=0), a.max(axis=0), b.min(axis=0), b.max(axis=0)
+def within_reach(lo_a: np.ndarray, hi_a: np.ndarray, lo_b: np.ndarray, hi_b: np.ndarray,
+                 D: float) -> np.ndarray:
+    """Whether some point of a box ``lo_a .. hi_a`` and some point of a box ``lo_b .. hi_b``
+    (``(..., 2)`` each, broadcast) can be ``D`` apart: ``(...) bool`` (a loop's bounding box:
+    a cheap test before the circle-segment test)."""
     gap = np.maximum(0.0, np.maximum(lo_a - hi_b, lo_b - hi_a))
     span = np.maximum(hi_a, hi_b) - np.minimum(lo_a, lo_b)
-    return float(np.hypot(*gap)) <= D <= float(np.hypot(*span))
+    return (np.hypot(gap[..., 0], gap[..., 1]) <= D) & (D <= np.hypot(span[..., 0], span[..., 1]))
+
+
+def reach_matrix(loops: list[np.ndarray], D: float) -> np.ndarray:
+    """``(m, m) bool``: :func:`within_reach` of every two of ``loops`` (each ``(k, 2)``) at once
+    (where it is False, :func:`find_couplings` finds none)."""
+    lo = np.array([np.asarray(lp, float).min(axis=0) for lp in loops]).reshape(-1, 2)
+    hi = np.array([np.asarray(lp, float).max(axis=0) for lp in loops]).reshape(-1, 2)
+    return within_reach(lo[:, None], hi[:, None], lo[None], hi[None], D)
+
+
+#: rings :func:`find_couplings` keeps (per process): one loop meets many partners and offsets
+RING_CACHE_SIZE = 1024
+_RINGS: dict = {}
+
+
+def _ring(points: np.ndarray) -> Ring:
+    """``Ring(points)``, remembered by the points' bytes."""
+    key = (points.shape, points.tobytes())
+    ring = _RINGS.get(key)
+    if ring is None:
+        if len(_RINGS) >= RING_CACHE_SIZE:
+            _RINGS.clear()
+        ring = _RINGS[key] = Ring(points)
+    return ring
 
 
 def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
@@ -345,25 +411,40 @@ def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
     within ``ratio`` times nozzle a's. Stretches shorter than ``min_length`` (on loop a) are
     dropped. Sorted longest first."""
     D = float(np.hypot(*np.asarray(d, float)))
-    if not _within_reach(np.asarray(loop_a, float), np.asarray(loop_b, float), D):
+    a, b = np.asarray(loop_a, float), np.asarray(loop_b, float)
+    if not within_reach(a.min(axis=0), a.max(axis=0), b.min(axis=0), b.max(axis=0), D):
         return []
-    ring_a, ring_b = Ring(loop_a), Ring(loop_b)
+    ring_a, ring_b = _ring(a), _ring(b)
     same = loop_a is loop_b or (np.shape(loop_a) == np.shape(loop_b)
                                 and np.array_equal(loop_a, loop_b))
     s = _samples(ring_a, step)
-    hits = _hits(ring_b, ring_a.at(s), D)
+    rows, ts = _hits(ring_b, ring_a.at(s), D)
     if same:
-        hits = [h[np.abs(ring_a.wrap_diff(h - si)) >= SAME_LOOP_ARC * D] for si, h in zip(s, hits)]
+        far = np.abs(ring_a.wrap_diff(ts - s[rows])) >= SAME_LOOP_ARC * D
+        rows, ts = rows[far], ts[far]
+    if len(ts):
+        long = _in_long_runs(s, rows, ring_a.length, min_length)
+        rows, ts = rows[long], ts[long]
+    if not len(ts):
+        return []
     n = len(s)
     s_wrap = np.append(s, ring_a.length)
+    slopes = _slopes(ring_a, ring_b, s[rows], ts)
+    branches = _follow(s_wrap, ts, slopes, np.searchsorted(rows, np.arange(n + 1)),
+                       ring_b.length, ratio)
+    joined = [(np.where(idx <= n, s_wrap[np.minimum(idx, n)],
+                        s[np.clip(idx - n, 0, n - 1)] + ring_a.length), t, closed)
+              for idx, t, closed in _join_at_wrap(branches, n, ring_b)]
+    joined = [(sv, t, closed) for sv, t, closed in joined if sv[-1] - sv[0] >= min_length]
+    if not joined:   # (the stretches below are pieces of these)
+        return []
+    steps = [np.concatenate(col) for col in zip(*((sv[:-1], sv[1:], t[:-1], t[1:])
+                                                  for sv, t, _ in joined))]
+    onward = np.split(_continuous(ring_a, ring_b, *steps, D),
+                      np.cumsum([len(sv) - 1 for sv, _, _ in joined])[:-1])
     out = []
-    slopes = np.split(_slopes(ring_a, ring_b, np.repeat(s, [len(h) for h in hits]),
-                              np.concatenate(hits)), np.cumsum([len(h) for h in hits])[:-1])
-    branches = _follow(s_wrap, hits, slopes, ring_b, ratio)
-    for idx, t, closed in _join_at_wrap(branches, n, ring_b):
-        sv = np.where(idx <= n, s_wrap[np.minimum(idx, n)],
-                      s[np.clip(idx - n, 0, n - 1)] + ring_a.length)
-        gaps = np.flatnonzero(~_continuous(ring_a, ring_b, sv, t, D)) + 1
+    for (sv, t, closed), ok in zip(joined, onward):
+        gaps = np.flatnonzero(~ok) + 1
         for sv, t in zip(np.split(sv, gaps), np.split(t, gaps)):
             m = _lays_once(sv, t, ring_a, ring_b, same)
             whole = closed and not len(gaps) and m == len(sv)
@@ -598,21 +679,23 @@ def _exact(ring_a: Ring, ring_b: Ring, s, t, o, tol: float, D: float, digits: in
     return s, t, st, dev, lengths
 
 
-def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, tol: float, digits: int):
+def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, checked: tuple,
+              tol: float, digits: int):
     """States ``(m, 3)`` smoothed where that keeps both nozzles within ``tol`` (the exact ones
     elsewhere): on polygonal loops the exact head position jitters by a fraction of ``tol``
-    from vertex to vertex, and the firmware plans by the X/Y speed of each move."""
+    from vertex to vertex, and the firmware plans by the X/Y speed of each move. With their
+    :func:`_check` ``(dev, lengths)`` (``checked``: the exact states')."""
     if len(s) < 4:
-        return exact
+        return exact, checked
     smooth = _local_quadratic(s, _states(ring_a, ring_b, s, t, o))
     use = np.ones(len(s), bool)
     use[[0, -1]] = False                       # the stretch starts and ends exactly
     while True:
         st = np.round(np.where(use[:, None], smooth, exact), digits)
-        dev, _ = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
         ends = np.union1d(*[np.flatnonzero(dev.max(axis=1) > tol) + k for k in (0, 1)])
         if not use[ends].any():                # within tol, or as exact as it gets
-            return st
+            return st, (dev, lengths)
         use[ends] = False
 
 
@@ -660,10 +743,15 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
     s, t = _with_b_vertices(ring_a, ring_b, coupling, coupling.s[keep], coupling.t[keep], D)
     tol = line_width / 20.0
     s, t, exact, dev, lengths = _exact(ring_a, ring_b, s, t, o, tol, D, digits, max_rounds)
-    smooth = _smoothed(ring_a, ring_b, s, t, o, exact, tol, digits)
-    best = None
-    for st in (exact, smooth, _held(smooth, 0.25 * tol), _held(smooth, 0.5 * tol)):
-        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+    smooth, checked = _smoothed(ring_a, ring_b, s, t, o, exact, (dev, lengths), tol, digits)
+    tried = [(exact, (dev, lengths)), (smooth, checked),
+             (_held(smooth, 0.25 * tol), None), (_held(smooth, 0.5 * tol), None)]
+    best, seen = None, []
+    for st, checked in tried:
+        if any(np.array_equal(st, other) for other in seen):   # the same states: no faster
+            continue
+        seen.append(st)
+        dev, lengths = checked or _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
         if st is not exact and dev.max() > tol:
             continue
         T, feed = _timed(st, lengths, speed, machine)
