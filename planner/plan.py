@@ -202,12 +202,19 @@ def _others_lay(passes: list[Pass]) -> bool:
     return any(len(p.spans) and bool((p.spans[:, 0] != 0).any()) for p in passes)
 
 
+def _lateral_bounds(area, angle: float) -> tuple[float, float]:
+    """The lowest and highest lateral position of ``area`` across lines at ``angle`` degrees
+    (its y extent in the frame rotated by ``-angle``)."""
+    b = shapely.affinity.rotate(area, -angle, origin=(0, 0)).bounds
+    return b[1], b[3]
+
+
 def raster_y0(area, angle: float, spacing: float, solid: bool) -> float:
     """Lateral position of line 0: solid areas start half a spacing inside their lowest point
-    (in the frame rotated by ``-angle``), sparse ones on a grid fixed to the part frame."""
+    (:func:`_lateral_bounds`), sparse ones on a grid fixed to the part frame."""
     if not solid:
         return 0.0
-    return shapely.affinity.rotate(area, -angle, origin=(0, 0)).bounds[1] + spacing / 2.0
+    return _lateral_bounds(area, angle)[0] + spacing / 2.0
 
 
 #: a line piece whose centre keeps at least ``HUG_DEPTH * w`` inside its area over less
@@ -702,7 +709,8 @@ class LayerPlanner:
         start = (self.u, self.cursor)
         walls = self._body_passes(sub, idx)
         self.u, self.cursor = start
-        across = _width_across(island, angle)
+        lo, hi = _lateral_bounds(island, angle)
+        across = hi - lo
         outer = self._speed("external_perimeter_speed", idx)
         inner = self._speed("perimeter_speed", idx)
         best, best_s = [], (1.0 - STRIP_SAVING) * self._from_cursor(walls)
@@ -848,12 +856,6 @@ def _radial_groups(area) -> list:
             groups.append([i])
             reach = hi[i]
     return [shapely.MultiPolygon(list(polys[g])) for g in reversed(groups)]
-
-
-def _width_across(area, angle: float) -> float:
-    """The extent of ``area`` across the direction ``angle`` (degrees)."""
-    b = shapely.affinity.rotate(area, -angle, origin=(0, 0)).bounds
-    return b[3] - b[1]
 
 
 def _multi(geom) -> shapely.MultiPolygon:
