@@ -114,7 +114,6 @@ def _solid_nozzles_and_overlap(path, **print_fields):
     return set(np.unique(sim.deposits.nozzle[solid]).tolist()), deposition_check(sim, path)
 
 
-@pytest.mark.slow
 def test_coarse_solid_infill_keeps_off_a_thin_rings_walls(tmp_path):
     """A 4 mm wide ring: the coarse pair's straight 0.9 mm solid beads would lay 3 % of the
     layer over the walls (their flat ends meet the curved edges at a slant), so the fine pair

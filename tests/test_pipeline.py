@@ -66,9 +66,7 @@ def test_outer_perimeter_first_and_last(tmp_path):
 
 
 @pytest.mark.parametrize("preset,model,strategy", [
-    ("single", "ring", "fast"),
-    pytest.param("linear2", "ring", "fast", marks=pytest.mark.slow),
-    pytest.param("square4", "ring", "fast", marks=pytest.mark.slow),
+    ("single", "ring", "fast"), ("linear2", "ring", "fast"), ("square4", "ring", "fast"),
     ("linear2", "square_50", "thesis"), ("square4", "square_50", "thesis")])
 def test_concentric_infill(tmp_path, preset, model, strategy):
     """Concentric rings; the thesis plan lays n (linear) or 2 (polygon) rings at once. (The fast

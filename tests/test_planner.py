@@ -80,9 +80,7 @@ def _read(tmp_path_factory, preset, model, strategy="fast"):
     return cfg, text, prog, simulate(prog, times=tm.time), tm
 
 
-CASES = [pytest.param(p, m, marks=pytest.mark.slow) if m == "ring" and p != "square4"
-         else (p, m)           # the ring takes ~20 s a preset: square4's runs by default
-         for p in ("linear2", "triangle3", "square4")
+CASES = [(p, m) for p in ("linear2", "triangle3", "square4")
          for m in ("square_25", "square_50", "square_100", "spear", "star", "ring")]
 
 
