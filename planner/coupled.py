@@ -542,7 +542,7 @@ def _bending(ring: Ring, v: np.ndarray) -> np.ndarray:
     return np.flatnonzero((hi - lo > eps) & (index(hi - eps) > index(lo + eps)))
 
 
-def _check(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndarray, np.ndarray]:
+def move_deviations(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndarray, np.ndarray]:
     """Per move: each nozzle's largest distance from its loop ``(m - 1, 2)`` (the nearest of
     the move's own straight piece and its neighbours') and its path length ``(m - 1, 2)``,
     by dense sampling of the interpolated motion; a move over a vertex of its loop (where no
@@ -671,7 +671,7 @@ def _exact(ring_a: Ring, ring_b: Ring, s, t, o, tol: float, D: float, digits: in
     ``tol``: ``s, t, states (m, 3), dev (m - 1, 2), lengths (m - 1, 2)``."""
     for rounds in range(max_rounds + 1):
         st = np.round(_states(ring_a, ring_b, s, t, o), digits)
-        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        dev, lengths = move_deviations(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
         bad = (dev.max(axis=1) > tol) & (np.maximum(np.diff(s), np.abs(np.diff(t))) > 1e-4)
         if not bad.any() or rounds == max_rounds:     # the states of these samples
             break
@@ -684,7 +684,7 @@ def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, checked: t
     """States ``(m, 3)`` smoothed where that keeps both nozzles within ``tol`` (the exact ones
     elsewhere): on polygonal loops the exact head position jitters by a fraction of ``tol``
     from vertex to vertex, and the firmware plans by the X/Y speed of each move. With their
-    :func:`_check` ``(dev, lengths)`` (``checked``: the exact states')."""
+    :func:`move_deviations` ``(dev, lengths)`` (``checked``: the exact states')."""
     if len(s) < 4:
         return exact, checked
     smooth = _local_quadratic(s, _states(ring_a, ring_b, s, t, o))
@@ -692,7 +692,7 @@ def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, checked: t
     use[[0, -1]] = False                       # the stretch starts and ends exactly
     while True:
         st = np.round(np.where(use[:, None], smooth, exact), digits)
-        dev, lengths = _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        dev, lengths = move_deviations(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
         ends = np.union1d(*[np.flatnonzero(dev.max(axis=1) > tol) + k for k in (0, 1)])
         if not use[ends].any():                # within tol, or as exact as it gets
             return st, (dev, lengths)
@@ -751,13 +751,13 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
         if any(np.array_equal(st, other) for other in seen):   # the same states: no faster
             continue
         seen.append(st)
-        dev, lengths = checked or _check(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        dev, lengths = checked or move_deviations(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
         if st is not exact and dev.max() > tol:
             continue
         T, feed = _timed(st, lengths, speed, machine)
         moves = CoupledMoves(s, t, st[:, 0], st[:, 1:], lengths, feed, T, dev.max(axis=0),
                              tuple(nozzles))
-        cost = estimate(_program(moves.xy, moves.u, np.zeros((len(T), 1)), feed,
+        cost = estimate(estimator_program(moves.xy, moves.u, np.zeros((len(T), 1)), feed,
                                  np.zeros(len(T), bool), 0.0), machine).total
         if best is None or cost < best[0] - 1e-9:
             best = (cost, moves)
@@ -774,7 +774,7 @@ class StretchTimes:
     single: float
 
 
-def _program(points: np.ndarray, u: np.ndarray, e: np.ndarray, feed: np.ndarray,
+def estimator_program(points: np.ndarray, u: np.ndarray, e: np.ndarray, feed: np.ndarray,
              rapid: np.ndarray, z: float) -> SimpleNamespace:
     """A program of ``k`` moves through machine states ``points (k + 1, 2)``, ``u (k + 1,)``:
     per move ``e (k, n)``, ``feed (k,)`` (F), ``rapid (k,)`` — what the estimator reads."""
@@ -798,7 +798,7 @@ def coupled_vs_single(loop_a: np.ndarray, loop_b: np.ndarray, moves: CoupledMove
     n = len(offsets)
     e = np.zeros((len(moves.feed), n))
     e[:, list(moves.nozzles)] = moves.lengths * e_mm
-    coupled = _program(moves.xy, moves.u, e, moves.feed, np.zeros(len(moves.feed), bool), h)
+    coupled = estimator_program(moves.xy, moves.u, e, moves.feed, np.zeros(len(moves.feed), bool), h)
     u0 = float(moves.u[0])
     pa = Ring(loop_a).piece(moves.s[0], moves.s[-1])
     pb = Ring(loop_b).piece(moves.t[0], moves.t[-1])
@@ -809,5 +809,5 @@ def coupled_vs_single(loop_a: np.ndarray, loop_b: np.ndarray, moves: CoupledMove
     e1 = np.zeros((len(step), n))
     e1[:, 0] = np.where(hop, 0.0, step * e_mm)
     feed = 60.0 * np.where(hop, cfg.machine.travel_speed, speed)
-    single = _program(path, np.full(len(path), u0), e1, feed, hop, h)
+    single = estimator_program(path, np.full(len(path), u0), e1, feed, hop, h)
     return StretchTimes(estimate(coupled, cfg.machine).total, estimate(single, cfg.machine).total)

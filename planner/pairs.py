@@ -25,8 +25,8 @@ from mnslice.analysis.simulate import curve_pieces
 from mnslice.analysis.timing import estimate
 from mnslice.slicer.model import Layer
 
-from .coupled import (Coupling, CoupledMoves, Ring, _check, _program, chord_swings,
-                      coupled_moves, find_couplings, reach_matrix)
+from .coupled import (Coupling, CoupledMoves, Ring, chord_swings, coupled_moves, estimator_program,
+                      find_couplings, move_deviations, reach_matrix)
 from .emit import emit_layer
 from .head import Head
 from .limits import limit_violation
@@ -81,7 +81,7 @@ def toolpath_seconds(tp: Toolpath, cfg: Config) -> float:
     i = int(first[0])
     rows = slice(i + 1, len(tp))
     pts, u = tp.xy[i:], tp.u[i:]
-    prog = _program(pts, u, tp.e[rows], tp.feed[rows], tp.kind[rows] == MoveKind.TRAVEL,
+    prog = estimator_program(pts, u, tp.e[rows], tp.feed[rows], tp.kind[rows] == MoveKind.TRAVEL,
                     float(tp.z[-1]))
     return estimate(prog, cfg.machine).total
 
@@ -236,7 +236,7 @@ def _within_tolerance(loop_a, loop_b, c: Coupling, moves: CoupledMoves, o: np.nd
     nozzle b sweeps loop b, near a tangency, breaks there; the rest is laid by nozzle 1), or
     None where none is ``MIN_GREEDY`` nozzle distances long (``o (2, 2)``: the pair's offsets)."""
     ring_a, ring_b = Ring(loop_a), Ring(loop_b)
-    dev, _ = _check(ring_a, ring_b, moves.s, moves.t, moves.u, moves.xy, o)
+    dev, _ = move_deviations(ring_a, ring_b, moves.s, moves.t, moves.u, moves.xy, o)
     bad = np.flatnonzero(dev.max(axis=1) > tol)
     cut = np.zeros(len(c.s), bool)        # a sample of c inside a bad move
     for i in bad:
@@ -498,7 +498,7 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
         tries += 1
         trial = {k: laid.get(k, []) + arcs.get(k, []) for k in set(laid) | set(arcs)}
         cand = _with_rest(coupled + [cp], trial, rings, feats, speeds, head, tour=True)
-        t = _seconds(cand, layer, cfg)
+        t = passes_seconds(cand, layer, cfg)
         if best_time is None:
             best_time = straight_s() if callable(straight_s) else straight_s
         if t < best_time - 1e-6:
@@ -511,7 +511,7 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
     return best, best_time
 
 
-def _seconds(passes: list, layer: Layer, cfg: Config) -> float:
+def passes_seconds(passes: list, layer: Layer, cfg: Config) -> float:
     """Estimated seconds of ``passes`` as emitted (``inf`` where they break a machine limit)."""
     tp = emit_layer(LayerPlan(layer, tuple(passes)), cfg)
     if limit_violation([tp], cfg.machine, cfg.head.offset_array()):
@@ -576,8 +576,8 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
         if cand is None:
             continue
         if best_time is None:
-            best_time = _seconds(passes, layer, cfg)
-        t = _seconds(cand, layer, cfg)
+            best_time = passes_seconds(passes, layer, cfg)
+        t = passes_seconds(cand, layer, cfg)
         if t < best_time - 1e-6:
             best, best_time = cand, t
             if len(cand) == 1 and ia != ib and len(rings) == 2:   # one pass lays both whole
@@ -590,7 +590,7 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
         straight_s = best_time if best is None and best_time is not None else None
         many, t = _greedy(passes, rings, feats, speeds, head, cfg, layer, u_now,
                           straight_s if straight_s is not None
-                          else (lambda: _seconds(passes, layer, cfg)),
+                          else (lambda: passes_seconds(passes, layer, cfg)),
                           swing_max=SWING_MAX if large else None,
                           limits=(LARGE_TRIES, LARGE_FAILS) if large
                           else (GREEDY_TRIES, GREEDY_FAILS))

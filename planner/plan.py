@@ -30,7 +30,7 @@ from .infill import Raster, band_passes, band_tiling, flatten_segments, line_seg
 from .loops import (nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
 from .model import LayerPlan, Pass, reversed_passes
-from .pairs import _seconds, neighbour_groups, with_coupled_pairs
+from .pairs import neighbour_groups, passes_seconds, with_coupled_pairs
 from .passes import pass_time
 from .patterns import WAVY_PATTERNS, fit_pattern, pattern_passes
 from .strips import STRIP_SAVING, edge_passes, lines_within, strip_counts, strip_edge_bands, strip_islands
@@ -697,7 +697,7 @@ class LayerPlanner:
         if not passes:
             return 0.0
         to = float(np.hypot(*(passes[0].origin - self.cursor))) if self.cursor is not None else 0.0
-        return to / self.cfg.machine.travel_speed + _seconds(passes, self.layer, self.cfg)
+        return to / self.cfg.machine.travel_speed + passes_seconds(passes, self.layer, self.cfg)
 
     def _strip_lines(self, sub: LayerRegions, island, angle: float, idx: int) -> list[Pass]:
         """A strip island (``planner.strips``) as ``Thin wall`` lines along it, as wide as they

@@ -74,7 +74,7 @@ def test_an_outer_and_an_inner_rectangle_are_coupled_round_their_corners():
     # corners a little longer than the loop), within 0.1 %
     assert laid[int(Feature.EXTERNAL_PERIMETER)] == pytest.approx(lengths[0], rel=1e-3)
     assert laid[int(Feature.PERIMETER)] == pytest.approx(lengths[1], rel=1e-3)
-    assert pairs._seconds(plan, layer, cfg) < 0.8 * pairs._seconds(straight, layer, cfg)
+    assert pairs.passes_seconds(plan, layer, cfg) < 0.8 * pairs.passes_seconds(straight, layer, cfg)
 
 
 def _group(centre, side: float, w: float, island: int) -> list[Loop]:

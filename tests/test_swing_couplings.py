@@ -115,8 +115,8 @@ def test_featuretype_s_lobed_walls_go_in_pairs_at_one_angle_within_tolerance(fea
     laid = sum(float(p.e_mm.sum()) if isinstance(p, CoupledPass)
                else float((p.spans[:, 2] - p.spans[:, 1]).sum()) for p in plan)
     assert laid == pytest.approx(sum(shapely.LinearRing(r).length for r in rings), rel=2e-3)
-    assert pairs._seconds(plan, layer, cfg) < pairs._seconds(old, layer, cfg) - 1.0
-    assert pairs._seconds(plan, layer, cfg) < pairs._seconds(straight, layer, cfg) - 1.0
+    assert pairs.passes_seconds(plan, layer, cfg) < pairs.passes_seconds(old, layer, cfg) - 1.0
+    assert pairs.passes_seconds(plan, layer, cfg) < pairs.passes_seconds(straight, layer, cfg) - 1.0
 
 
 @pytest.fixture(scope="module")

@@ -80,7 +80,7 @@ def test_a_square_loops_opposite_walls_go_in_pairs_each_bead_once():
     laid = _laid_lengths(plan)
     assert laid[int(Feature.EXTERNAL_PERIMETER)] == pytest.approx(4 * 19.55, abs=0.02)
     assert laid[int(Feature.PERIMETER)] == pytest.approx(4 * 18.65, abs=0.02)
-    assert pairs._seconds(plan, layer, cfg) < pairs._seconds(straight, layer, cfg) - 0.1
+    assert pairs.passes_seconds(plan, layer, cfg) < pairs.passes_seconds(straight, layer, cfg) - 0.1
 
 
 def test_loops_of_many_vertices_are_searched_for_level_couplings_alone(monkeypatch):
