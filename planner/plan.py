@@ -152,7 +152,8 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
     cands += [(head, g) for g in extra]
     if strategy == "fast" and head.n > 1:
         cands.append((alone, InfillGeometry(alone.band_at(0.0), spacing_wanted)))
-    w = cfg.print.line_width
+    # a sparse area's edge pieces lie on its perimeter bead; support has no perimeter round it
+    w = cfg.print.line_width if solid or feature is Feature.INTERNAL_INFILL else 0.0
     rasters: dict[float, Raster] = {}
 
     def raster(spacing: float) -> Raster:

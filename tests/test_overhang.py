@@ -147,6 +147,15 @@ def test_with_buildplate_supports_nothing_is_laid_on_air(tmp_path_factory, shape
         assert not np.isin(sim.deposits.feature, _ids(prog, SUPPORT)).any()
 
 
+def test_a_rings_support_keeps_its_edge_lines_and_stands_on_its_base(tmp_path_factory):
+    """The ring on its side (single, build-plate support): the support's lines along its edges
+    are laid (a sparse support area has no perimeter bead to leave them to), so what stands on
+    layer 0 is support; with them dropped, half of the support above read as standing on air."""
+    stl, res, prog, sim, chk = sliced(tmp_path_factory, "ring", "single", "buildplate")
+    assert chk["outside_share"] == 0.0
+    _support_checks(prog, sim, stl)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("preset", ["single", "square4"])
 @pytest.mark.parametrize("shape", ["t", "shelf", "ramp30", "ramp60", "bridge", "ring", "mushroom"])
