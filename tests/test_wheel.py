@@ -21,6 +21,11 @@ import pytest
 
 from _paths import ROOT
 
+#: the checkout's presets by name (``rip/square4`` for ``configs/rip/square4.toml``): the wheel
+#: ships each once and ``mnslice presets`` lists each
+SHIPPED_PRESETS = [p.relative_to(ROOT / "configs").with_suffix("").as_posix()
+                   for p in (ROOT / "configs").rglob("*.toml")]
+
 pytestmark = pytest.mark.slow
 
 
@@ -79,7 +84,7 @@ def test_wheel_holds_presets_and_models_once(installed):
                  "mnslice/models/square_25.stl", "mnslice/models/cube_10.stl", "mnslice/cli/presets_cmd.py"):
         assert want in names
     assert not [n for n in names if n.startswith(("configs/", "models/", "tests/"))]
-    assert sum(n.endswith(".toml") for n in names) == 8
+    assert sum(n.endswith(".toml") for n in names) == len(SHIPPED_PRESETS)
 
 
 def test_the_wheel_runs_not_the_checkout(installed):
@@ -95,7 +100,7 @@ def test_presets_command_lists_them(installed):
     assert r.returncode == 0, r.stderr
     rows = [line.split()[:3] for line in r.stdout.splitlines()[1:]]
     assert ["square4", "4", "polygon"] in rows and ["rip/single", "1", "linear"] in rows
-    assert len(rows) == 8
+    assert sorted(r[0] for r in rows) == sorted(SHIPPED_PRESETS)
 
 
 def test_slice_by_preset_name_then_simulate(installed):
