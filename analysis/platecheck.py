@@ -17,6 +17,7 @@ import shapely
 
 from mnslice.errors import GcodeError
 from mnslice.slicer.layers import section_polygons
+from mnslice.tolerances import GEOS_GRID
 
 from .check import PartMesh, bead_lines, EXCLUDED_FEATURES, deposition_check, load_part_mesh
 from .materialcheck import nozzle_regions, outside_by_nozzle
@@ -102,7 +103,8 @@ def plate_check(sim, meshes, tol: float = 0.1) -> dict:
         for li in range(len(heights)):
             sel = mine & (dep.layer == li)
             beads = shapely.union_all(shapely.buffer(bead_lines(dep, sel), w / 2.0, cap_style="flat",
-                                                     join_style="mitre")) if sel.any() else None
+                                                     join_style="mitre"),
+                                      grid_size=GEOS_GRID) if sel.any() else None
             for j, other in enumerate(regions):
                 if j == i or other[li].is_empty:
                     continue
