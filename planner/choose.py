@@ -33,6 +33,7 @@ from mnslice.gcode.model import Moves
 from mnslice.slicer.model import LayerRegions
 
 from .emit import emit_layer
+from .layercache import LayerCache, restamped
 from .limits import limit_violation
 from .model import LayerPlan
 from .plan import LayerPlanner
@@ -87,6 +88,9 @@ class LayerChooser:
             self.alone.pattern_head = self.planner.head
         self.limits = written_limits(cfg)
         self.offsets = cfg.head.offset_array()
+        # (``thesis`` programs turn their infill by the layer's index itself)
+        self.cache = LayerCache(cfg.print.infill_pattern) \
+            if cfg.print.strategy != "thesis" else None
 
     def cycle_time(self, tp: Toolpath, start: np.ndarray) -> float:
         """Seconds of ``tp`` from the head standing at ``start`` (X, Y, Z, U) and back to it."""
@@ -116,6 +120,22 @@ class LayerChooser:
         return out
 
     def choose(self, reg: LayerRegions) -> LayerChoice:
+        """The layer's choice; a layer equal to one chosen before (:mod:`.layercache`) gets
+        that one's, restamped with its own index and Z."""
+        key = self.cache.key(reg) if self.cache is not None else None
+        kept = self.cache.get(key) if key is not None else None
+        if kept is not None:
+            tp = restamped(kept.toolpath, reg.layer)
+            single = tp if kept.is_single else restamped(kept.single, reg.layer)
+            return LayerChoice(tp, single, kept.chosen_s, kept.single_s)
+        choice = self._choose(reg)
+        if key is not None:  # a copy of its own: the program's layers may be changed later
+            tp = restamped(choice.toolpath, reg.layer)
+            single = tp if choice.is_single else restamped(choice.single, reg.layer)
+            self.cache.put(key, LayerChoice(tp, single, choice.chosen_s, choice.single_s))
+        return choice
+
+    def _choose(self, reg: LayerRegions) -> LayerChoice:
         if self.one_nozzle_only:
             tp = emit_layer(self.alone.plan(reg), self.cfg)
             return LayerChoice(tp, tp, 0.0, 0.0)

@@ -7,6 +7,7 @@ perimeter depth on the whole island array); offsets use mitre joins so corners s
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import shapely
@@ -297,7 +298,10 @@ def make_regions(layers: list[Layer], cfg: PrintConfig, lo: int = 0,
         reg = LayerRegions(layer=layer, loops=loops, solid=clean_polygons(solid), top=clean_polygons(top),
                            sparse=clean_polygons(sparse), skirt=skirt, brim=brim, thin_walls=gaps.thin,
                            gap_fill=gaps.gap)
-        out.append(with_air(reg, layers[i - 1] if i > 0 else None, cfg))
+        reg = with_air(reg, layers[i - 1] if i > 0 else None, cfg)
+        # the planner reads the section the loops were made from (``Loop.island`` indexes its
+        # polygons): equal for every layer of a prism, whatever vertices the mesh put on its walls
+        out.append(replace(reg, layer=replace(layer, region=work)))
     return out
 
 
