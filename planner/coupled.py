@@ -521,13 +521,13 @@ def _distance_to_segments(q: np.ndarray, p0: np.ndarray, p1: np.ndarray) -> np.n
 
 
 def _interpolated(u: np.ndarray, xy: np.ndarray, o: np.ndarray) -> np.ndarray:
-    """Part-frame points ``(m - 1, CHECK_SAMPLES + 1, 2, 2)`` of both nozzles along each move,
-    with X, Y and U linear in the move as the firmware moves them."""
+    """Part-frame points ``(m - 1, CHECK_SAMPLES + 1, j, 2)`` of the nozzles at offsets
+    ``o (j, 2)`` along each move, with X, Y and U linear in the move as the firmware moves them."""
     tau = np.linspace(0.0, 1.0, CHECK_SAMPLES + 1)
     uu = u[:-1, None] + np.diff(u)[:, None] * tau
     pp = xy[:-1, None, :] + np.diff(xy, axis=0)[:, None, :] * tau[:, None]
     q = nozzle_part_positions(pp.reshape(-1, 2), uu.ravel(), o)
-    return q.reshape(len(u) - 1, len(tau), 2, 2)
+    return q.reshape(len(u) - 1, len(tau), len(o), 2)
 
 
 def _bending(ring: Ring, v: np.ndarray) -> np.ndarray:
@@ -548,20 +548,27 @@ def move_deviations(ring_a: Ring, ring_b: Ring, s, t, u, xy, o) -> tuple[np.ndar
     by dense sampling of the interpolated motion; a move over a vertex of its loop (where no
     sample could be put there) from that piece of the loop itself."""
     q = _interpolated(u, xy, o)
-    k = len(s) - 1
-    dev = np.empty((k, 2))
-    for j, (ring, v) in enumerate(((ring_a, s), (ring_b, t))):
-        ends = ring.at(v)
-        near = [_distance_to_segments(q[:, :, j], ends[i], ends[i + 1])
-                for i in (np.clip(np.arange(k) + step, 0, k - 1) for step in (-1, 0, 1))]
-        dev[:, j] = np.minimum.reduce(near).max(axis=1)
-        for i in _bending(ring, v):     # a move over a vertex: its own piece of the loop
-            piece = ring.piece(v[i], v[i + 1])
-            qi = np.broadcast_to(q[i, :, j], (len(piece) - 1, *q.shape[1:2], 2))
-            dev[i, j] = _distance_to_segments(qi, piece[:-1], piece[1:]).min(axis=0).max()
+    dev = np.column_stack([_nozzle_deviation(ring, v, q[:, :, j])
+                           for j, (ring, v) in enumerate(((ring_a, s), (ring_b, t)))])
     step = np.diff(q, axis=1)
     lengths = np.hypot(step[..., 0], step[..., 1]).sum(axis=1)
     return dev, lengths
+
+
+def _nozzle_deviation(ring: Ring, v: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Per move ``(k,)``: the largest distance of one nozzle's interpolated points ``q (k, j,
+    2)`` from ``ring`` between its samples ``v (k + 1,)`` (the nearest of the move's own
+    straight piece and its neighbours'; a move over a vertex: that piece of the loop itself)."""
+    k = len(v) - 1
+    ends = ring.at(v)
+    near = [_distance_to_segments(q, ends[i], ends[i + 1])
+            for i in (np.clip(np.arange(k) + step, 0, k - 1) for step in (-1, 0, 1))]
+    dev = np.minimum.reduce(near).max(axis=1)
+    for i in _bending(ring, v):     # a move over a vertex: its own piece of the loop
+        piece = ring.piece(v[i], v[i + 1])
+        qi = np.broadcast_to(q[i], (len(piece) - 1, *q.shape[1:]))
+        dev[i] = _distance_to_segments(qi, piece[:-1], piece[1:]).min(axis=0).max()
+    return dev
 
 
 def _segment_partner(centre: np.ndarray, radius: float, p0: np.ndarray, p1: np.ndarray,
@@ -762,6 +769,97 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
         if best is None or cost < best[0] - 1e-9:
             best = (cost, moves)
     return best[1]
+
+
+@dataclass(frozen=True)
+class Chain:
+    """Couplings of one loop a with one loop b laid as one pass (:func:`chained_moves`):
+    ``links`` in order along loop a (``s`` unwrapped, increasing from link to link, within one
+    lap), their stretches of loop b apart. Between two links nozzle a lays loop a on alone
+    while the platform turns, so nozzle 1's bead runs on round loop a (two round holes a
+    little more than a nozzle distance apart: the two halves that fold near the line of
+    centres). ``s``, ``t``: the links' samples one after the other (``t`` jumps between them)."""
+
+    links: tuple[Coupling, ...]
+    closed: bool = False      # (as :class:`Coupling`'s: a chain never lays loop b whole)
+
+    @property
+    def s(self) -> np.ndarray:
+        return np.concatenate([c.s for c in self.links])
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.concatenate([c.t for c in self.links])
+
+    @property
+    def direction(self) -> int:
+        return self.links[0].direction
+
+    @property
+    def length_a(self) -> float:
+        return float(self.links[-1].s[-1] - self.links[0].s[0])
+
+    @property
+    def length_b(self) -> float:
+        return float(sum(c.length_b for c in self.links))
+
+
+def solo_arc(ring: Ring, s0: float, s1: float, start: np.ndarray, end: np.ndarray,
+             o_a: np.ndarray, tol: float, digits: int = 3, max_rounds: int = 30):
+    """Machine states from ``start`` to ``end`` (rows ``(U, X, Y)``, as written) along which
+    the nozzle at offset ``o_a (2,)`` lays ``ring`` from arc position ``s0`` to ``s1 >= s0``
+    while the platform turns from ``start``'s U to ``end``'s, U linear in arc length; moves
+    are halved until the interpolated motion keeps that nozzle within ``tol`` of the ring (at
+    most ``max_rounds`` times). ``(s (m,), states (m, 3), deviation (m - 1,), lengths (m - 1,))``."""
+    s = np.concatenate([[s0], ring.vertices_within(s0, s1), [s1]])
+    span = max(s1 - s0, 1e-12)
+    o = np.asarray(o_a, float).reshape(1, 2)
+    for rounds in range(max_rounds + 1):
+        u = start[0] + (end[0] - start[0]) * (s - s0) / span
+        st = np.round(np.column_stack([u, part_to_machine(ring.at(s), u) - o[0]]), digits)
+        st[0], st[-1] = start, end
+        q = _interpolated(st[:, 0], st[:, 1:], o)
+        dev = _nozzle_deviation(ring, s, q[:, :, 0])
+        bad = (dev > tol) & (np.diff(s) > 1e-4)
+        if not bad.any() or rounds == max_rounds:
+            break
+        s = np.insert(s, np.flatnonzero(bad) + 1, 0.5 * (s[:-1] + s[1:])[bad])
+    step = np.diff(q[:, :, 0], axis=1)
+    return s, st, dev, np.hypot(step[..., 0], step[..., 1]).sum(axis=1)
+
+
+def chained_moves(loop_a: np.ndarray, links: list[CoupledMoves], offsets: np.ndarray, *,
+                  line_width: float, speed: float, machine: MachineConfig,
+                  digits: int = 3) -> CoupledMoves:
+    """The coupled moves ``links`` (of one :class:`Chain`: loop a by nozzle ``nozzles[0]``,
+    in order along it, ``s`` increasing) as one pass: from each link's last state to the
+    next's first, nozzle a lays loop a on alone (:func:`solo_arc`: within ``line_width / 20``)
+    while U turns, nozzle b laying nothing (path length 0: it stays primed, E 0). The feeds are
+    planned again over the whole pass (:func:`_timed`: U's speed and acceleration across the
+    joints). ``t`` is nan on the solo moves' inner samples; ``deviation`` the largest of all."""
+    ring = Ring(loop_a)
+    nozzles = links[0].nozzles
+    o_a = np.asarray(offsets, float)[nozzles[0]]
+    first = links[0]
+    s, t = [first.s], [first.t]
+    states, lengths = [np.column_stack([first.u, first.xy])], [first.lengths]
+    dev = [first.deviation]
+    for nxt in links[1:]:
+        start = states[-1][-1]
+        u = nxt.u + 360.0 * round((float(start[0]) - float(nxt.u[0])) / 360.0)
+        st_next = np.column_stack([u, nxt.xy])
+        arc_s, arc_st, arc_dev, arc_len = solo_arc(ring, float(s[-1][-1]), float(nxt.s[0]),
+                                                   start, st_next[0], o_a, line_width / 20.0,
+                                                   digits)
+        s += [arc_s[1:], nxt.s[1:]]
+        t += [np.r_[np.full(len(arc_s) - 2, np.nan), nxt.t[0]], nxt.t[1:]]
+        states += [arc_st[1:], st_next[1:]]
+        lengths += [np.column_stack([arc_len, np.zeros(len(arc_len))]), nxt.lengths]
+        dev += [np.array([arc_dev.max(), 0.0]), nxt.deviation]
+    st, lengths = np.vstack(states), np.vstack(lengths)
+    T, feed = _timed(st, lengths, speed, machine)
+    return CoupledMoves(np.concatenate(s), np.concatenate(t), st[:, 0], st[:, 1:], lengths,
+                        feed, T, np.max(dev, axis=0), nozzles)
 
 
 @dataclass(frozen=True)

@@ -14,19 +14,21 @@ travel limits. Every bead is still laid exactly once.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
 
 from mnslice.config import Config
 from mnslice.features import Feature
-from mnslice.frames import nozzle_part_positions
+from mnslice.frames import nozzle_part_positions, part_to_machine
 from mnslice.analysis.simulate import curve_pieces
 from mnslice.analysis.timing import estimate
 from mnslice.slicer.model import Layer
 
-from .coupled import (Coupling, CoupledMoves, Ring, chord_swings, coupled_moves, estimator_program,
-                      find_couplings, move_deviations, reach_matrix)
+from .coupled import (Chain, Coupling, CoupledMoves, Ring, chained_moves, chord_swings,
+                      coupled_moves, estimator_program, find_couplings, move_deviations,
+                      reach_matrix)
 from .emit import emit_layer
 from .head import Head
 from .limits import limit_violation
@@ -71,6 +73,16 @@ JOIN = 0.02
 #: after another costs no turning; up to ``LARGE_TRIES`` of them, none after
 #: ``LARGE_FAILS`` in a row that did not pay
 SWING_MAX, LARGE_TRIES, LARGE_FAILS = 10.0, 20, 3
+#: chained couplings (:class:`~.coupled.Chain`, :func:`_chains`): two couplings of one loop
+#: with another, each at least this many nozzle distances long on loop a, laid as one pass
+#: with nozzle a laying its loop on alone between them while the platform turns (two round
+#: holes a little more than a nozzle distance apart: each coupling folds near the line of
+#: centres, so each is half a loop, too short to pay for its leftovers' travels alone)
+CHAIN_MIN = 0.25
+#: nozzle b's speed over nozzle a's in a chain's couplings: narrower than ``RATIO``, so each
+#: link stops before its fold (where one nozzle all but stands while the other sweeps, and
+#: the platform turns back), and nozzle a goes on alone at its speed
+CHAIN_RATIO = (0.5, 2.0)
 
 
 def toolpath_seconds(tp: Toolpath, cfg: Config) -> float:
@@ -158,26 +170,27 @@ FOUND_CACHE_SIZE = 4096
 _FOUND: dict = {}
 
 
-def _found(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, min_length: float) -> list[Coupling]:
-    """``find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO, min_length=min_length)``,
+def _found(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, min_length: float,
+           ratio: tuple[float, float] = RATIO, shortest: float = MIN_GREEDY) -> list[Coupling]:
+    """``find_couplings(loop_a, loop_b, d, step=STEP, ratio=ratio, min_length=min_length)``,
     remembered: the same rings recur (in a group alone and joined with a neighbour, in the one-
     coupling search and the greedy one, up a prismatic part at other platform angles), and
     offsets of one length (a square head's sides) find the same couplings: kept by ``|d|``. Found
-    once down to the shorter of the two searches' lengths (``MIN_GREEDY`` nozzle distances),
-    longer ones kept by the same test (``find_couplings`` only drops the short at the end)."""
+    once down to ``shortest`` nozzle distances (the shorter of the two searches' lengths;
+    chains: ``CHAIN_MIN``), longer ones kept by the same test (``find_couplings`` only drops
+    the short at the end)."""
     a, b = np.asarray(loop_a, float), np.asarray(loop_b, float)
     D = float(np.hypot(*np.asarray(d, float)))   # (all find_couplings takes of d)
-    key = (a.shape, a.tobytes(), b.shape, b.tobytes(), D)
+    key = (a.shape, a.tobytes(), b.shape, b.tobytes(), D, ratio, shortest)
     found = _FOUND.get(key)
     if found is None:
-        shortest = MIN_GREEDY * D
         if len(_FOUND) >= FOUND_CACHE_SIZE:
             _FOUND.clear()
-        found = _FOUND[key] = (shortest, find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO,
-                                                        min_length=shortest))
-    shortest, cs = found
-    if min_length < shortest:
-        return find_couplings(loop_a, loop_b, d, step=STEP, ratio=RATIO, min_length=min_length)
+        found = _FOUND[key] = (shortest * D, find_couplings(loop_a, loop_b, d, step=STEP,
+                                                            ratio=ratio, min_length=shortest * D))
+    least, cs = found
+    if min_length < least:
+        return find_couplings(loop_a, loop_b, d, step=STEP, ratio=ratio, min_length=min_length)
     return [c for c in cs if c.s[-1] - c.s[0] >= min_length]
 
 
@@ -208,25 +221,43 @@ def _coupled_moves(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, i
                    head: Head, cfg: Config, u_now: float):
     """Coupling ``c`` of ``rings[ia]`` (nozzle ``pair[0]``) and ``rings[ib]`` (``pair[1]``) as a
     :class:`~.model.CoupledPass` starting near ``u_now``, with the arcs it lays
-    ``{ring: [(lo, hi)]}``; None where its moves miss ``w / 20``."""
+    ``{ring: [(lo, hi)]}``; None where its moves miss ``w / 20``. A :class:`~.coupled.Chain`:
+    its links' moves joined by nozzle a's solo arcs (:func:`~.coupled.chained_moves`)."""
     o = head.offsets
     speed = min(speeds[ia], speeds[ib])
     w = cfg.print.line_width
-    moves = coupled_moves(rings[ia], rings[ib], c, o, pair, line_width=w, speed=speed,
-                          machine=cfg.machine)
-    if moves.deviation.max() > w / 20.0:   # the longest stretch of it that keeps w / 20
-        c = _within_tolerance(rings[ia], rings[ib], c, moves, o[list(pair)], w / 20.0)
-        if c is None:
-            return None
-        moves = coupled_moves(rings[ia], rings[ib], c, o, pair, line_width=w, speed=speed,
-                              machine=cfg.machine)
+    links = [_link_moves(rings[ia], rings[ib], link, pair, o, w, speed, cfg)
+             for link in (c.links if isinstance(c, Chain) else (c,))]
+    if any(m is None for m in links):
+        return None
+    moves = links[0]
+    if len(links) > 1:
+        moves = chained_moves(rings[ia], links, o, line_width=w, speed=speed, machine=cfg.machine)
         if moves.deviation.max() > w / 20.0:
             return None
     cp = _coupled_pass(moves, (feats[ia], feats[ib]), speed, o, u_now)
-    laid = {ia: [(float(moves.s[0]), float(moves.s[-1]))]}
-    t0, t1 = sorted((float(moves.t[0]), float(moves.t[-1])))
-    laid.setdefault(ib, []).append((t0, t1))
+    laid = {ia: [(float(links[0].s[0]), float(links[-1].s[-1]))]}
+    for m in links:
+        t0, t1 = sorted((float(m.t[0]), float(m.t[-1])))
+        laid.setdefault(ib, []).append((t0, t1))
     return cp, laid
+
+
+def _link_moves(loop_a, loop_b, c: Coupling, pair: tuple[int, int], o: np.ndarray, w: float,
+                speed: float, cfg: Config) -> CoupledMoves | None:
+    """:func:`~.coupled.coupled_moves` of coupling ``c``, or of its longest stretch within
+    ``w / 20`` where its moves leave that (:func:`_within_tolerance`); None where none keeps it."""
+    moves = coupled_moves(loop_a, loop_b, c, o, pair, line_width=w, speed=speed,
+                          machine=cfg.machine)
+    if moves.deviation.max() > w / 20.0:   # the longest stretch of it that keeps w / 20
+        c = _within_tolerance(loop_a, loop_b, c, moves, o[list(pair)], w / 20.0)
+        if c is None:
+            return None
+        moves = coupled_moves(loop_a, loop_b, c, o, pair, line_width=w, speed=speed,
+                              machine=cfg.machine)
+        if moves.deviation.max() > w / 20.0:
+            return None
+    return moves
 
 
 def _within_tolerance(loop_a, loop_b, c: Coupling, moves: CoupledMoves, o: np.ndarray,
@@ -253,47 +284,56 @@ def _within_tolerance(loop_a, loop_b, c: Coupling, moves: CoupledMoves, o: np.nd
 
 
 def _with_rest(coupled: list[CoupledPass], laid: dict, rings, feats, speeds, head: Head,
-               closed: bool = False, tour: bool = False) -> list:
+               closed: bool = False, tour: bool = False, chained: bool = False) -> list:
     """The coupled passes and what they leave of each ring, by nozzle 1: the pass first, then
     the leftovers; with ``tour`` (:func:`_greedy`) in runs that nozzle 1 lays on round its
-    loops (:func:`_tour`). ``closed``: they lay their rings whole."""
+    loops (:func:`_tour`). ``closed``: they lay their rings whole. ``chained`` (a plan of
+    :class:`~.coupled.Chain` passes): the rings left whole go into the tour too, each run's
+    piece after its pass first, a piece before a pass laid at the pass's first platform
+    angle (so nozzle 1 runs on into it)."""
     o = head.offsets
     pieces = [] if closed else [(k, piece) for k in sorted(laid)
                                 for piece in _rest(Ring(rings[k]), laid[k])]
+    whole = [(k, np.asarray(rings[k], float)) for k in range(len(rings))
+             if k not in laid] if chained else []
     if not tour:
         runs = [[coupled[0]] + [(k, piece) for k, piece in pieces]]
     else:
-        runs = _tour(coupled, pieces, np.asarray(rings[0][0], float))
+        runs = _tour(coupled, pieces, np.asarray(rings[0][0], float), whole)
     passes: list = []
     u = float(coupled[0].u)
     for run in runs:
         cps = [item for item in run if isinstance(item, CoupledPass)]
-        u = float(cps[0].u) if cps else u
+        u = float(cps[0].u_path[0] if chained else cps[0].u) if cps else u
         for item in run:
             if isinstance(item, CoupledPass):
                 passes.append(item)
                 u = float(item.u)
                 continue
-            k, piece = item
-            laid_piece = polyline_passes(piece, 0, u, o, feats[k], speeds[k], closed=False)
+            k, piece = item[:2]
+            laid_piece = polyline_passes(piece, 0, u, o, feats[k], speeds[k],
+                                         closed=len(item) > 2)
             if tour and laid_piece and passes and isinstance(passes[-1], CoupledPass) \
                     and np.hypot(*(passes[-1].end - piece[0])) < JOIN:
                 laid_piece[0] = replace(laid_piece[0], chain=True)   # nozzle 1 runs on
             passes += laid_piece
     for k in range(len(rings)):
-        if k not in laid:
+        if k not in laid and not chained:
             ring = rotate_to_start(rings[k], passes[-1].end) if tour else rings[k]
             passes += polyline_passes(ring, 0, u, o, feats[k], speeds[k], closed=True)
     return passes
 
 
 def _tour(coupled: list[CoupledPass], pieces: list[tuple[int, np.ndarray]],
-          start: np.ndarray) -> list[list]:
+          start: np.ndarray, whole: list[tuple[int, np.ndarray]] = ()) -> list[list]:
     """Runs that nozzle 1 lays without a travel: each coupled pass with the leftover pieces
     ``(ring, (m, 2) polyline)`` that end where it starts (before it) and start where it ends
     (after it), each turned round as needed; two passes that one piece joins are one run.
     The runs and the pieces left over in nearest-neighbour order from ``start`` (each next the
-    one whose start, or a lone piece's either end, is nearest where nozzle 1 stands)."""
+    one whose start, or a lone piece's either end, is nearest where nozzle 1 stands). With
+    ``whole`` (rings ``(ring, (m, 2))`` laid whole, :func:`_with_rest`'s ``chained``): each
+    run's piece after its pass is looked for first, and the whole rings join the order (from
+    their vertex nearest where nozzle 1 stands, as ``(ring, points, True)``)."""
     free = list(range(len(pieces)))
 
     def take(point: np.ndarray, at_end: bool):
@@ -311,10 +351,11 @@ def _tour(coupled: list[CoupledPass], pieces: list[tuple[int, np.ndarray]],
     runs: list[list] = []
     for cp in coupled:
         run = [cp]
+        after = take(cp.end, at_end=False) if whole else None
         before = take(cp.origin, at_end=True)
         if before is not None:
             run.insert(0, before)
-        after = take(cp.end, at_end=False)
+        after = after if whole else take(cp.end, at_end=False)
         if after is not None:
             run.append(after)
         runs.append(run)
@@ -332,12 +373,17 @@ def _tour(coupled: list[CoupledPass], pieces: list[tuple[int, np.ndarray]],
                     break
             if joined:
                 break
-    items = runs + [[pieces[i]] for i in free]
+    items = runs + [[pieces[i]] for i in free] + [[(k, ring, True)] for k, ring in whole]
     out: list[list] = []
     at = start
     while items:
         best = None
         for i, run in enumerate(items):
+            if _whole(run[0]):            # a whole ring: from its nearest vertex
+                d = float(np.hypot(*(run[0][1] - at).T).min())
+                if best is None or d < best[0] - 1e-9:
+                    best = (d, i, False)
+                continue
             lone = len(run) == 1 and isinstance(run[0], tuple)
             for flip in ((False, True) if lone else (False,)):
                 d = float(np.hypot(*((run[0][1][-1] if flip else _run_start(run)) - at)))
@@ -345,11 +391,19 @@ def _tour(coupled: list[CoupledPass], pieces: list[tuple[int, np.ndarray]],
                     best = (d, i, flip)
         _, i, flip = best
         run = items.pop(i)
-        if flip:
+        if _whole(run[0]):
+            k, ring, _ = run[0]
+            run = [(k, rotate_to_start(ring, at), True)]
+        elif flip:
             run = [(run[0][0], run[0][1][::-1])]
         out.append(run)
         at = _run_end(run)
     return out
+
+
+def _whole(item) -> bool:
+    """Whether a tour item is a ring laid whole (``(ring, points, True)``, :func:`_tour`)."""
+    return isinstance(item, tuple) and len(item) == 3
 
 
 def _run_start(run: list) -> np.ndarray:
@@ -359,7 +413,9 @@ def _run_start(run: list) -> np.ndarray:
 
 def _run_end(run: list) -> np.ndarray:
     last = run[-1]
-    return last.end if isinstance(last, CoupledPass) else last[1][-1]
+    if isinstance(last, CoupledPass):
+        return last.end
+    return last[1][0] if _whole(last) else last[1][-1]   # (a whole ring ends where it starts)
 
 
 def _candidate(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, int], head: Head,
@@ -431,13 +487,15 @@ def _nearest_pair(c, ring_a: Ring, ring_b: Ring, group: list[tuple[int, int]], h
 
 
 def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
-                   swing_max: float | None = None):
+                   swing_max: float | None = None, chains: bool = False):
     """Every coupling ``(coupling, ia, ib, pairs)`` of two of the group's rings or of one
     with itself (opposite walls; an outer loop with the inner one round its corners, a hole's
     loop with another hole's), at each nozzle distance (``pairs``: the ordered nozzle pairs
     at it; both orders, sampled on ring ``ia``: a corner's extreme speed ratio is met
     at other samples), longest first; with ``swing_max`` only those whose chord turns at
-    most that many degrees (:func:`~.coupled.chord_swings`)."""
+    most that many degrees (:func:`~.coupled.chord_swings`); with ``chains`` instead the
+    :func:`_chains` of every two distinct rings (their length on ring ``ia`` with the solo
+    arcs between)."""
     o = head.offsets
     found = []
     loops = [Ring(r) for r in rings] if swing_max is not None else None
@@ -448,6 +506,13 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
         reach = reach_matrix(rings, D)
         for ia in range(len(rings)):
             for ib in range(len(rings)):
+                if chains:
+                    cs = _chains(_found(rings[ia], rings[ib], d, CHAIN_MIN * D, CHAIN_RATIO,
+                                        CHAIN_MIN),
+                                 Ring(rings[ia]), Ring(rings[ib])) \
+                        if reach[ia, ib] and ia != ib else []
+                    found += [(-c.length_a, len(found), c, ia, ib, group) for c in cs]
+                    continue
                 cs = _found(rings[ia], rings[ib], d, MIN_GREEDY * D) if reach[ia, ib] else []
                 if swing_max is not None:
                     level = chord_swings(cs, loops[ia], loops[ib]) <= swing_max
@@ -457,15 +522,66 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
     return [row[2:] for row in sorted(found, key=lambda r: r[:2])]
 
 
+def _chains(couplings: list[Coupling], ring_a: Ring, ring_b: Ring) -> list[Chain]:
+    """Every two ``couplings`` of loop a with another loop b that one pass can lay one after
+    the other (:class:`~.coupled.Chain`): the second starts on loop a where the first ends or
+    after it (its ``s`` moved on by whole laps) and ends within a lap of the first's start,
+    their stretches of loop b apart."""
+    out = []
+    for first in couplings:
+        for second in couplings:
+            if second is first:
+                continue
+            shift = ring_a.length * math.ceil((first.s[-1] - second.s[0] - 1e-9) / ring_a.length)
+            if second.s[-1] + shift - first.s[0] > ring_a.length + 1e-9:
+                continue
+            lo, hi = sorted((float(first.t[0]), float(first.t[-1])))
+            t0, t1 = sorted((float(second.t[0]), float(second.t[-1])))
+            if _overlaps([(lo, hi)], t0, t1, ring_b.length):
+                continue
+            out.append(Chain((first, Coupling(second.s + shift, second.t, False))))
+    return out
+
+
+def _nearer_first(found: list, rings, head: Head, u_now: float) -> list:
+    """Chains ``(chain, ia, ib, pairs)`` (:func:`_all_couplings`) whose platform angle at the
+    start (nozzle 1 as nozzle a) lies within 90 degrees of ``u_now`` first, each part in its
+    order (a chain and the same two loops the other way round lie half a turn apart)."""
+    o = head.offsets
+    near, far = [], []
+    for row in found:
+        c, ia, ib, group = row
+        b = next((q for p, q in group if p == 0), group[0][1])
+        chord = Ring(rings[ib]).at(c.t[:1])[0] - Ring(rings[ia]).at(c.s[:1])[0]
+        d = o[b] - o[0]
+        u = np.degrees(np.arctan2(d[1], d[0]) - np.arctan2(chord[1], chord[0]))
+        (near if abs((u - u_now + 180.0) % 360.0 - 180.0) <= 90.0 else far).append(row)
+    return near + far
+
+
+def _arcs(c, ia: int, ib: int) -> dict[int, list[tuple[float, float]]]:
+    """The stretches ``{ring: [(lo, hi)]}`` (unwrapped) that coupling or chain ``c`` of rings
+    ``ia`` and ``ib`` lays (a chain: ring ``ia`` whole from its first link to its last)."""
+    links = c.links if isinstance(c, Chain) else (c,)
+    out = {ia: [(float(links[0].s[0]), float(links[-1].s[-1]))]}
+    for link in links:
+        out.setdefault(ib, []).append(tuple(sorted((float(link.t[0]), float(link.t[-1])))))
+    return out
+
+
 def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, layer: Layer,
             u_now: float, straight_s, swing_max: float | None = None,
-            limits: tuple[int, int] = (GREEDY_TRIES, GREEDY_FAILS)):
+            limits: tuple[int, int] = (GREEDY_TRIES, GREEDY_FAILS), chains: bool = False,
+            cursor: np.ndarray | None = None):
     """Several disjoint couplings in one plan (each of a cube's loops, its opposite walls in
     turn): the longest first, each kept only where the plan with it is faster by the
     estimate than without it (``straight_s``: the straight plan's seconds, or a callable that
     times it, called once a coupling is built); ``swing_max``: of the couplings whose chord
     turns at most this much (:func:`_all_couplings`); ``limits``: at most so many tried, none
-    after so many in a row that did not pay. ``(plan or None, its seconds)``."""
+    after so many in a row that did not pay; ``chains``: of the chained couplings
+    (:func:`_chains`) instead, the nearer platform angles first (:func:`_nearer_first`), each
+    plan timed with the platform's turn to it from ``cursor`` and back
+    (:func:`turning_seconds`). ``(plan or None, its seconds)``."""
     coupled: list[CoupledPass] = []
     laid: dict[int, list[tuple[float, float]]] = {}
     best = best_time = None
@@ -473,20 +589,24 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
     seen: set = set()
     lengths = [Ring(r).length for r in rings]
     most_tries, most_fails = limits
-    for c, ia, ib, group in _all_couplings(rings, pairs_by_distance(head), head, swing_max):
+    found = _all_couplings(rings, pairs_by_distance(head), head, swing_max, chains)
+    if chains:
+        found = _nearer_first(found, rings, head, u_now)
+    for c, ia, ib, group in found:
         if tries >= most_tries or fails >= most_fails:
             break
-        s0, s1 = float(c.s[0]), float(c.s[-1])
-        t0, t1 = sorted((float(c.t[0]), float(c.t[-1])))
-        if _overlaps(laid.get(ia, []), s0, s1, lengths[ia]) \
-                or _overlaps(laid.get(ib, []), t0, t1, lengths[ib]):
+        wanted = _arcs(c, ia, ib)
+        if any(_overlaps(laid.get(k, []), lo, hi, lengths[k])
+               for k, v in wanted.items() for lo, hi in v):
             continue
-        arcs_key = tuple(sorted(((ia, round(s0 % lengths[ia], 1), round(s1 - s0, 1)),
-                                 (ib, round(t0 % lengths[ib], 1), round(t1 - t0, 1)))))
+        arcs_key = tuple(sorted((k, round(lo % lengths[k], 1), round(hi - lo, 1))
+                                for k, v in wanted.items() for lo, hi in v))
         if arcs_key in seen:   # the same two stretches, nozzles a and b swapped
             continue
         seen.add(arcs_key)
         u = float(coupled[-1].u) if coupled else u_now
+        if chains:   # nozzle 1 lays loop a whole and goes on round it
+            group = [p for p in group if p[0] == 0]
         pair = _nearest_pair(c, Ring(rings[ia]), Ring(rings[ib]), group, head, u)
         built = _coupled_moves(rings, feats, speeds, c, ia, ib, pair, head, cfg, u)
         if built is None:
@@ -497,10 +617,13 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
             continue
         tries += 1
         trial = {k: laid.get(k, []) + arcs.get(k, []) for k in set(laid) | set(arcs)}
-        cand = _with_rest(coupled + [cp], trial, rings, feats, speeds, head, tour=True)
+        cand = _with_rest(coupled + [cp], trial, rings, feats, speeds, head, tour=True,
+                          chained=chains)
         t = passes_seconds(cand, layer, cfg)
         if best_time is None:
             best_time = straight_s() if callable(straight_s) else straight_s
+        if chains:   # (a chain's platform angle is its geometry's: the turn counts)
+            t += turning_seconds(cand, passes, cfg, cursor, u_now)
         if t < best_time - 1e-6:
             coupled, laid, best, best_time = coupled + [cp], trial, cand, t
             fails = 0
@@ -509,6 +632,43 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
                 coupled, laid = coupled + [cp], trial
             fails += 1
     return best, best_time
+
+
+def _start_state(item, offsets: np.ndarray) -> tuple[np.ndarray, float]:
+    """Nozzle 1's machine position ``(2,)`` and the platform angle where a plan item starts."""
+    if isinstance(item, CoupledPass):
+        return np.asarray(item.xy[0], float), float(item.u_path[0])
+    return part_to_machine(np.asarray(item.origin, float), item.u) - offsets[0], float(item.u)
+
+
+def turning_seconds(plan: list, passes: list, cfg: Config, cursor: np.ndarray | None = None,
+                    u_now: float = 0.0) -> float:
+    """Estimated seconds that turning the platform costs ``plan`` beyond ``passes`` (a plan
+    from ``u_now`` that ends there; :func:`passes_seconds` times plans from their first travel
+    on): the travel (the platform turning with it) from nozzle 1's part-frame point
+    ``cursor`` at ``u_now`` to where each starts (without ``cursor``: from where ``passes``
+    starts), and from where each ends the turn back to ``u_now`` (the next loops are laid
+    about the layer's angle; a chain's angle is its geometry's)."""
+    o = cfg.head.offset_array()
+    here = _start_state(passes[0], o)
+    if cursor is not None:
+        here = (part_to_machine(np.asarray(cursor, float), u_now) - o[0], float(u_now))
+
+    def travel(a, b) -> float:
+        (p0, u0), (p1, u1) = a, b
+        u1 = u1 + 360.0 * round((u0 - u1) / 360.0)   # (the short way: U is unwound so)
+        prog = estimator_program(np.stack([p0, p1]), np.array([u0, u1]), np.zeros((1, len(o))),
+                                 np.array([60.0 * cfg.machine.travel_speed]), np.ones(1, bool),
+                                 0.0)
+        return estimate(prog, cfg.machine).total
+
+    def back(end) -> float:
+        at = (end.xy[-1], end.u) if isinstance(end, CoupledPass) else \
+            (part_to_machine(np.asarray(end.end, float), end.u) - o[0], float(end.u))
+        return travel(at, (at[0], float(u_now)))
+
+    return travel(here, _start_state(plan[0], o)) - travel(here, _start_state(passes[0], o)) \
+        + back(plan[-1]) - back(passes[-1])
 
 
 def passes_seconds(passes: list, layer: Layer, cfg: Config) -> float:
@@ -550,6 +710,7 @@ def neighbour_groups(groups: list[list], head: Head, strategy: str = "fast") -> 
             a, b = int(small[i]), int(small[j])
             if a not in partner and b not in partner:
                 partner[a], partner[b] = b, a
+        _augment(partner, small, np.isfinite(score) | np.isfinite(score.T))
     runs, done = [], set()
     for k, g in enumerate(groups):
         if k not in done:
@@ -558,16 +719,44 @@ def neighbour_groups(groups: list[list], head: Head, strategy: str = "fast") -> 
     return runs
 
 
+def _augment(partner: dict[int, int], small: np.ndarray, near: np.ndarray) -> None:
+    """More pairs in ``partner`` (group -> group, both ways) where a pair ``a - b`` has an
+    unpaired neighbour on each side (``near (k, k) bool`` over ``small``): ``x - a`` and
+    ``b - y`` instead (a row of four holes a nozzle distance apart: the outer two with the
+    inner two, not the inner two alone), until there is none."""
+    index = {int(g): i for i, g in enumerate(small)}
+    changed = True
+    while changed:
+        changed = False
+        for a in sorted(partner):
+            b = partner[a]
+            free = [int(g) for g in small if int(g) not in partner]
+            x = [g for g in free if near[index[g], index[a]]]
+            y = [g for g in free if near[index[g], index[b]]]
+            pick = next(((p, q) for p in x for q in y if p != q), None)
+            if pick is not None:
+                partner.update({pick[0]: a, a: pick[0], b: pick[1], pick[1]: b})
+                changed = True
+                break
+
+
 def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[Feature],
                        speeds: list[float], head: Head, cfg: Config, layer: Layer,
-                       u_now: float, cache: dict | None = None) -> list:
+                       u_now: float, cache: dict | None = None,
+                       cursor: np.ndarray | None = None) -> list:
     """``passes`` (the group's straight plan) or, where the estimate says it is faster, the
     plan with a coupled pass (see the module docstring). ``cache`` (one per planner: its
-    ``cfg`` and head) keeps the choice for loops met again (prismatic parts repeat layers)."""
+    ``cfg`` and head) keeps the choice for loops met again (prismatic parts repeat layers).
+    Chained couplings (:func:`_chains`, groups of at most ``GREEDY_MAX_VERTICES``) are timed
+    with the platform's turn to them from ``cursor`` (nozzle 1's part-frame point before the
+    group) at ``u_now`` and back (:func:`turning_seconds`)."""
     if head.n < 2 or cfg.print.strategy != "fast" or not passes:
         return passes
+    chains = sum(len(r) for r in rings) <= GREEDY_MAX_VERTICES and len(rings) > 1
     key = (tuple(r.tobytes() for r in rings), tuple(map(int, feats)), tuple(speeds),
            float(u_now), float(layer.height))
+    if chains:   # (where the chains' turns are timed from)
+        key += (None if cursor is None else np.asarray(cursor, float).tobytes(),)
     if cache is not None and key in cache:
         return cache[key] or passes
     best, best_time, closed = None, None, False
@@ -596,6 +785,14 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
                           else (GREEDY_TRIES, GREEDY_FAILS))
         if many is not None and (best is None or t < best_time - 1e-6):
             best, best_time = many, t
+        if chains:   # round holes a little more than a nozzle distance apart
+            straight_s = best_time if best is None and best_time is not None else None
+            chained, t = _greedy(passes, rings, feats, speeds, head, cfg, layer, u_now,
+                                 straight_s if straight_s is not None
+                                 else (lambda: passes_seconds(passes, layer, cfg)),
+                                 chains=True, cursor=cursor)
+            if chained is not None and (best is None or t < best_time - 1e-6):
+                best, best_time = chained, t
     if cache is not None:
         if len(cache) >= CACHE_SIZE:
             cache.clear()

@@ -369,7 +369,7 @@ class LayerPlanner:
             for group in joined:   # each group alone, as where no neighbour is near
                 r, f, v, p = self._straight_group(group, layer_index, straight)
                 p = with_coupled_pairs(p, r, f, v, head, self.cfg, self.layer, self.u,
-                                       self.pair_cache)
+                                       self.pair_cache, cursor=self.cursor)
                 if p:
                     self.u, self.cursor = p[-1].u, p[-1].end
                 passes += p
@@ -389,14 +389,14 @@ class LayerPlanner:
         ``with_coupled_pairs`` (their straight plans one after the other, from the cursor):
         its plan with couplings of one group's loops with the other's, or None where it has
         no coupled pass (``straight``: see :meth:`_straight_group`)."""
-        u_now, rings, feats, speeds, passes = self.u, [], [], [], []
+        u_now, cursor, rings, feats, speeds, passes = self.u, self.cursor, [], [], [], []
         for group in joined:
             r, f, v, p = self._straight_group(group, layer_index, straight)
             rings, feats, speeds, passes = rings + r, feats + f, speeds + v, passes + p
             if p:
                 self.u, self.cursor = p[-1].u, p[-1].end
         plan = with_coupled_pairs(passes, rings, feats, speeds, self.head, self.cfg,
-                                  self.layer, u_now, self.pair_cache)
+                                  self.layer, u_now, self.pair_cache, cursor=cursor)
         return None if plan is passes else plan
 
     def _straight_group(self, group: list[Loop], layer_index: int, memo: dict | None = None):
