@@ -547,16 +547,32 @@ def _nearer_first(found: list, rings, head: Head, u_now: float) -> list:
     """Chains ``(chain, ia, ib, pairs)`` (:func:`_all_couplings`) whose platform angle at the
     start (nozzle 1 as nozzle a) lies within 90 degrees of ``u_now`` first, each part in its
     order (a chain and the same two loops the other way round lie half a turn apart)."""
-    o = head.offsets
     near, far = [], []
     for row in found:
-        c, ia, ib, group = row
-        b = next((q for p, q in group if p == 0), group[0][1])
-        chord = Ring(rings[ib]).at(c.t[:1])[0] - Ring(rings[ia]).at(c.s[:1])[0]
-        d = o[b] - o[0]
-        u = np.degrees(np.arctan2(d[1], d[0]) - np.arctan2(chord[1], chord[0]))
-        (near if abs((u - u_now + 180.0) % 360.0 - 180.0) <= 90.0 else far).append(row)
+        (near if _chain_turn(row, rings, head, u_now) <= 90.0 else far).append(row)
     return near + far
+
+
+def _chain_turn(row, rings, head: Head, u_now: float) -> float:
+    """Degrees the platform turns from ``u_now`` to where chain ``row`` (``(chain, ia, ib,
+    pairs)``) starts, nozzle 1 as its nozzle a (the short way)."""
+    c, ia, ib, group = row
+    o = head.offsets
+    b = next((q for p, q in group if p == 0), group[0][1])
+    chord = Ring(rings[ib]).at(c.t[:1])[0] - Ring(rings[ia]).at(c.s[:1])[0]
+    d = o[b] - o[0]
+    u = np.degrees(np.arctan2(d[1], d[0]) - np.arctan2(chord[1], chord[0]))
+    return float(abs((u - u_now + 180.0) % 360.0 - 180.0))
+
+
+def _turn_seconds(degrees: float, cfg: Config) -> float:
+    """Estimated seconds of the platform turning ``degrees`` on its own at its top speed (the
+    least a turn there and back costs, each way)."""
+    m = cfg.machine
+    prog = estimator_program(np.zeros((2, 2)), np.array([0.0, degrees]),
+                             np.zeros((1, cfg.head.nozzles)), np.array([60.0 * m.max_speed_u]),
+                             np.ones(1, bool), 0.0)
+    return estimate(prog, m).total
 
 
 def _arcs(c, ia: int, ib: int) -> dict[int, list[tuple[float, float]]]:
@@ -595,6 +611,9 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
     for c, ia, ib, group in found:
         if tries >= most_tries or fails >= most_fails:
             break
+        if chains and not coupled and sum(link.length_b for link in c.links) / speeds[ib] \
+                <= 2.0 * _turn_seconds(_chain_turn((c, ia, ib, group), rings, head, u_now), cfg):
+            continue   # (nozzle 1 saves at most loop b's coupled stretches: not the turn)
         wanted = _arcs(c, ia, ib)
         if any(_overlaps(laid.get(k, []), lo, hi, lengths[k])
                for k, v in wanted.items() for lo, hi in v):
