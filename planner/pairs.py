@@ -171,14 +171,18 @@ _FOUND: dict = {}
 
 
 def _found(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, min_length: float,
-           ratio: tuple[float, float] = RATIO, shortest: float = MIN_GREEDY) -> list[Coupling]:
-    """``find_couplings(loop_a, loop_b, d, step=STEP, ratio=ratio, min_length=min_length)``,
+           ratio: tuple[float, float] | None = None,
+           shortest: float | None = None) -> list[Coupling]:
+    """``find_couplings(loop_a, loop_b, d, step=STEP, ratio=ratio, min_length=min_length)``
+    (``ratio``: ``RATIO`` unless given),
     remembered: the same rings recur (in a group alone and joined with a neighbour, in the one-
     coupling search and the greedy one, up a prismatic part at other platform angles), and
     offsets of one length (a square head's sides) find the same couplings: kept by ``|d|``. Found
     once down to ``shortest`` nozzle distances (the shorter of the two searches' lengths;
     chains: ``CHAIN_MIN``), longer ones kept by the same test (``find_couplings`` only drops
     the short at the end)."""
+    ratio = RATIO if ratio is None else ratio            # (read when called: tests patch them)
+    shortest = MIN_GREEDY if shortest is None else shortest
     a, b = np.asarray(loop_a, float), np.asarray(loop_b, float)
     D = float(np.hypot(*np.asarray(d, float)))   # (all find_couplings takes of d)
     key = (a.shape, a.tobytes(), b.shape, b.tobytes(), D, ratio, shortest)

@@ -130,9 +130,9 @@ def test_a_chained_plan_of_two_holes_reads_back_inside_at_the_right_flow_and_fas
     turn = pairs.turning_seconds(plan, at_zero, cfg, rings[0][0], 0.0)
     assert turn > 0.0
     assert pairs.passes_seconds(plan, layer, cfg) < pairs.passes_seconds(straight, layer, cfg) - 0.1
+    toolpath = emit_layer(LayerPlan(layer, tuple(plan)), cfg)
     text = program_text(cfg, ProgramInfo("holes.stl", np.eye(3, 4), {}),
-                        [layers_text(unwind([emit_layer(LayerPlan(layer, tuple(plan)), cfg)], 0.0))],
-                        layer.z)
+                        [layers_text(unwind([toolpath], 0.0))], layer.z)
     prog = read_program("holes", text=text)
     sim = simulate(prog)
     assert not [v for v in sim.violations if v["kind"] != "unbalanced_end"]
