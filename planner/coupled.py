@@ -389,7 +389,7 @@ RING_CACHE_SIZE = 1024
 _RINGS: dict = {}
 
 
-def _ring(points: np.ndarray) -> Ring:
+def ring_of(points: np.ndarray) -> Ring:
     """``Ring(points)``, remembered by the points' bytes."""
     key = (points.shape, points.tobytes())
     ring = _RINGS.get(key)
@@ -414,7 +414,7 @@ def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,
     a, b = np.asarray(loop_a, float), np.asarray(loop_b, float)
     if not within_reach(a.min(axis=0), a.max(axis=0), b.min(axis=0), b.max(axis=0), D):
         return []
-    ring_a, ring_b = _ring(a), _ring(b)
+    ring_a, ring_b = ring_of(a), ring_of(b)
     same = loop_a is loop_b or (np.shape(loop_a) == np.shape(loop_b)
                                 and np.array_equal(loop_a, loop_b))
     s = _samples(ring_a, step)

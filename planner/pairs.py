@@ -28,7 +28,7 @@ from mnslice.slicer.model import Layer
 
 from .coupled import (Chain, Coupling, CoupledMoves, Ring, chained_moves, chord_swings,
                       coupled_moves, estimator_program, find_couplings, move_deviations,
-                      reach_matrix)
+                      reach_matrix, ring_of)
 from .emit import emit_layer
 from .head import Head
 from .limits import limit_violation
@@ -491,7 +491,7 @@ def _nearest_pair(c, ring_a: Ring, ring_b: Ring, group: list[tuple[int, int]], h
 
 
 def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
-                   swing_max: float | None = None, chains: bool = False):
+                   swing_max: float | None = None, chains: bool = False, hopeless=None):
     """Every coupling ``(coupling, ia, ib, pairs)`` of two of the group's rings or of one
     with itself (opposite walls; an outer loop with the inner one round its corners, a hole's
     loop with another hole's), at each nozzle distance (``pairs``: the ordered nozzle pairs
@@ -499,7 +499,7 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
     at other samples), longest first; with ``swing_max`` only those whose chord turns at
     most that many degrees (:func:`~.coupled.chord_swings`); with ``chains`` instead the
     :func:`_chains` of every two distinct rings (their length on ring ``ia`` with the solo
-    arcs between)."""
+    arcs between) but those ``hopeless(ia, ib, pairs)`` says cannot pay."""
     o = head.offsets
     found = []
     loops = [Ring(r) for r in rings] if swing_max is not None else None
@@ -513,8 +513,9 @@ def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
                 if chains:
                     cs = _chains(_found(rings[ia], rings[ib], d, CHAIN_MIN * D, CHAIN_RATIO,
                                         CHAIN_MIN),
-                                 Ring(rings[ia]), Ring(rings[ib])) \
-                        if reach[ia, ib] and ia != ib else []
+                                 ring_of(rings[ia]), ring_of(rings[ib])) \
+                        if reach[ia, ib] and ia != ib \
+                        and not (hopeless and hopeless(ia, ib, group)) else []
                     found += [(-c.length_a, len(found), c, ia, ib, group) for c in cs]
                     continue
                 cs = _found(rings[ia], rings[ib], d, MIN_GREEDY * D) if reach[ia, ib] else []
@@ -563,20 +564,46 @@ def _chain_turn(row, rings, head: Head, u_now: float) -> float:
     c, ia, ib, group = row
     o = head.offsets
     b = next((q for p, q in group if p == 0), group[0][1])
-    chord = Ring(rings[ib]).at(c.t[:1])[0] - Ring(rings[ia]).at(c.s[:1])[0]
+    chord = ring_of(rings[ib]).at(c.t[:1])[0] - ring_of(rings[ia]).at(c.s[:1])[0]
     d = o[b] - o[0]
-    u = np.degrees(np.arctan2(d[1], d[0]) - np.arctan2(chord[1], chord[0]))
-    return float(abs((u - u_now + 180.0) % 360.0 - 180.0))
+    u = math.degrees(math.atan2(d[1], d[0]) - math.atan2(chord[1], chord[0]))
+    return abs((u - u_now + 180.0) % 360.0 - 180.0)
+
+
+def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
+    """``hopeless(ia, ib, pairs)``: whether every chain of rings ``ia`` (nozzle 1) and ``ib``
+    at that nozzle distance lies so far in platform angle from ``u_now`` that the turn there
+    and back costs more than nozzle 1 laying ring ``ib`` whole (the most a chain saves): the
+    chord between them turns at most by the rings' radii over its length from the one
+    between their centres (a cheap test before their couplings are found)."""
+    o = head.offsets
+    lo = np.array([r.min(axis=0) for r in rings])
+    hi = np.array([r.max(axis=0) for r in rings])
+    centre, radius = 0.5 * (lo + hi), 0.5 * np.hypot(*(hi - lo).T)
+
+    def hopeless(ia: int, ib: int, group) -> bool:
+        b = next((q for p, q in group if p == 0), group[0][1])
+        chord, d = centre[ib] - centre[ia], o[b] - o[0]
+        apart = float(np.hypot(*chord))
+        if apart <= radius[ia] + radius[ib]:
+            return False
+        u = math.degrees(math.atan2(d[1], d[0]) - math.atan2(chord[1], chord[0]))
+        swing = math.degrees(math.asin((radius[ia] + radius[ib]) / apart))
+        turn = max(0.0, abs((u - u_now + 180.0) % 360.0 - 180.0) - swing)
+        return ring_of(rings[ib]).length / speeds[ib] <= 2.0 * _turn_seconds(turn, cfg)
+
+    return hopeless
 
 
 def _turn_seconds(degrees: float, cfg: Config) -> float:
-    """Estimated seconds of the platform turning ``degrees`` on its own at its top speed (the
-    least a turn there and back costs, each way)."""
+    """Seconds the platform needs at least to turn ``degrees`` on its own (from and to its
+    jerk speed, at its acceleration, up to its top speed): the least a turn costs each way."""
     m = cfg.machine
-    prog = estimator_program(np.zeros((2, 2)), np.array([0.0, degrees]),
-                             np.zeros((1, cfg.head.nozzles)), np.array([60.0 * m.max_speed_u]),
-                             np.ones(1, bool), 0.0)
-    return estimate(prog, m).total
+    v, a, j = m.max_speed_u, m.accel_u, min(m.jerk_u, m.max_speed_u)
+    ramp = (v * v - j * j) / a                      # degrees to reach the top speed and back
+    if degrees >= ramp:
+        return (degrees - ramp) / v + 2.0 * (v - j) / a
+    return 2.0 * (math.sqrt(degrees * a + j * j) - j) / a
 
 
 def _arcs(c, ia: int, ib: int) -> dict[int, list[tuple[float, float]]]:
@@ -609,7 +636,8 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
     seen: set = set()
     lengths = [Ring(r).length for r in rings]
     most_tries, most_fails = limits
-    found = _all_couplings(rings, pairs_by_distance(head), head, swing_max, chains)
+    found = _all_couplings(rings, pairs_by_distance(head), head, swing_max, chains,
+                           _far_turn(rings, speeds, head, cfg, u_now) if chains else None)
     if chains:
         found = _nearer_first(found, rings, head, u_now)
     for c, ia, ib, group in found:
