@@ -571,11 +571,13 @@ def _chain_turn(row, rings, head: Head, u_now: float) -> float:
 
 
 def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
-    """``hopeless(ia, ib, pairs)``: whether every chain of rings ``ia`` (nozzle 1) and ``ib``
-    at that nozzle distance lies so far in platform angle from ``u_now`` that the turn there
-    and back costs more than nozzle 1 laying ring ``ib`` whole (the most a chain saves): the
+    """``hopeless(ia, ib, pairs)``: whether rings ``ia`` (nozzle 1) and ``ib`` are not worth
+    searching for chains at that nozzle distance (a cheap test before their couplings are
+    found): their boxes meet (an island's own loops, coupled round their corners instead),
+    or every chain of theirs lies so far in platform angle from ``u_now`` that the turn there
+    and back costs more than nozzle 1 laying ring ``ib`` whole (the most a chain saves; the
     chord between them turns at most by the rings' radii over its length from the one
-    between their centres (a cheap test before their couplings are found)."""
+    between their centres)."""
     o = head.offsets
     lo = np.array([r.min(axis=0) for r in rings])
     hi = np.array([r.max(axis=0) for r in rings])
@@ -585,8 +587,9 @@ def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
         b = next((q for p, q in group if p == 0), group[0][1])
         chord, d = centre[ib] - centre[ia], o[b] - o[0]
         apart = float(np.hypot(*chord))
-        if apart <= radius[ia] + radius[ib]:
-            return False
+        boxes_meet = bool(np.all(lo[ia] <= hi[ib]) and np.all(lo[ib] <= hi[ia]))
+        if boxes_meet or apart <= radius[ia] + radius[ib]:
+            return True
         u = math.degrees(math.atan2(d[1], d[0]) - math.atan2(chord[1], chord[0]))
         swing = math.degrees(math.asin((radius[ia] + radius[ib]) / apart))
         turn = max(0.0, abs((u - u_now + 180.0) % 360.0 - 180.0) - swing)
