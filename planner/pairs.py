@@ -83,6 +83,9 @@ CHAIN_MIN = 0.25
 #: link stops before its fold (where one nozzle all but stands while the other sweeps, and
 #: the platform turns back), and nozzle a goes on alone at its speed
 CHAIN_RATIO = (0.5, 2.0)
+#: chains tried in one group at most, none after this many in a row that did not pay (each
+#: costs two coupled passes' moves and a timing: most do not pay)
+CHAIN_TRIES, CHAIN_FAILS = 4, 2
 
 
 def toolpath_seconds(tp: Toolpath, cfg: Config) -> float:
@@ -571,13 +574,12 @@ def _chain_turn(row, rings, head: Head, u_now: float) -> float:
 
 
 def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
-    """``hopeless(ia, ib, pairs)``: whether rings ``ia`` (nozzle 1) and ``ib`` are not worth
-    searching for chains at that nozzle distance (a cheap test before their couplings are
-    found): their boxes meet (an island's own loops, coupled round their corners instead),
-    or every chain of theirs lies so far in platform angle from ``u_now`` that the turn there
-    and back costs more than nozzle 1 laying ring ``ib`` whole (the most a chain saves; the
+    """``hopeless(ia, ib, pairs)``: whether every chain of rings ``ia`` (nozzle 1) and ``ib``
+    at that nozzle distance lies so far in platform angle from ``u_now`` that the turn there
+    and back costs more than nozzle 1 laying ring ``ib`` whole (the most a chain saves): the
     chord between them turns at most by the rings' radii over its length from the one
-    between their centres)."""
+    between their centres (a cheap test before their couplings are found; rings nearer than
+    their radii are always searched)."""
     o = head.offsets
     lo = np.array([r.min(axis=0) for r in rings])
     hi = np.array([r.max(axis=0) for r in rings])
@@ -587,9 +589,8 @@ def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
         b = next((q for p, q in group if p == 0), group[0][1])
         chord, d = centre[ib] - centre[ia], o[b] - o[0]
         apart = float(np.hypot(*chord))
-        boxes_meet = bool(np.all(lo[ia] <= hi[ib]) and np.all(lo[ib] <= hi[ia]))
-        if boxes_meet or apart <= radius[ia] + radius[ib]:
-            return True
+        if apart <= radius[ia] + radius[ib]:
+            return False
         u = math.degrees(math.atan2(d[1], d[0]) - math.atan2(chord[1], chord[0]))
         swing = math.degrees(math.asin((radius[ia] + radius[ib]) / apart))
         turn = max(0.0, abs((u - u_now + 180.0) % 360.0 - 180.0) - swing)
@@ -849,8 +850,8 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
             chained, t = _greedy(passes, rings, feats, speeds, head, cfg, layer, u_now,
                                  straight_s if straight_s is not None
                                  else (lambda: passes_seconds(passes, layer, cfg)),
-                                 chains=True, cursor=cursor,
-                                 beat=math.inf if best is None else best_time)
+                                 limits=(CHAIN_TRIES, CHAIN_FAILS), chains=True,
+                                 cursor=cursor)
             if chained is not None and (best is None or t < best_time - 1e-6):
                 best, best_time = chained, t
     if cache is not None:
