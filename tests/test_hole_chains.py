@@ -143,3 +143,21 @@ def test_a_chained_plan_of_two_holes_reads_back_inside_at_the_right_flow_and_fas
     assert float(sim.deposited_mm.sum()) == pytest.approx(sum(Ring(r).length for r in rings),
                                                           rel=5e-3)
     assert sim.deposited_mm[2] > 0.5 * Ring(rings[1]).length    # nozzle 3 lays half a loop
+
+
+def test_a_row_of_four_holes_goes_in_two_pairs(holes):
+    """Four holes' loop groups in a row, 28.575 mm apart (featuretype's): the first with the
+    second and the third with the fourth go together (the greedy pairing alone took the
+    middle two, the outer two then had no partner)."""
+    from mnslice.slicer.model import Loop
+
+    cfg, head, _, _, _ = holes
+    w = cfg.print.line_width
+    # the middle two a hair nearer the diagonal, so the least-miss pairing takes them first
+    xs = [-1.5 * APART, -0.5 * APART + 0.01, 0.5 * APART - 0.01, 1.5 * APART]
+    groups = [[Loop(_circle(RADIUS + (k + 0.5) * w, (x, 0.0), 36), k, True, 0) for k in range(2)]
+              for x in xs]
+    runs = pairs.neighbour_groups(groups, head)
+    centres = [sorted(round(float(g[0].points[:, 0].mean()), 2) for g in run) for run in runs]
+    assert len(runs) == 2
+    assert centres == [[round(xs[0], 2), round(xs[1], 2)], [round(xs[2], 2), round(xs[3], 2)]]
