@@ -576,7 +576,7 @@ def _chain_turn(row, rings, head: Head, u_now: float) -> float:
 def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
     """``hopeless(ia, ib, pairs)``: whether every chain of rings ``ia`` (nozzle 1) and ``ib``
     at that nozzle distance lies so far in platform angle from ``u_now`` that the turn there
-    and back costs more than nozzle 1 laying ring ``ib`` whole (the most a chain saves): the
+    costs more than nozzle 1 laying ring ``ib`` whole (the most a chain saves): the
     chord between them turns at most by the rings' radii over its length from the one
     between their centres (a cheap test before their couplings are found; rings nearer than
     their radii are always searched)."""
@@ -594,7 +594,7 @@ def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
         u = math.degrees(math.atan2(d[1], d[0]) - math.atan2(chord[1], chord[0]))
         swing = math.degrees(math.asin((radius[ia] + radius[ib]) / apart))
         turn = max(0.0, abs((u - u_now + 180.0) % 360.0 - 180.0) - swing)
-        return ring_of(rings[ib]).length / speeds[ib] <= 2.0 * _turn_seconds(turn, cfg)
+        return ring_of(rings[ib]).length / speeds[ib] <= _turn_seconds(turn, cfg)
 
     return hopeless
 
@@ -631,8 +631,7 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
     turns at most this much (:func:`_all_couplings`); ``limits``: at most so many tried, none
     after so many in a row that did not pay; ``chains``: of the chained couplings
     (:func:`_chains`) instead, the nearer platform angles first (:func:`_nearer_first`), each
-    plan timed with the platform's turn to it from ``cursor`` and back
-    (:func:`turning_seconds`), none built that could not beat ``beat`` seconds (the best plan
+    plan timed with the platform's turn to it from ``cursor`` (:func:`entry_seconds`), none built that could not beat ``beat`` seconds (the best plan
     so far) by the most it can save. ``(plan or None, its seconds)``."""
     coupled: list[CoupledPass] = []
     laid: dict[int, list[tuple[float, float]]] = {}
@@ -651,7 +650,7 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
         if chains and not coupled:   # (nozzle 1 saves at most loop b's coupled stretches)
             if best_time is None:
                 best_time = straight_s() if callable(straight_s) else straight_s
-            saves = sum(link.length_b for link in c.links) / speeds[ib] - 2.0 * _turn_seconds(
+            saves = sum(link.length_b for link in c.links) / speeds[ib] - _turn_seconds(
                 _chain_turn((c, ia, ib, group), rings, head, u_now), cfg)
             if best_time - saves >= min(best_time, beat) - 1e-6:
                 continue
@@ -683,7 +682,7 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
         if best_time is None:
             best_time = straight_s() if callable(straight_s) else straight_s
         if chains:   # (a chain's platform angle is its geometry's: the turn counts)
-            t += turning_seconds(cand, passes, cfg, cursor, u_now)
+            t += entry_seconds(cand, passes, cfg, cursor, u_now)
         if t < best_time - 1e-6:
             coupled, laid, best, best_time = coupled + [cp], trial, cand, t
             fails = 0
@@ -701,14 +700,15 @@ def _start_state(item, offsets: np.ndarray) -> tuple[np.ndarray, float]:
     return part_to_machine(np.asarray(item.origin, float), item.u) - offsets[0], float(item.u)
 
 
-def turning_seconds(plan: list, passes: list, cfg: Config, cursor: np.ndarray | None = None,
-                    u_now: float = 0.0) -> float:
-    """Estimated seconds that turning the platform costs ``plan`` beyond ``passes`` (a plan
-    from ``u_now`` that ends there; :func:`passes_seconds` times plans from their first travel
-    on): the travel (the platform turning with it) from nozzle 1's part-frame point
-    ``cursor`` at ``u_now`` to where each starts (without ``cursor``: from where ``passes``
-    starts), and from where each ends the turn back to ``u_now`` (the next loops are laid
-    about the layer's angle; a chain's angle is its geometry's)."""
+def entry_seconds(plan: list, passes: list, cfg: Config, cursor: np.ndarray | None = None,
+                  u_now: float = 0.0) -> float:
+    """Estimated seconds that getting to ``plan`` costs beyond getting to ``passes`` (a plan
+    from ``u_now``; :func:`passes_seconds` times plans from their first travel on): the travel
+    (the platform turning with it) from nozzle 1's part-frame point ``cursor`` at ``u_now`` to
+    where each starts (without ``cursor``: from where ``passes`` starts). A chain's platform
+    angle is its geometry's; the turn on from where it ends is not charged to it (the next
+    group's travel turns with it, or the next chain is laid at about the same angle: the
+    holes of featuretype's rows; charging the turn back too was slower over the program)."""
     o = cfg.head.offset_array()
     here = _start_state(passes[0], o)
     if cursor is not None:
@@ -722,13 +722,7 @@ def turning_seconds(plan: list, passes: list, cfg: Config, cursor: np.ndarray | 
                                  0.0)
         return estimate(prog, cfg.machine).total
 
-    def back(end) -> float:
-        at = (end.xy[-1], end.u) if isinstance(end, CoupledPass) else \
-            (part_to_machine(np.asarray(end.end, float), end.u) - o[0], float(end.u))
-        return travel(at, (at[0], float(u_now)))
-
-    return travel(here, _start_state(plan[0], o)) - travel(here, _start_state(passes[0], o)) \
-        + back(plan[-1]) - back(passes[-1])
+    return travel(here, _start_state(plan[0], o)) - travel(here, _start_state(passes[0], o))
 
 
 def passes_seconds(passes: list, layer: Layer, cfg: Config) -> float:
@@ -809,7 +803,7 @@ def with_coupled_pairs(passes: list[Pass], rings: list[np.ndarray], feats: list[
     ``cfg`` and head) keeps the choice for loops met again (prismatic parts repeat layers).
     Chained couplings (:func:`_chains`, groups of at most ``GREEDY_MAX_VERTICES``) are timed
     with the platform's turn to them from ``cursor`` (nozzle 1's part-frame point before the
-    group) at ``u_now`` and back (:func:`turning_seconds`)."""
+    group) at ``u_now`` (:func:`entry_seconds`)."""
     if head.n < 2 or cfg.print.strategy != "fast" or not passes:
         return passes
     chains = sum(len(r) for r in rings) <= GREEDY_MAX_VERTICES and len(rings) > 1

@@ -10,7 +10,7 @@ Read back from a written program: nozzle 1 lays its loop in one bead within w / 
 (the motion as the firmware interpolates X, Y and U), nozzle b its halves within w / 20,
 every bead inside the part at the right flow, each loop's length laid once, and the plan is
 faster by the trapezoidal estimate than nozzle 1 laying both loops at the chain's platform
-angle (from another angle the planner counts the turn to it and back: ``turning_seconds``).
+angle (from another angle the planner counts the turn to it: ``entry_seconds``).
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ def test_two_holes_couplings_fold_into_halves_that_one_pass_chains(holes):
 def test_a_chained_plan_of_two_holes_reads_back_inside_at_the_right_flow_and_faster(holes):
     """The plan written and read back: every bead inside the plate, at the right flow, no
     deposit while retracted, each loop's length laid once; faster than the straight plan at
-    the chain's angle (from the layer's angle the turn there and back costs more)."""
+    the chain's angle (from the layer's angle the turn there costs more)."""
     cfg, head, rings, region, layer = holes
     straight, plan, u0 = _chain_plan(cfg, head, rings, layer)
     assert any(isinstance(p, CoupledPass) for p in plan)
@@ -127,7 +127,7 @@ def test_a_chained_plan_of_two_holes_reads_back_inside_at_the_right_flow_and_fas
     for ring in rings:
         at_zero += pairs.polyline_passes(ring, 0, 0.0, head.offsets, Feature.EXTERNAL_PERIMETER,
                                          cfg.print.external_perimeter_speed)
-    turn = pairs.turning_seconds(plan, at_zero, cfg, rings[0][0], 0.0)
+    turn = pairs.entry_seconds(plan, at_zero, cfg, rings[0][0], 0.0)
     assert turn > 0.0
     assert pairs.passes_seconds(plan, layer, cfg) < pairs.passes_seconds(straight, layer, cfg) - 0.1
     toolpath = emit_layer(LayerPlan(layer, tuple(plan)), cfg)
