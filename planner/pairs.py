@@ -85,7 +85,7 @@ CHAIN_MIN = 0.25
 CHAIN_RATIO = (0.5, 2.0)
 #: chains tried in one group at most, none after this many in a row that did not pay (each
 #: costs two coupled passes' moves and a timing: most do not pay)
-CHAIN_TRIES, CHAIN_FAILS = 4, 2
+CHAIN_TRIES, CHAIN_FAILS = 3, 2
 
 
 def toolpath_seconds(tp: Toolpath, cfg: Config) -> float:
@@ -250,10 +250,29 @@ def _coupled_moves(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, i
     return cp, laid
 
 
+#: coupled moves :func:`_link_moves` keeps (per process): a chain's links recur in other
+#: chains of the same two loops (each pair of couplings both ways round)
+MOVES_CACHE_SIZE = 512
+_MOVES: dict = {}
+
+
 def _link_moves(loop_a, loop_b, c: Coupling, pair: tuple[int, int], o: np.ndarray, w: float,
                 speed: float, cfg: Config) -> CoupledMoves | None:
     """:func:`~.coupled.coupled_moves` of coupling ``c``, or of its longest stretch within
-    ``w / 20`` where its moves leave that (:func:`_within_tolerance`); None where none keeps it."""
+    ``w / 20`` where its moves leave that (:func:`_within_tolerance`); None where none keeps it.
+    Remembered by the loops, the coupling, the nozzles, their offsets, width, speed and machine."""
+    key = (np.asarray(loop_a).tobytes(), np.asarray(loop_b).tobytes(), c.s.tobytes(),
+           c.t.tobytes(), tuple(pair), o.tobytes(), w, speed, cfg.machine.model_dump_json())
+    if key not in _MOVES:
+        if len(_MOVES) >= MOVES_CACHE_SIZE:
+            _MOVES.clear()
+        _MOVES[key] = _link_moves_planned(loop_a, loop_b, c, pair, o, w, speed, cfg)
+    return _MOVES[key]
+
+
+def _link_moves_planned(loop_a, loop_b, c: Coupling, pair: tuple[int, int], o: np.ndarray,
+                        w: float, speed: float, cfg: Config) -> CoupledMoves | None:
+    """:func:`_link_moves`, planned."""
     moves = coupled_moves(loop_a, loop_b, c, o, pair, line_width=w, speed=speed,
                           machine=cfg.machine)
     if moves.deviation.max() > w / 20.0:   # the longest stretch of it that keeps w / 20
