@@ -642,7 +642,7 @@ def _arcs(c, ia: int, ib: int) -> dict[int, list[tuple[float, float]]]:
 def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, layer: Layer,
             u_now: float, straight_s, swing_max: float | None = None,
             limits: tuple[int, int] = (GREEDY_TRIES, GREEDY_FAILS), chains: bool = False,
-            cursor: np.ndarray | None = None, beat: float = math.inf):
+            cursor: np.ndarray | None = None):
     """Several disjoint couplings in one plan (each of a cube's loops, its opposite walls in
     turn): the longest first, each kept only where the plan with it is faster by the
     estimate than without it (``straight_s``: the straight plan's seconds, or a callable that
@@ -650,8 +650,8 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
     turns at most this much (:func:`_all_couplings`); ``limits``: at most so many tried, none
     after so many in a row that did not pay; ``chains``: of the chained couplings
     (:func:`_chains`) instead, the nearer platform angles first (:func:`_nearer_first`), each
-    plan timed with the platform's turn to it from ``cursor`` (:func:`entry_seconds`), none built that could not beat ``beat`` seconds (the best plan
-    so far) by the most it can save. ``(plan or None, its seconds)``."""
+    plan timed with the platform's turn to it from ``cursor`` (:func:`entry_seconds`), none
+    built whose loop-b stretches cannot pay for that turn. ``(plan or None, its seconds)``."""
     coupled: list[CoupledPass] = []
     laid: dict[int, list[tuple[float, float]]] = {}
     best = best_time = None
@@ -666,13 +666,9 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
     for c, ia, ib, group in found:
         if tries >= most_tries or fails >= most_fails:
             break
-        if chains and not coupled:   # (nozzle 1 saves at most loop b's coupled stretches)
-            if best_time is None:
-                best_time = straight_s() if callable(straight_s) else straight_s
-            saves = sum(link.length_b for link in c.links) / speeds[ib] - _turn_seconds(
-                _chain_turn((c, ia, ib, group), rings, head, u_now), cfg)
-            if best_time - saves >= min(best_time, beat) - 1e-6:
-                continue
+        if chains and not coupled and sum(link.length_b for link in c.links) / speeds[ib] \
+                <= _turn_seconds(_chain_turn((c, ia, ib, group), rings, head, u_now), cfg):
+            continue   # (nozzle 1 saves at most loop b's coupled stretches: not the turn)
         wanted = _arcs(c, ia, ib)
         if any(_overlaps(laid.get(k, []), lo, hi, lengths[k])
                for k, v in wanted.items() for lo, hi in v):
