@@ -34,12 +34,9 @@ from mnslice.slicer.model import Layer, LayerRegions
 CACHE_SIZE = 32
 
 
-class _Uncacheable(Exception):
-    """A region field of a type the digest does not know."""
-
-
-def _feed(h, value) -> None:
-    """Add ``value`` (arrays, geometries, numbers, strings, None, tuples, dataclasses) to ``h``."""
+def feed_digest(h, value) -> None:
+    """Add ``value`` (arrays, geometries, numbers, strings, None, tuples, dataclasses) to the
+    hash ``h``; ``TypeError`` for any other type."""
     if value is None:
         h.update(b"N")
     elif isinstance(value, np.ndarray):
@@ -52,13 +49,13 @@ def _feed(h, value) -> None:
     elif isinstance(value, (tuple, list)):
         h.update(b"T" + str(len(value)).encode())
         for item in value:
-            _feed(h, item)
+            feed_digest(h, item)
     elif dataclasses.is_dataclass(value) and not isinstance(value, type):
         h.update(b"D" + type(value).__name__.encode())
         for f in dataclasses.fields(value):
-            _feed(h, getattr(value, f.name))
+            feed_digest(h, getattr(value, f.name))
     else:
-        raise _Uncacheable(type(value).__name__)
+        raise TypeError(f"no digest of a {type(value).__name__}")
 
 
 def index_period(pattern: str) -> int:
@@ -73,13 +70,13 @@ def layer_key(reg: LayerRegions, pattern: str) -> bytes | None:
     layer = reg.layer
     h = hashlib.blake2b(digest_size=20)
     try:
-        _feed(h, (layer.index == 0, layer.index % index_period(pattern), layer.height,
+        feed_digest(h, (layer.index == 0, layer.index % index_period(pattern), layer.height,
                   layer.z if pattern == "gyroid" else None))
-        _feed(h, (layer.region, layer.support, layer.support_interface))
+        feed_digest(h, (layer.region, layer.support, layer.support_interface))
         for f in dataclasses.fields(reg):
             if f.name != "layer":
-                _feed(h, getattr(reg, f.name))
-    except _Uncacheable:
+                feed_digest(h, getattr(reg, f.name))
+    except TypeError:
         return None
     return h.digest()
 

@@ -9,7 +9,9 @@ Strategies (``[print] strategy``):
 
 from __future__ import annotations
 
+import hashlib
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -26,6 +28,7 @@ from .bridges import air_fill_jobs, overhang_perimeters
 from .gapfill import thick_line_passes
 from .solidgaps import MIN_LENGTH_W, solid_gap_passes
 from .head import Band, Head, tiling_bands
+from .layercache import feed_digest
 from .infill import Raster, band_passes, band_tiling, flatten_segments, line_segments
 from .loops import (nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
@@ -133,9 +136,44 @@ def _band_for(head: Head, geo: InfillGeometry, angle: float, u_now: float) -> tu
                 np.where(out, np.nan, ahead)), u
 
 
+#: area plans :func:`_fill_area_passes` keeps (per process): a part's walls and strips recur
+#: from layer to layer where the rest of the layer does not (the box's walls beside its pockets)
+FILL_CACHE_SIZE = 256
+_FILL_CACHE: OrderedDict = OrderedDict()
+
+
 def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: float, solid: bool,
                       head: Head, cfg: Config, layer_index: int, speed: float,
                       u_now: float, extra: tuple = (), sparse_tol: float | None = None) -> list[Pass]:
+    """:func:`_fill_area_plan`, remembered by its arguments (the area's WKB, the others' values;
+    the head and config by identity: the planner's own; the layer's index only where the
+    ``thesis`` strategy reads it). Its passes are shared: callers replace them, never change them."""
+    if area is None or area.is_empty:
+        return []
+    h = hashlib.blake2b(digest_size=20)
+    try:
+        feed_digest(h, (int(feature), angle, spacing_wanted, solid, speed, u_now, sparse_tol,
+                        layer_index if cfg.print.strategy == "thesis" else None, extra))
+    except TypeError:
+        return _fill_area_plan(area, feature, angle, spacing_wanted, solid, head, cfg, layer_index,
+                               speed, u_now, extra, sparse_tol)
+    key = (shapely.to_wkb(area, hex=False, output_dimension=2, include_srid=False), h.digest(),
+           id(head), id(cfg))
+    kept = _FILL_CACHE.get(key)
+    if kept is not None and kept[0] is head and kept[1] is cfg:
+        _FILL_CACHE.move_to_end(key)
+        return list(kept[2])
+    passes = _fill_area_plan(area, feature, angle, spacing_wanted, solid, head, cfg, layer_index,
+                             speed, u_now, extra, sparse_tol)
+    _FILL_CACHE[key] = (head, cfg, tuple(passes))
+    while len(_FILL_CACHE) > FILL_CACHE_SIZE:
+        _FILL_CACHE.popitem(last=False)
+    return passes
+
+
+def _fill_area_plan(area, feature: Feature, angle: float, spacing_wanted: float, solid: bool,
+                    head: Head, cfg: Config, layer_index: int, speed: float,
+                    u_now: float, extra: tuple = (), sparse_tol: float | None = None) -> list[Pass]:
     """The cheapest plan over the candidate bands (and ``extra`` ones; in ``fast``, one
     nozzle alone too).
 

@@ -1,8 +1,10 @@
-"""Layers that repeat are planned once (planner.layercache): the program is byte-identical to
-one planned layer by layer, each layer keeps its own index and Z, and a prism's layers hit."""
+"""Layers that repeat are planned once (planner.layercache), and areas that repeat
+(plan._fill_area_passes): the program is byte-identical to one planned layer by layer and area
+by area, each layer keeps its own index and Z, and a prism's layers hit."""
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from dataclasses import replace
 
 import numpy as np
@@ -12,7 +14,7 @@ import trimesh
 from mnslice.config import load_config
 from mnslice.gcode.reader import read_program
 from mnslice.pipeline import slice_to_text
-from mnslice.planner import choose, layercache
+from mnslice.planner import choose, layercache, plan
 from mnslice.slicer.layers import slice_part
 from mnslice.slicer.mesh import load_part
 from mnslice.slicer.regions import make_regions
@@ -33,27 +35,40 @@ def _frame_stl(tmp_path):
     return path
 
 
-def _counting(monkeypatch) -> list[int]:
+def _counting(monkeypatch) -> tuple[list[int], list[int]]:
+    """The layers planned (not taken from the layer cache), and a count of the area plans made
+    (not taken from :data:`plan._FILL_CACHE`)."""
     planned: list[int] = []
-    real = choose.LayerChooser._choose
+    areas: list[int] = []
+    real, real_area = choose.LayerChooser._choose, plan._fill_area_plan
 
     def spy(self, reg):
         planned.append(reg.layer.index)
         return real(self, reg)
 
+    def area_spy(*args, **kw):
+        areas.append(1)
+        return real_area(*args, **kw)
+
     monkeypatch.setattr(choose.LayerChooser, "_choose", spy)
-    return planned
+    monkeypatch.setattr(plan, "_fill_area_plan", area_spy)
+    monkeypatch.setattr(plan, "_FILL_CACHE", OrderedDict())
+    return planned, areas
 
 
 def test_a_prisms_layers_are_planned_once_and_written_as_planned_one_by_one(tmp_path, monkeypatch):
     path = _frame_stl(tmp_path)
     cfg = load_config(CONFIGS / "square4.toml", FAST)
-    planned = _counting(monkeypatch)
+    planned, areas = _counting(monkeypatch)
     cached = slice_to_text(path, cfg, jobs=1)[0]
-    with_cache = list(planned)
+    with_cache, areas_cached = list(planned), len(areas)
     planned.clear()
+    areas.clear()
     monkeypatch.setattr(layercache, "CACHE_SIZE", 0)
+    monkeypatch.setattr(plan, "FILL_CACHE_SIZE", 0)
+    monkeypatch.setattr(plan, "_FILL_CACHE", OrderedDict())
     one_by_one = slice_to_text(path, cfg, jobs=1)[0]
+    assert areas_cached < len(areas)                          # area plans remembered too
     layers = one_by_one.count(";LAYER_CHANGE")
     assert layers == 20 and len(planned) >= layers          # every layer planned (and timed)
     # layer 0 (first-layer speeds), the bottom and top skins and each parity of the sparse
