@@ -122,17 +122,15 @@ class LayerChooser:
     def choose(self, reg: LayerRegions) -> LayerChoice:
         """The layer's choice; a layer equal to one chosen before (:mod:`.layercache`) gets
         that one's, restamped with its own index and Z."""
-        key = self.cache.key(reg) if self.cache is not None else None
-        kept = self.cache.get(key) if key is not None else None
+        if self.cache is None:
+            return self._choose(reg)
+        key = self.cache.key(reg)
+        kept = self.cache.get(key)
         if kept is not None:
-            tp = restamped(kept.toolpath, reg.layer)
-            single = tp if kept.is_single else restamped(kept.single, reg.layer)
-            return LayerChoice(tp, single, kept.chosen_s, kept.single_s)
+            return _restamped(kept, reg.layer)
         choice = self._choose(reg)
         if key is not None:  # a copy of its own: the program's layers may be changed later
-            tp = restamped(choice.toolpath, reg.layer)
-            single = tp if choice.is_single else restamped(choice.single, reg.layer)
-            self.cache.put(key, LayerChoice(tp, single, choice.chosen_s, choice.single_s))
+            self.cache.put(key, _restamped(choice, reg.layer))
         return choice
 
     def _choose(self, reg: LayerRegions) -> LayerChoice:
@@ -157,6 +155,13 @@ class LayerChooser:
         times = [self.cycle_time(c, start) for c in kept]
         best = min(range(len(kept)), key=lambda i: (times[i], i))  # a tie: the simpler plan
         return LayerChoice(kept[best], single, times[best], times[0])
+
+
+def _restamped(choice: LayerChoice, layer) -> LayerChoice:
+    """``choice`` (of an equal layer) as laid on ``layer`` (:func:`.layercache.restamped`)."""
+    tp = restamped(choice.toolpath, layer)
+    single = tp if choice.is_single else restamped(choice.single, layer)
+    return LayerChoice(tp, single, choice.chosen_s, choice.single_s)
 
 
 def _walls_count(plan: LayerPlan) -> int:

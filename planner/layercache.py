@@ -92,25 +92,36 @@ def restamped(tp, layer: Layer):
                    feature=tp.feature.copy(), width=tp.width.copy())
 
 
-class LayerCache:
-    """The last ``CACHE_SIZE`` layer choices by :func:`layer_key`."""
+class RecentCache:
+    """The last values put, by key (least recently used out first); a key of None is never kept."""
 
-    def __init__(self, pattern: str):
-        self.pattern = pattern
-        self._kept: OrderedDict[bytes, object] = OrderedDict()
+    def __init__(self):
+        self._kept: OrderedDict = OrderedDict()
 
-    def key(self, reg: LayerRegions) -> bytes | None:
-        return layer_key(reg, self.pattern)
-
-    def get(self, key: bytes | None):
+    def get(self, key):
         if key is None or key not in self._kept:
             return None
         self._kept.move_to_end(key)
         return self._kept[key]
 
-    def put(self, key: bytes | None, value) -> None:
+    def put(self, key, value, size: int) -> None:
+        """Keep ``value`` under ``key``, and at most ``size`` values."""
         if key is None:
             return
         self._kept[key] = value
-        while len(self._kept) > CACHE_SIZE:
+        while len(self._kept) > size:
             self._kept.popitem(last=False)
+
+
+class LayerCache(RecentCache):
+    """The last ``CACHE_SIZE`` layer choices by :func:`layer_key`."""
+
+    def __init__(self, pattern: str):
+        super().__init__()
+        self.pattern = pattern
+
+    def key(self, reg: LayerRegions) -> bytes | None:
+        return layer_key(reg, self.pattern)
+
+    def put(self, key: bytes | None, value, size: int | None = None) -> None:
+        super().put(key, value, CACHE_SIZE if size is None else size)

@@ -585,9 +585,19 @@ def _chain_turn(row, rings, head: Head, u_now: float) -> float:
     pairs)``) starts, nozzle 1 as its nozzle a (the short way)."""
     c, ia, ib, group = row
     o = head.offsets
-    b = next((q for p, q in group if p == 0), group[0][1])
     chord = ring_of(rings[ib]).at(c.t[:1])[0] - ring_of(rings[ia]).at(c.s[:1])[0]
-    d = o[b] - o[0]
+    return _turn_along(o[_first_partner(group)] - o[0], chord, u_now)
+
+
+def _first_partner(group: list[tuple[int, int]]) -> int:
+    """Nozzle b of the pair of ``group`` whose nozzle a is nozzle 1 (else of its first pair)."""
+    return next((q for p, q in group if p == 0), group[0][1])
+
+
+def _turn_along(d: np.ndarray, chord: np.ndarray, u_now: float) -> float:
+    """Degrees the platform turns from ``u_now`` (the short way) to the angle that lays
+    machine offset ``d (2,)`` along part-frame ``chord (2,)`` (:func:`_nearest_pair` for
+    every pair of a group at once)."""
     u = math.degrees(math.atan2(d[1], d[0]) - math.atan2(chord[1], chord[0]))
     return abs((u - u_now + 180.0) % 360.0 - 180.0)
 
@@ -605,14 +615,12 @@ def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
     centre, radius = 0.5 * (lo + hi), 0.5 * np.hypot(*(hi - lo).T)
 
     def hopeless(ia: int, ib: int, group) -> bool:
-        b = next((q for p, q in group if p == 0), group[0][1])
-        chord, d = centre[ib] - centre[ia], o[b] - o[0]
+        chord = centre[ib] - centre[ia]
         apart = float(np.hypot(*chord))
         if apart <= radius[ia] + radius[ib]:
             return False
-        u = math.degrees(math.atan2(d[1], d[0]) - math.atan2(chord[1], chord[0]))
         swing = math.degrees(math.asin((radius[ia] + radius[ib]) / apart))
-        turn = max(0.0, abs((u - u_now + 180.0) % 360.0 - 180.0) - swing)
+        turn = max(0.0, _turn_along(o[_first_partner(group)] - o[0], chord, u_now) - swing)
         return ring_of(rings[ib]).length / speeds[ib] <= _turn_seconds(turn, cfg)
 
     return hopeless

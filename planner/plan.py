@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -28,7 +27,7 @@ from .bridges import air_fill_jobs, overhang_perimeters
 from .gapfill import thick_line_passes
 from .solidgaps import MIN_LENGTH_W, solid_gap_passes
 from .head import Band, Head, tiling_bands
-from .layercache import feed_digest
+from .layercache import RecentCache, feed_digest
 from .infill import Raster, band_passes, band_tiling, flatten_segments, line_segments
 from .loops import (nearest_angle, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
@@ -139,7 +138,7 @@ def _band_for(head: Head, geo: InfillGeometry, angle: float, u_now: float) -> tu
 #: area plans :func:`_fill_area_passes` keeps (per process): a part's walls and strips recur
 #: from layer to layer where the rest of the layer does not (the box's walls beside its pockets)
 FILL_CACHE_SIZE = 256
-_FILL_CACHE: OrderedDict = OrderedDict()
+_FILL_CACHE = RecentCache()
 
 
 def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: float, solid: bool,
@@ -161,13 +160,10 @@ def _fill_area_passes(area, feature: Feature, angle: float, spacing_wanted: floa
            id(head), id(cfg))
     kept = _FILL_CACHE.get(key)
     if kept is not None and kept[0] is head and kept[1] is cfg:
-        _FILL_CACHE.move_to_end(key)
         return list(kept[2])
     passes = _fill_area_plan(area, feature, angle, spacing_wanted, solid, head, cfg, layer_index,
                              speed, u_now, extra, sparse_tol)
-    _FILL_CACHE[key] = (head, cfg, tuple(passes))
-    while len(_FILL_CACHE) > FILL_CACHE_SIZE:
-        _FILL_CACHE.popitem(last=False)
+    _FILL_CACHE.put(key, (head, cfg, tuple(passes)), FILL_CACHE_SIZE)
     return passes
 
 

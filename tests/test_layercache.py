@@ -4,7 +4,6 @@ by area, each layer keeps its own index and Z, and a prism's layers hit."""
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import replace
 
 import numpy as np
@@ -52,7 +51,7 @@ def _counting(monkeypatch) -> tuple[list[int], list[int]]:
 
     monkeypatch.setattr(choose.LayerChooser, "_choose", spy)
     monkeypatch.setattr(plan, "_fill_area_plan", area_spy)
-    monkeypatch.setattr(plan, "_FILL_CACHE", OrderedDict())
+    monkeypatch.setattr(plan, "_FILL_CACHE", layercache.RecentCache())
     return planned, areas
 
 
@@ -66,7 +65,7 @@ def test_a_prisms_layers_are_planned_once_and_written_as_planned_one_by_one(tmp_
     areas.clear()
     monkeypatch.setattr(layercache, "CACHE_SIZE", 0)
     monkeypatch.setattr(plan, "FILL_CACHE_SIZE", 0)
-    monkeypatch.setattr(plan, "_FILL_CACHE", OrderedDict())
+    monkeypatch.setattr(plan, "_FILL_CACHE", layercache.RecentCache())
     one_by_one = slice_to_text(path, cfg, jobs=1)[0]
     assert areas_cached < len(areas)                          # area plans remembered too
     layers = one_by_one.count(";LAYER_CHANGE")
