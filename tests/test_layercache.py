@@ -10,6 +10,8 @@ import numpy as np
 import shapely
 import trimesh
 
+from mnslice.analysis.check import deposition_check
+from mnslice.analysis.simulate import simulate
 from mnslice.config import load_config
 from mnslice.gcode.reader import read_program
 from mnslice.pipeline import slice_to_text
@@ -83,6 +85,11 @@ def test_a_prisms_layers_are_planned_once_and_written_as_planned_one_by_one(tmp_
     laid = mv.e.sum(axis=1) > 0
     for k in range(layers):                                  # its beads at its own height
         assert np.allclose(mv.end[laid & (mv.layer == k), 2], z[k])
+    # the restamped layers deposit inside the part, fill its solid layers, at the right flow
+    dep = deposition_check(simulate(prog), path)
+    assert dep["outside_share"] <= 0.001
+    assert dep["coverage_min"] >= 0.97 and dep["overlap_max"] <= 0.03
+    assert dep["flow_error_max"] <= 0.01
 
 def test_the_key_sees_a_changed_section_and_ignores_vertices_along_a_wall(tmp_path):
     cfg = load_config(CONFIGS / "square4.toml", FAST)
