@@ -258,11 +258,13 @@ def move_blocks(moves, lim: dict) -> Blocks:
 
 def _trapezoid(v, acc, L, entry2, exit2) -> np.ndarray:
     """Seconds per block: accelerate from ``sqrt(entry2)``, cruise at ``v``, decelerate to
-    ``sqrt(exit2)`` (a triangle when the block is too short to reach ``v``)."""
+    ``sqrt(exit2)`` (a triangle when the block is too short to reach ``v``). A block never
+    runs faster than its own ``v``: where the next one may start faster (both speeds safe,
+    PrusaSlicer's jerk rule), the speed jumps at the junction, and this block exits at ``v``."""
     c = 2.0 * acc * L
-    v0 = np.sqrt(entry2)
-    v1 = np.sqrt(np.minimum(exit2, entry2 + c))
     vc2 = v * v
+    v0 = np.sqrt(entry2)
+    v1 = np.sqrt(np.minimum.reduce([exit2, entry2 + c, vc2]))
     d_acc = np.maximum((vc2 - entry2) / (2 * acc), 0.0)
     d_dec = np.maximum((vc2 - v1 * v1) / (2 * acc), 0.0)
     cruise = L - d_acc - d_dec

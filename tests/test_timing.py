@@ -85,6 +85,18 @@ def test_junction_straight_line_keeps_speed():
     assert corner == pytest.approx(2 * (0.2 + 0.4), rel=1e-12)    # jerk 0: full stop
 
 
+def test_slow_block_before_a_faster_one_is_not_charged_a_speed_it_never_runs():
+    """Two moves below the jerk (both speeds safe, PrusaSlicer's rule: the speed jumps at the
+    junction): the slow one runs at its own speed all along. The estimate charged it the time
+    to accelerate to the next one's speed without the distance that takes (a coupled pass whose
+    F alternates between two values each move came out 25 % slower than it runs)."""
+    m = M0.model_copy(update={"jerk_xy": 8.0, "accel_xy": 30.0})
+    slow = estimate(_prog("G1 X0.1 Y0 F120\n"), m)           # 2 mm/s: safe, no ramp
+    assert slow.total == pytest.approx(0.05, rel=1e-12)
+    pair = estimate(_prog("G1 X0.1 Y0 F120\nG1 X0.2 Y0 F180\n"), m)
+    assert pair.time[0] == pytest.approx(0.05, rel=1e-12)     # it was 0.05 + (3 - 2) / 30
+    assert pair.time[1] == pytest.approx(0.1 / 3, rel=1e-12)
+
 def test_limits_from_program_override_machine():
     p = _prog("M201 X500 Y500\nM204 P500 T500\nM566 X0 Y0\nG1 X100 Y0 F6000\n")
     assert estimate(p, M0).total == pytest.approx(0.2 + 0.2 + 0.8, rel=1e-12)
