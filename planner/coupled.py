@@ -27,7 +27,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from mnslice.config import Config, MachineConfig
-from mnslice.frames import nozzle_part_positions, part_to_machine
+from mnslice.frames import machine_to_part, nozzle_part_positions, part_to_machine
 from mnslice.gcode.model import Moves
 from mnslice.analysis.timing import estimate
 
@@ -686,6 +686,11 @@ def _exact(ring_a: Ring, ring_b: Ring, s, t, o, tol: float, D: float, digits: in
     return s, t, st, dev, lengths
 
 
+#: runs of moves with the head standing still tried for a loop about the platform axis
+#: (:func:`_standing`): the whole pass, else it in a few runs with a move of the head between
+STANDING_PIECES = (1, 2, 3, 4, 6)
+
+
 def _smoothed(ring_a: Ring, ring_b: Ring, s, t, o, exact: np.ndarray, checked: tuple,
               tol: float, digits: int):
     """States ``(m, 3)`` smoothed where that keeps both nozzles within ``tol`` (the exact ones
@@ -719,6 +724,70 @@ def _held(states: np.ndarray, within: float) -> np.ndarray:
     return out
 
 
+def _standing(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray, states: np.ndarray,
+              o: np.ndarray, tol: float, digits: int, pieces: int = 1) -> np.ndarray | None:
+    """``states (m, 3)`` with the head standing still, U as it is, through each of ``pieces``
+    runs of moves (one move of the head between two), or None where the head moves more than
+    ``4 tol`` in all: a loop about the platform axis laid by turning U alone. The moves then turn
+    U only: the firmware plans a U-only move in degrees and a move with X/Y in millimetres of
+    X/Y, and slows to a near stop where they meet (a head that creeps a few microns now and
+    then, or one whose exact path zigzags by the section's facets). In each run the head stands
+    where the nozzles stray least from their loops (:func:`_standing_point`)."""
+    m = len(s)
+    if m < 2 * pieces + 1 or np.ptp(states[:, 1:], axis=0).max() > 4.0 * tol:
+        return None
+    ends = np.linspace(0, m - 1, pieces + 1).round().astype(int)
+    out = states.copy()
+    for p in range(pieces):
+        lo, hi = ends[p] + (p > 0), ends[p + 1]          # samples lo..hi; the move before lo jumps
+        h = _standing_point(ring_a, ring_b, s[lo:hi + 1], t[lo:hi + 1], states[lo:hi + 1, 0], o)
+        if h is None:
+            return None
+        out[lo:hi + 1, 1:] = np.round(h, digits)
+    return out
+
+
+def _standing_within(ring_a: Ring, ring_b: Ring, s, t, exact: np.ndarray, o: np.ndarray,
+                     tol: float, digits: int) -> tuple:
+    """``(states, (dev, lengths))`` of the fewest runs of ``STANDING_PIECES`` with the head
+    standing (:func:`_standing`) that keep both nozzles within ``tol``, or ``(None, None)``
+    (a head that already stands, or moves too far)."""
+    if not np.ptp(exact[:, 1:], axis=0).any():
+        return None, None
+    for k in STANDING_PIECES:
+        st = _standing(ring_a, ring_b, s, t, exact, o, tol, digits, k)
+        if st is None:
+            return None, None
+        checked = move_deviations(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)
+        if checked[0].max() <= tol:
+            return st, checked
+    return None, None
+
+
+def _standing_point(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray, u_deg: np.ndarray,
+                    o: np.ndarray) -> np.ndarray | None:
+    """The head position ``(2,)`` at which the nozzles, turned through ``u_deg (m,)`` from
+    sample to sample, stray least from the lines of their loops' segments (each nozzle's part
+    point ``R(-U) (H + o)`` is linear in ``H``; five points a move): a linear programme in
+    ``(H, stray)``; None where it has no solution."""
+    tau = np.linspace(0.0, 1.0, 5)
+    u = (u_deg[:-1, None] + np.diff(u_deg)[:, None] * tau).ravel()           # (k,)
+    rows, rhs = [], []
+    for ring, v, off in ((ring_a, s, o[0]), (ring_b, t, o[1])):
+        seg = np.repeat(ring.segment(0.5 * (v[:-1] + v[1:])), len(tau))
+        d = ring.delta[seg] / ring.seg_len[seg][:, None]
+        n = np.column_stack([-d[:, 1], d[:, 0]])                                # part frame
+        row = part_to_machine(n, u)                       # n . R(-U) H = (R(U) n) . H
+        gap = np.einsum("ij,ij->i", n, ring.points[seg] - machine_to_part(off, u))
+        rows += [np.column_stack([row, -np.ones(len(u))]), np.column_stack([-row, -np.ones(len(u))])]
+        rhs += [gap, -gap]
+    from scipy.optimize import linprog    # (0.4 s to import: only where a loop is about the axis)
+
+    best = linprog([0.0, 0.0, 1.0], A_ub=np.vstack(rows), b_ub=np.concatenate(rhs),
+                   bounds=[(None, None), (None, None), (0.0, None)], method="highs")
+    return best.x[:2] if best.status == 0 else None
+
+
 def _timed(st: np.ndarray, lengths: np.ndarray, speed: float, machine: MachineConfig):
     """Durations ``(k,)`` and F words ``(k,)`` for the moves between states ``st (k + 1, 3)``
     (mm/min of nozzle 1, or deg/min where only U moves)."""
@@ -739,7 +808,8 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
     loop by more than ``line_width / 20`` are halved until none does (at most ``max_rounds``
     times; ``deviation`` says if that was not enough). Of these exact states, the states
     smoothed where that stays within the bound, and those with the head held still through
-    motions below ``tol / 4`` or ``tol / 2`` (where within the bound), the one the project's
+    motions below ``tol / 4`` or ``tol / 2``, and with the head standing still all along
+    (:func:`_standing`) (each where within the bound), the one the project's
     estimator times fastest is kept. States are rounded to ``digits`` decimals (as written)
     before they are checked. Feeds: the faster nozzle at ``speed``, slower where the platform's
     ``max_speed_u`` / ``accel_u`` (beyond ``jerk_u`` between moves) or ``max_speed_xy`` need it."""
@@ -752,9 +822,12 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
     s, t, exact, dev, lengths = _exact(ring_a, ring_b, s, t, o, tol, D, digits, max_rounds)
     smooth, checked = _smoothed(ring_a, ring_b, s, t, o, exact, (dev, lengths), tol, digits)
     tried = [(exact, (dev, lengths)), (smooth, checked),
-             (_held(smooth, 0.25 * tol), None), (_held(smooth, 0.5 * tol), None)]
+             (_held(smooth, 0.25 * tol), None), (_held(smooth, 0.5 * tol), None),
+             _standing_within(ring_a, ring_b, s, t, exact, o, tol, digits)]
     best, seen = None, []
     for st, checked in tried:
+        if st is None:
+            continue
         if any(np.array_equal(st, other) for other in seen):   # the same states: no faster
             continue
         seen.append(st)

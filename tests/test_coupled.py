@@ -200,11 +200,13 @@ def test_torus_layer_perimeter_pairs(torus_layer, hole):
     assert c.length_a / Ring(ext).length >= 0.9 and c.length_b / Ring(inner).length >= 0.9
     _assert_written_within_tolerance(cfg, offsets, mv, ext, inner)
     times = coupled_vs_single(ext, inner, mv, offsets, cfg, SPEED)
-    # one lap instead of two: the planned time is about half; the estimate is further from
-    # half because the part is centred on the axis and the head follows the section's facets
-    # (+-0.02 mm) by microns per move, which the estimator's one-speed junctions slow down
+    # one lap instead of two: the planned time is about half, and so is the estimate. The part
+    # is centred on the axis: the exact head follows the section's facets (+-0.02 mm) by
+    # microns per move, X/Y-to-U ratios that jump from move to move (the firmware plans each
+    # move in its own X/Y millimetres: 0.66 of the one-nozzle time); the head stands still
+    # through a few runs of moves instead (planner.coupled._standing)
     assert mv.duration.sum() < 0.55 * times.single
-    assert times.coupled < times.single
+    assert times.coupled < 0.6 * times.single
 
 
 def test_torus_layer_outer_wall_with_the_hole(torus_layer):
@@ -234,6 +236,25 @@ def test_feeds_give_the_planned_times(centre):
     hop = np.hypot(*(Ring(outer).at(mv.s[-1]) - Ring(inner).at(mv.t[0]))[0])
     expected = (Ring(outer).length + Ring(inner).length) / SPEED + hop / cfg.machine.travel_speed
     assert t.single == pytest.approx(expected, rel=1e-4)
+
+
+@pytest.mark.parametrize("off", [0.004, 0.012])
+def test_loop_all_but_on_the_axis_is_laid_by_turning_u_alone(off):
+    """A hole a few microns off the platform axis (the torus'): the exact head creeps by
+    rounding steps, and each move of X/Y among moves of U alone makes the firmware plan in other
+    units and all but stop. The head stands still instead, the nozzles within w / 20 (judged on
+    the interpolated motion), and the pass takes the time a centred one takes."""
+    cfg = _cfg("square4")
+    outer, inner = (lp.points for lp in _loops(cfg, _disc(off, 0.0, 13.0)))
+    offsets, _, mv = _plan(cfg, outer, inner)
+    assert not np.diff(mv.xy, axis=0).any()
+    _assert_written_within_tolerance(cfg, offsets, mv, outer, inner)
+    t = coupled_vs_single(outer, inner, mv, offsets, cfg, SPEED)
+    centred = _loops(cfg, _disc(0.0, 0.0, 13.0))
+    offsets, _, mv0 = _plan(cfg, centred[0].points, centred[1].points)
+    t0 = coupled_vs_single(centred[0].points, centred[1].points, mv0, offsets, cfg, SPEED)
+    assert t.coupled < 1.01 * t0.coupled
+    assert t.coupled < 0.6 * t.single
 
 
 @pytest.mark.parametrize("line_width", [0.45, 0.2, 0.1])
