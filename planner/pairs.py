@@ -570,23 +570,35 @@ def _chains(couplings: list[Coupling], ring_a: Ring, ring_b: Ring) -> list[Chain
     return out
 
 
-def _nearer_first(found: list, rings, head: Head, u_now: float) -> list:
+def _nearer_first(found: list, rings, head: Head, u_now: float) -> tuple[list, list]:
     """Chains ``(chain, ia, ib, pairs)`` (:func:`_all_couplings`) whose platform angle at the
     start (nozzle 1 as nozzle a) lies within 90 degrees of ``u_now`` first, each part in its
-    order (a chain and the same two loops the other way round lie half a turn apart)."""
-    near, far = [], []
-    for row in found:
-        (near if _chain_turn(row, rings, head, u_now) <= 90.0 else far).append(row)
-    return near + far
+    order (a chain and the same two loops the other way round lie half a turn apart), and
+    each one's turn (:func:`_chain_turns`) in that order."""
+    turns = _chain_turns(found, rings, head, u_now)
+    order = sorted(range(len(found)), key=lambda k: turns[k] > 90.0)     # (stable)
+    return [found[k] for k in order], [float(turns[k]) for k in order]
 
 
-def _chain_turn(row, rings, head: Head, u_now: float) -> float:
-    """Degrees the platform turns from ``u_now`` to where chain ``row`` (``(chain, ia, ib,
-    pairs)``) starts, nozzle 1 as its nozzle a (the short way)."""
-    c, ia, ib, group = row
+def _chain_turns(found: list, rings, head: Head, u_now: float) -> np.ndarray:
+    """Degrees ``(k,)`` the platform turns from ``u_now`` (the short way) to where each chain
+    ``(chain, ia, ib, pairs)`` of ``found`` starts, nozzle 1 as its nozzle a (:func:`_turn_along`
+    for all at once: a group's rings have a few hundred chains)."""
+    if not found:
+        return np.zeros(0)
     o = head.offsets
-    chord = ring_of(rings[ib]).at(c.t[:1])[0] - ring_of(rings[ia]).at(c.s[:1])[0]
-    return _turn_along(o[_first_partner(group)] - o[0], chord, u_now)
+    ia, ib = (np.array([row[k] for row in found]) for k in (1, 2))
+    s0 = np.array([float(row[0].s[0]) for row in found])
+    t0 = np.array([float(row[0].t[0]) for row in found])
+    qa, qb = np.empty((len(found), 2)), np.empty((len(found), 2))
+    for k in np.unique(np.r_[ia, ib]).tolist():       # each ring's points in one call
+        for q, which, at in ((qa, ia, s0), (qb, ib, t0)):
+            if (which == k).any():
+                q[which == k] = ring_of(rings[k]).at(at[which == k])
+    chord = qb - qa
+    d = np.array([o[_first_partner(group)] - o[0] for *_, group in found])
+    u = np.degrees(np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(chord[:, 1], chord[:, 0]))
+    return np.abs((u - u_now + 180.0) % 360.0 - 180.0)
 
 
 def _first_partner(group: list[tuple[int, int]]) -> int:
@@ -669,13 +681,14 @@ def _greedy(passes: list[Pass], rings, feats, speeds, head: Head, cfg: Config, l
     most_tries, most_fails = limits
     found = _all_couplings(rings, pairs_by_distance(head), head, swing_max, chains,
                            _far_turn(rings, speeds, head, cfg, u_now) if chains else None)
+    turns = [0.0] * len(found)
     if chains:
-        found = _nearer_first(found, rings, head, u_now)
-    for c, ia, ib, group in found:
+        found, turns = _nearer_first(found, rings, head, u_now)
+    for (c, ia, ib, group), turn in zip(found, turns):
         if tries >= most_tries or fails >= most_fails:
             break
         if chains and not coupled and sum(link.length_b for link in c.links) / speeds[ib] \
-                <= _turn_seconds(_chain_turn((c, ia, ib, group), rings, head, u_now), cfg):
+                <= _turn_seconds(turn, cfg):
             continue   # (nozzle 1 saves at most loop b's coupled stretches: not the turn)
         wanted = _arcs(c, ia, ib)
         if any(_overlaps(laid.get(k, []), lo, hi, lengths[k])
