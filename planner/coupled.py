@@ -808,8 +808,9 @@ def coupled_moves(loop_a: np.ndarray, loop_b: np.ndarray, coupling: Coupling,
     loop by more than ``line_width / 20`` are halved until none does (at most ``max_rounds``
     times; ``deviation`` says if that was not enough). Of these exact states, the states
     smoothed where that stays within the bound, and those with the head held still through
-    motions below ``tol / 4`` or ``tol / 2``, and with the head standing still all along
-    (:func:`_standing`) (each where within the bound), the one the project's
+    motions below ``tol / 4`` or ``tol / 2``, and with the head standing still through the
+    whole pass or a few runs of it (:func:`_standing_within`) (each where within the bound),
+    the one the project's
     estimator times fastest is kept. States are rounded to ``digits`` decimals (as written)
     before they are checked. Feeds: the faster nozzle at ``speed``, slower where the platform's
     ``max_speed_u`` / ``accel_u`` (beyond ``jerk_u`` between moves) or ``max_speed_xy`` need it."""
