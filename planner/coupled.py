@@ -31,6 +31,8 @@ from mnslice.frames import machine_to_part, nozzle_part_positions, part_to_machi
 from mnslice.gcode.model import Moves
 from mnslice.analysis.timing import estimate
 
+from .layercache import RecentCache
+
 #: samples of every move in the dense check of the interpolated motion (16 missed a lobe's
 #: move 0.0007 mm beyond w / 20 that a 64-sample read back found)
 CHECK_SAMPLES = 32
@@ -386,18 +388,12 @@ def reach_matrix(loops: list[np.ndarray], D: float) -> np.ndarray:
 
 #: rings :func:`find_couplings` keeps (per process): one loop meets many partners and offsets
 RING_CACHE_SIZE = 1024
-_RINGS: dict = {}
+_RINGS = RecentCache()
 
 
 def ring_of(points: np.ndarray) -> Ring:
     """``Ring(points)``, remembered by the points' bytes."""
-    key = (points.shape, points.tobytes())
-    ring = _RINGS.get(key)
-    if ring is None:
-        if len(_RINGS) >= RING_CACHE_SIZE:
-            _RINGS.clear()
-        ring = _RINGS[key] = Ring(points)
-    return ring
+    return _RINGS.kept((points.shape, points.tobytes()), lambda: Ring(points), RING_CACHE_SIZE)
 
 
 def find_couplings(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, *,

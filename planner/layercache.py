@@ -112,6 +112,15 @@ class RecentCache:
         while len(self._kept) > size:
             self._kept.popitem(last=False)
 
+    def kept(self, key, make, size: int):
+        """The value kept under ``key`` (None too), else ``make()``'s, then kept (``size``)."""
+        if key in self._kept:
+            self._kept.move_to_end(key)
+            return self._kept[key]
+        value = make()
+        self.put(key, value, size)
+        return value
+
 
 class LayerCache(RecentCache):
     """The last ``CACHE_SIZE`` layer choices by :func:`layer_key`."""

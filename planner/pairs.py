@@ -31,6 +31,7 @@ from .coupled import (Chain, Coupling, CoupledMoves, Ring, chained_moves, chord_
                       reach_matrix, ring_of)
 from .emit import emit_layer
 from .head import Head
+from .layercache import RecentCache
 from .limits import limit_violation
 from .loops import polyline_passes, rotate_to_start
 from .model import CoupledPass, LayerPlan, Pass
@@ -170,7 +171,7 @@ def _rest(ring: Ring, laid: list[tuple[float, float]]) -> list[np.ndarray]:
 
 #: ring pairs whose couplings :func:`_found` keeps (per process)
 FOUND_CACHE_SIZE = 4096
-_FOUND: dict = {}
+_FOUND = RecentCache()
 
 
 def _found(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, min_length: float,
@@ -189,13 +190,8 @@ def _found(loop_a: np.ndarray, loop_b: np.ndarray, d: np.ndarray, min_length: fl
     a, b = np.asarray(loop_a, float), np.asarray(loop_b, float)
     D = float(np.hypot(*np.asarray(d, float)))   # (all find_couplings takes of d)
     key = (a.shape, a.tobytes(), b.shape, b.tobytes(), D, ratio, shortest)
-    found = _FOUND.get(key)
-    if found is None:
-        if len(_FOUND) >= FOUND_CACHE_SIZE:
-            _FOUND.clear()
-        found = _FOUND[key] = (shortest * D, find_couplings(loop_a, loop_b, d, step=STEP,
-                                                            ratio=ratio, min_length=shortest * D))
-    least, cs = found
+    least, cs = _FOUND.kept(key, lambda: (shortest * D, find_couplings(
+        loop_a, loop_b, d, step=STEP, ratio=ratio, min_length=shortest * D)), FOUND_CACHE_SIZE)
     if min_length < least:
         return find_couplings(loop_a, loop_b, d, step=STEP, ratio=ratio, min_length=min_length)
     return [c for c in cs if c.s[-1] - c.s[0] >= min_length]
@@ -253,7 +249,7 @@ def _coupled_moves(rings, feats, speeds, c, ia: int, ib: int, pair: tuple[int, i
 #: coupled moves :func:`_link_moves` keeps (per process): a chain's links recur in other
 #: chains of the same two loops (each pair of couplings both ways round)
 MOVES_CACHE_SIZE = 512
-_MOVES: dict = {}
+_MOVES = RecentCache()
 
 
 def _link_moves(loop_a, loop_b, c: Coupling, pair: tuple[int, int], o: np.ndarray, w: float,
@@ -263,11 +259,8 @@ def _link_moves(loop_a, loop_b, c: Coupling, pair: tuple[int, int], o: np.ndarra
     Remembered by the loops, the coupling, the nozzles, their offsets, width, speed and machine."""
     key = (np.asarray(loop_a).tobytes(), np.asarray(loop_b).tobytes(), c.s.tobytes(),
            c.t.tobytes(), tuple(pair), o.tobytes(), w, speed, cfg.machine.model_dump_json())
-    if key not in _MOVES:
-        if len(_MOVES) >= MOVES_CACHE_SIZE:
-            _MOVES.clear()
-        _MOVES[key] = _link_moves_planned(loop_a, loop_b, c, pair, o, w, speed, cfg)
-    return _MOVES[key]
+    return _MOVES.kept(key, lambda: _link_moves_planned(loop_a, loop_b, c, pair, o, w, speed, cfg),
+                       MOVES_CACHE_SIZE)
 
 
 def _link_moves_planned(loop_a, loop_b, c: Coupling, pair: tuple[int, int], o: np.ndarray,

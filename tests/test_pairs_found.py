@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from mnslice.planner import coupled, pairs
+from mnslice.planner.layercache import RecentCache
 
 
 def _rect(w: float, h: float, inset: float = 0.0) -> np.ndarray:
@@ -24,7 +25,7 @@ def test_remembered_couplings_are_find_couplings_at_both_lengths(monkeypatch):
     calls = []
     real = coupled.find_couplings
     monkeypatch.setattr(pairs, "find_couplings", lambda *a, **k: calls.append(k) or real(*a, **k))
-    monkeypatch.setattr(pairs, "_FOUND", {})
+    monkeypatch.setattr(pairs, "_FOUND", RecentCache())
     for loop_a, loop_b in ((outer, outer), (outer, inner), (inner, outer)):
         for share in (pairs.MIN_GREEDY, pairs.MIN_COUPLED):
             want = real(loop_a, loop_b, d, step=pairs.STEP, ratio=pairs.RATIO, min_length=share * 20.0)
@@ -41,7 +42,7 @@ def test_offsets_of_one_length_share_their_couplings(monkeypatch):
     calls = []
     real = coupled.find_couplings
     monkeypatch.setattr(pairs, "find_couplings", lambda *a, **k: calls.append(k) or real(*a, **k))
-    monkeypatch.setattr(pairs, "_FOUND", {})
+    monkeypatch.setattr(pairs, "_FOUND", RecentCache())
     side, other = np.array([20.0, 0.0]), np.array([0.0, -20.0])
     want = real(outer, outer, other, step=pairs.STEP, ratio=pairs.RATIO,
                 min_length=pairs.MIN_GREEDY * 20.0)
