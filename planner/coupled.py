@@ -721,16 +721,16 @@ def _held(states: np.ndarray, within: float) -> np.ndarray:
 
 
 def _standing(ring_a: Ring, ring_b: Ring, s: np.ndarray, t: np.ndarray, states: np.ndarray,
-              o: np.ndarray, tol: float, digits: int, pieces: int = 1) -> np.ndarray | None:
+              o: np.ndarray, digits: int, pieces: int = 1) -> np.ndarray | None:
     """``states (m, 3)`` with the head standing still, U as it is, through each of ``pieces``
-    runs of moves (one move of the head between two), or None where the head moves more than
-    ``4 tol`` in all: a loop about the platform axis laid by turning U alone. The moves then turn
+    runs of moves (one move of the head between two), or None where there are too few moves
+    or no standing point: a loop about the platform axis laid by turning U alone. The moves then turn
     U only: the firmware plans a U-only move in degrees and a move with X/Y in millimetres of
     X/Y, and slows to a near stop where they meet (a head that creeps a few microns now and
     then, or one whose exact path zigzags by the section's facets). In each run the head stands
     where the nozzles stray least from their loops (:func:`_standing_point`)."""
     m = len(s)
-    if m < 2 * pieces + 1 or np.ptp(states[:, 1:], axis=0).max() > 4.0 * tol:
+    if m < 2 * pieces + 1:
         return None
     ends = np.linspace(0, m - 1, pieces + 1).round().astype(int)
     out = states.copy()
@@ -747,11 +747,12 @@ def _standing_within(ring_a: Ring, ring_b: Ring, s, t, exact: np.ndarray, o: np.
                      tol: float, digits: int) -> tuple:
     """``(states, (dev, lengths))`` of the fewest runs of ``STANDING_PIECES`` with the head
     standing (:func:`_standing`) that keep both nozzles within ``tol``, or ``(None, None)``
-    (a head that already stands, or moves too far)."""
-    if not np.ptp(exact[:, 1:], axis=0).any():
+    (a head that already stands, or moves more than ``4 tol`` in all)."""
+    span = np.ptp(exact[:, 1:], axis=0).max()
+    if span == 0.0 or span > 4.0 * tol:
         return None, None
     for k in STANDING_PIECES:
-        st = _standing(ring_a, ring_b, s, t, exact, o, tol, digits, k)
+        st = _standing(ring_a, ring_b, s, t, exact, o, digits, k)
         if st is None:
             return None, None
         checked = move_deviations(ring_a, ring_b, s, t, st[:, 0], st[:, 1:], o)

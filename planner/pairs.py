@@ -500,9 +500,7 @@ def _nearest_pair(c, ring_a: Ring, ring_b: Ring, group: list[tuple[int, int]], h
     o = head.offsets
     chord = ring_b.at(c.t[:1])[0] - ring_a.at(c.s[:1])[0]
     d = o[[b for _, b in group]] - o[[a for a, _ in group]]
-    u = np.degrees(np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(chord[1], chord[0]))
-    turn = np.abs((u - u_now + 180.0) % 360.0 - 180.0)
-    return group[int(np.argmin(turn))]
+    return group[int(np.argmin(_turns_along(d, chord, u_now)))]
 
 
 def _all_couplings(rings, groups: list[list[tuple[int, int]]], head: Head,
@@ -575,7 +573,7 @@ def _nearer_first(found: list, rings, head: Head, u_now: float) -> tuple[list, l
 
 def _chain_turns(found: list, rings, head: Head, u_now: float) -> np.ndarray:
     """Degrees ``(k,)`` the platform turns from ``u_now`` (the short way) to where each chain
-    ``(chain, ia, ib, pairs)`` of ``found`` starts, nozzle 1 as its nozzle a (:func:`_turn_along`
+    ``(chain, ia, ib, pairs)`` of ``found`` starts, nozzle 1 as its nozzle a (:func:`_turns_along`
     for all at once: a group's rings have a few hundred chains)."""
     if not found:
         return np.zeros(0)
@@ -590,8 +588,7 @@ def _chain_turns(found: list, rings, head: Head, u_now: float) -> np.ndarray:
                 q[which == k] = ring_of(rings[k]).at(at[which == k])
     chord = qb - qa
     d = np.array([o[_first_partner(group)] - o[0] for *_, group in found])
-    u = np.degrees(np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(chord[:, 1], chord[:, 0]))
-    return np.abs((u - u_now + 180.0) % 360.0 - 180.0)
+    return _turns_along(d, chord, u_now)
 
 
 def _first_partner(group: list[tuple[int, int]]) -> int:
@@ -599,12 +596,12 @@ def _first_partner(group: list[tuple[int, int]]) -> int:
     return next((q for p, q in group if p == 0), group[0][1])
 
 
-def _turn_along(d: np.ndarray, chord: np.ndarray, u_now: float) -> float:
-    """Degrees the platform turns from ``u_now`` (the short way) to the angle that lays
-    machine offset ``d (2,)`` along part-frame ``chord (2,)`` (:func:`_nearest_pair` for
-    every pair of a group at once)."""
-    u = math.degrees(math.atan2(d[1], d[0]) - math.atan2(chord[1], chord[0]))
-    return abs((u - u_now + 180.0) % 360.0 - 180.0)
+def _turns_along(d: np.ndarray, chord: np.ndarray, u_now: float) -> np.ndarray:
+    """Degrees ``(k,)`` the platform turns from ``u_now`` (the short way) to the angles that
+    lay machine offsets ``d (k, 2)`` along part-frame chords ``chord`` (``(k, 2)``, or one
+    ``(2,)`` for all)."""
+    u = np.degrees(np.arctan2(d[:, 1], d[:, 0]) - np.arctan2(chord[..., 1], chord[..., 0]))
+    return np.abs((u - u_now + 180.0) % 360.0 - 180.0)
 
 
 def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
@@ -625,7 +622,8 @@ def _far_turn(rings, speeds, head: Head, cfg: Config, u_now: float):
         if apart <= radius[ia] + radius[ib]:
             return False
         swing = math.degrees(math.asin((radius[ia] + radius[ib]) / apart))
-        turn = max(0.0, _turn_along(o[_first_partner(group)] - o[0], chord, u_now) - swing)
+        turn = max(0.0, float(_turns_along((o[_first_partner(group)] - o[0])[None], chord,
+                                           u_now)[0]) - swing)
         return ring_of(rings[ib]).length / speeds[ib] <= _turn_seconds(turn, cfg)
 
     return hopeless
