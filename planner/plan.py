@@ -20,7 +20,7 @@ from mnslice.config import Config
 from mnslice.errors import PlanError
 from mnslice.features import Feature
 from mnslice.frames import rotate, track_offsets
-from mnslice.slicer.model import LayerRegions, Loop
+from mnslice.slicer.model import Layer, LayerRegions, Loop
 
 from .arcs import arc_alignments, arc_passes, around_axis
 from .bridges import air_fill_jobs, overhang_perimeters
@@ -171,7 +171,8 @@ def _fill_area_plan(area, feature: Feature, angle: float, spacing_wanted: float,
                     head: Head, cfg: Config, layer_index: int, speed: float,
                     u_now: float, extra: tuple = (), sparse_tol: float | None = None) -> list[Pass]:
     """The cheapest plan over the candidate bands (and ``extra`` ones; in ``fast``, one
-    nozzle alone too).
+    nozzle alone too) by the rough cost (:func:`plan_cost`); in ``fast``, a multi-nozzle plan
+    only where the trapezoidal estimate too finds it faster than nozzle 1 alone.
 
     In ``fast``, a polygon band's spacing (its pitch over a whole number) differs a little from
     the wanted one, so its lines lie elsewhere: the pieces of ``area`` they miss altogether get
@@ -220,16 +221,34 @@ def _fill_area_plan(area, feature: Feature, angle: float, spacing_wanted: float,
         c = plan_cost(passes, cfg, u_now)
         if c < cost - 1e-9:
             best, cost = passes, c
-    if round(geo.spacing, 9) == round(spacing_wanted, 9):
+    if round(geo.spacing, 9) != round(spacing_wanted, 9):
+        if solid and h is head and not _others_lay(best):
+            return build(alone, cands[-1][1])  # nozzle 1 alone after all: at the wanted spacing
+        missed = _unreached(area, raster(geo.spacing))
+        if not missed.is_empty:
+            wanted = _raster(missed, angle, spacing_wanted,
+                             raster_y0(area, angle, spacing_wanted, solid), w, solid)
+            best = best + build(alone, cands[-1][1], r=wanted, u_at=best[-1].u if best else u_now)
+    if strategy != "fast" or h is alone:
         return best
-    if solid and h is head and not _others_lay(best):
-        return build(alone, cands[-1][1])  # nozzle 1 alone after all: at the wanted spacing
-    missed = _unreached(area, raster(geo.spacing))
-    if missed.is_empty:
-        return best
-    wanted = _raster(missed, angle, spacing_wanted,
-                     raster_y0(area, angle, spacing_wanted, solid), w, solid)
-    return best + build(alone, cands[-1][1], r=wanted, u_at=best[-1].u if best else u_now)
+    # the rough cost misjudges short lines (a bridge's, each pair of them a pass with its
+    # stagger, retractions and primes): the trapezoidal estimate decides
+    single = build(alone, cands[-1][1])
+    if _estimated_seconds(single, cfg, layer_index, u_now) \
+            < _estimated_seconds(best, cfg, layer_index, u_now):
+        return single
+    return best
+
+
+def _estimated_seconds(passes: list[Pass], cfg: Config, layer_index: int, u_now: float) -> float:
+    """The trapezoidal estimate of ``passes`` as emitted (:func:`.pairs.passes_seconds`, on a
+    layer of the config's height) and of the platform's turn to them from ``u_now``."""
+    if not passes:
+        return 0.0
+    h = cfg.print.first_layer_height if layer_index == 0 else cfg.print.layer_height
+    layer = Layer(index=layer_index, z=h, height=h, region=shapely.MultiPolygon())
+    turn = abs(float(passes[0].u) - u_now) / cfg.machine.rotation_speed
+    return passes_seconds(passes, layer, cfg) + turn
 
 
 def _others_lay(passes: list[Pass]) -> bool:

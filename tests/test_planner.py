@@ -211,3 +211,46 @@ def test_overtravel_that_does_not_fit_is_refused():
                       {"print": FAST, "machine": {"x_limits": [-40.0, 40.0], "y_limits": [-40.0, 40.0]}})
     with pytest.raises(PlanError, match="travel limits"):
         slice_to_text(MODELS / "square_50.stl", cfg)
+
+
+def _area_program(cfg, area, feature, speed: float):
+    """``area`` filled with lines along x at the line width (``_fill_area_passes``, solid),
+    written as a one-layer program and read back: ``(its estimated seconds, its simulation)``."""
+    from mnslice.gcode.writer import ProgramInfo, layers_text, program_text
+    from mnslice.planner.crosslayer import unwind
+    from mnslice.planner.emit import emit_layer
+    from mnslice.planner.model import LayerPlan
+    from mnslice.planner.plan import _fill_area_passes, make_head
+    from mnslice.slicer.model import Layer
+
+    layer = Layer(index=5, z=1.2, height=0.2, region=shapely.MultiPolygon([area]))
+    passes = _fill_area_passes(area, feature, 0.0, cfg.print.line_width, True, make_head(cfg),
+                               cfg, 5, speed, 0.0)
+    tp = emit_layer(LayerPlan(layer, tuple(passes)), cfg)
+    text = program_text(cfg, ProgramInfo("area.stl", np.eye(3, 4), {}),
+                        [layers_text(unwind([tp], 0.0))], layer.z)
+    prog = read_program("area", text=text)
+    return estimate(prog).total, simulate(prog)
+
+
+@pytest.mark.parametrize("size, multi", [((4.0, 60.0), False), ((60.0, 60.0), True)])
+def test_area_fill_decided_by_the_estimate(size, multi):
+    """An area's fill (``plan._fill_area_plan``) is multi-nozzle only where the trapezoidal
+    estimate of the written program finds it faster than nozzle 1 alone. A bridge 4 mm
+    across (featuretype's slot, z 17.8 mm): its 4 mm lines in pairs, 20 mm of stagger,
+    retractions and primes each, took twice nozzle 1's serpentine (50.0 s against 25.3 s
+    on that layer) though the rough cost chose them; now it is nozzle 1's. A 60 mm square's
+    lines stay with the head's four nozzles, which lay it faster."""
+    from mnslice.config import one_nozzle_config
+
+    cfg = load_config(CONFIGS / "square4.toml")
+    area = shapely.box(-size[0] / 2, -size[1] / 2, size[0] / 2, size[1] / 2)
+    speed = cfg.print.bridge_speed
+    t, sim = _area_program(cfg, area, Feature.BRIDGE_INFILL, speed)
+    t1, sim1 = _area_program(one_nozzle_config(cfg), area, Feature.BRIDGE_INFILL, speed)
+    others = float(sim.deposited_mm[1:].sum())
+    assert (others > 0.2 * float(sim.deposited_mm.sum())) is multi
+    assert t <= t1 + 1e-6 and (t < 0.6 * t1) is multi
+    laid, laid1 = float(sim.deposited_mm.sum()), float(sim1.deposited_mm.sum())
+    assert laid == pytest.approx(laid1, rel=0.02)              # the same lines, all laid
+    assert laid == pytest.approx(area.area / cfg.print.line_width, rel=0.05)
