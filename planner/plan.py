@@ -732,7 +732,7 @@ class LayerPlanner:
             if lines:
                 laid[i] = lines
         passes += self._body_passes(_without_islands(reg, list(laid)), idx)
-        for lines in laid.values():
+        for lines in self._strips_in_turn(list(laid.values()), bool(passes)):
             passes += lines
             self.u, self.cursor = lines[-1].u, lines[-1].end
         passes += self._air_fill_passes(reg)
@@ -752,6 +752,31 @@ class LayerPlanner:
             return 0.0
         to = float(np.hypot(*(passes[0].origin - self.cursor))) if self.cursor is not None else 0.0
         return to / self.cfg.machine.travel_speed + passes_seconds(passes, self.layer, self.cfg)
+
+    def _strips_in_turn(self, strips: list[list[Pass]], after: bool) -> list[list[Pass]]:
+        """The strip islands' lines (each planned from the layer's start) in the order they
+        are laid: nearest first from the cursor (``after`` other passes of the layer; else
+        from the end of the first strip, which starts the layer), each reversed where its end
+        is the nearer; kept as planned where the trapezoidal estimate finds that no faster."""
+        if len(strips) < 2:
+            return strips
+        out, left = ([], list(strips)) if after else ([strips[0]], list(strips[1:]))
+        at = np.asarray(self.cursor if after else strips[0][-1].end, float)
+        while left:
+            ends = [(float(np.hypot(*(run[0].origin - at))), k, False) for k, run in enumerate(left)]
+            ends += [(float(np.hypot(*(run[-1].end - at))), k, True) for k, run in enumerate(left)]
+            _, k, back = min(ends)
+            run = left.pop(k)
+            run = reversed_passes(run) if back else run
+            out.append(run)
+            at = run[-1].end
+        cursor = self.cursor
+        if not after:
+            self.cursor = None         # (no travel from the seam hint: the first is kept)
+        faster = self._from_cursor([p for run in out for p in run]) \
+            < self._from_cursor([p for run in strips for p in run]) - 1e-6
+        self.cursor = cursor
+        return out if faster else strips
 
     def _strip_lines(self, sub: LayerRegions, island, angle: float, idx: int) -> list[Pass]:
         """A strip island (``planner.strips``) as ``Thin wall`` lines along it, as wide as they

@@ -119,3 +119,51 @@ def test_strip_line_counts_keep_the_widths_near_the_line_width():
     for across in (1.2, 1.5, 2.4, 2.7):
         for k in strip_counts(across, W):
             assert 0.9 * W - 1e-9 <= across / k <= 1.35 * W + 1e-9
+
+
+def _strip_layer_program(cfg, region, in_turn: bool):
+    """One layer of ``region`` (strip islands) planned by the planner (``in_turn``: its own
+    order of the strips; else the islands' order), written and read back: ``(seconds,
+    simulation, the strips' y in the order laid)``."""
+    from mnslice.gcode.reader import read_program
+    from mnslice.gcode.writer import ProgramInfo, layers_text, program_text
+    from mnslice.planner.crosslayer import unwind
+    from mnslice.planner.emit import emit_layer
+    from mnslice.planner.plan import LayerPlanner
+    from mnslice.slicer.model import Layer
+    from mnslice.slicer.regions import make_regions
+
+    layers = [Layer(index=i, z=0.2 * (i + 1), height=0.2, region=region) for i in range(10)]
+    reg = make_regions(layers, cfg.print, 5, 6)[0]
+    planner = LayerPlanner(cfg)
+    if not in_turn:
+        planner._strips_in_turn = lambda strips, after: strips
+    plan = planner.plan(reg)
+    tp = emit_layer(plan, cfg)
+    text = program_text(cfg, ProgramInfo("strips.stl", np.eye(3, 4), {}),
+                        [layers_text(unwind([tp], 0.0))], reg.layer.z)
+    prog = read_program("strips", text=text)
+    ys = []
+    for p in plan.passes:
+        y = round(float(p.origin[1]) / 20.0) * 20
+        if not ys or ys[-1] != y:
+            ys.append(y)
+    return estimate(prog).total, simulate(prog), ys
+
+
+def test_strip_islands_are_laid_nearest_first():
+    """Three 140 mm walls four lines wide, the islands in the order y = -40, 40, 0: the
+    planner lays them bottom, middle, top (``LayerPlanner._strips_in_turn``: nearest first,
+    each reversed where its end is the nearer; a machined box's walls), faster by the
+    estimate of the program read back than in the islands' order, every line laid once."""
+    cfg = load_config(CONFIGS / "square4.toml")
+    w = 4 * cfg.print.line_width
+    region = shapely.MultiPolygon([shapely.box(-70, y, 70, y + w) for y in (-40.0, 40.0, 0.0)])
+    t, sim, ys = _strip_layer_program(cfg, region, True)
+    t0, sim0, ys0 = _strip_layer_program(cfg, region, False)
+    assert ys0 == [-40, 40, 0] and ys == [-40, 0, 40]
+    assert t < t0 - 0.2
+    assert float(sim.deposited_mm.sum()) == pytest.approx(float(sim0.deposited_mm.sum()), rel=1e-6)
+    lines = float(sim.deposited_mm.sum()) / (3 * 140.0)       # lines per wall (their widths
+    assert lines == pytest.approx(round(lines), abs=0.05) and 3 <= round(lines) <= 4   # tile it)
+    assert not [v for v in sim.violations if v["kind"] != "unbalanced_end"]
