@@ -13,7 +13,7 @@ import numpy as np
 
 from mnslice.features import Feature
 
-from .loops import polyline_passes
+from .loops import nearest_first, polyline_passes
 from .model import Pass
 
 
@@ -32,22 +32,13 @@ def _oriented(points: np.ndarray, widths: np.ndarray, near: np.ndarray):
 
 
 def _nearest_order(lines, cursor: np.ndarray) -> list[int]:
-    """Indices of ``lines`` taken greedily, each next the one with an end nearest the last end."""
+    """Indices of ``lines`` taken greedily, each next the one with an end nearest the last end
+    (:func:`.loops.nearest_first`; a closed line left at its vertex nearest where it is entered)."""
     if not lines:
         return []
     ends = np.array([[ln.points[0], ln.points[-1]] for ln in lines], float)   # (k, 2, 2)
-    left = np.ones(len(lines), bool)
-    order: list[int] = []
-    at = np.asarray(cursor, float)
-    for _ in range(len(lines)):
-        d = np.hypot(*(ends - at).transpose(2, 0, 1)).min(axis=1)
-        d[~left] = np.inf
-        i = int(np.argmin(d))
-        left[i] = False
-        order.append(i)
-        pts, _ = _oriented(lines[i].points, lines[i].widths, at)
-        at = pts[-1]
-    return order
+    return [i for i, _ in nearest_first(
+        ends, cursor, lambda i, at: _oriented(lines[i].points, lines[i].widths, at)[0][-1])]
 
 
 def thick_line_passes(lines, feature: Feature, u: float, offsets: np.ndarray, speed: float,

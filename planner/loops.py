@@ -174,6 +174,27 @@ def group_loop_passes(rings: list[np.ndarray], nozzles: list[int], spacing: floa
     return passes, u
 
 
+def nearest_first(ends: np.ndarray, start: np.ndarray, leave=None) -> list[tuple[int, bool]]:
+    """Items with two ends ``ends (k, 2, 2)`` taken greedily from ``start``: each next the one
+    with an end nearest where the last was left, as ``(index, reversed)`` (reversed: entered at
+    its second end, the strictly nearer; on ties the lower index, as it is). An item is left at
+    its other end, or where ``leave(index, at)`` says (a closed line, entered and left at its
+    vertex nearest ``at``)."""
+    ends = np.asarray(ends, float).reshape(-1, 2, 2)
+    left = np.ones(len(ends), bool)
+    out: list[tuple[int, bool]] = []
+    at = np.asarray(start, float)
+    for _ in range(len(ends)):
+        d = np.hypot(*(ends - at).transpose(2, 0, 1))      # (k, 2)
+        d[~left] = np.inf
+        i = int(np.argmin(d.min(axis=1)))
+        back = bool(d[i, 1] < d[i, 0])
+        left[i] = False
+        out.append((i, back))
+        at = leave(i, at) if leave is not None else ends[i, 0 if back else 1]
+    return out
+
+
 def nearest_angle(target: float, current: float) -> float:
     """``target`` shifted by whole turns to lie within 180 degrees of ``current``."""
     return target + 360.0 * round((current - target) / 360.0)

@@ -29,7 +29,7 @@ from .solidgaps import MIN_LENGTH_W, solid_gap_passes
 from .head import Band, Head, tiling_bands
 from .layercache import RecentCache, feed_digest
 from .infill import Raster, band_passes, band_tiling, flatten_segments, line_segments
-from .loops import (nearest_angle, group_loop_passes, match_edges, rotate_to_start,
+from .loops import (nearest_angle, nearest_first, group_loop_passes, match_edges, rotate_to_start,
                     single_loop_passes)
 from .model import LayerPlan, Pass, reversed_passes
 from .pairs import neighbour_groups, passes_seconds, with_coupled_pairs
@@ -221,9 +221,10 @@ def _fill_area_plan(area, feature: Feature, angle: float, spacing_wanted: float,
         c = plan_cost(passes, cfg, u_now)
         if c < cost - 1e-9:
             best, cost = passes, c
+    single = scored[-1][2] if cands[-1][0] is alone else None    # (fast: nozzle 1's own plan)
     if round(geo.spacing, 9) != round(spacing_wanted, 9):
-        if solid and h is head and not _others_lay(best):
-            return build(alone, cands[-1][1])  # nozzle 1 alone after all: at the wanted spacing
+        if solid and h is head and not _others_lay(best):   # nozzle 1 alone after all: at
+            return single if single is not None else build(alone, cands[-1][1])   # the wanted spacing
         missed = _unreached(area, raster(geo.spacing))
         if not missed.is_empty:
             wanted = _raster(missed, angle, spacing_wanted,
@@ -233,7 +234,6 @@ def _fill_area_plan(area, feature: Feature, angle: float, spacing_wanted: float,
         return best
     # the rough cost misjudges short lines (a bridge's, each pair of them a pass with its
     # stagger, retractions and primes): the trapezoidal estimate decides
-    single = build(alone, cands[-1][1])
     if _estimated_seconds(single, cfg, layer_index, u_now) \
             < _estimated_seconds(best, cfg, layer_index, u_now):
         return single
@@ -756,26 +756,20 @@ class LayerPlanner:
     def _strips_in_turn(self, strips: list[list[Pass]], after: bool) -> list[list[Pass]]:
         """The strip islands' lines (each planned from the layer's start) in the order they
         are laid: nearest first from the cursor (``after`` other passes of the layer; else
-        from the end of the first strip, which starts the layer), each reversed where its end
-        is the nearer; kept as planned where the trapezoidal estimate finds that no faster."""
+        from the end of the first strip, which starts the layer) by :func:`.loops.nearest_first`,
+        each reversed where its end is the nearer; kept as planned where the trapezoidal
+        estimate finds that no faster (timed from the cursor, or, first, from the first strip)."""
         if len(strips) < 2:
             return strips
-        out, left = ([], list(strips)) if after else ([strips[0]], list(strips[1:]))
-        at = np.asarray(self.cursor if after else strips[0][-1].end, float)
-        while left:
-            ends = [(float(np.hypot(*(run[0].origin - at))), k, False) for k, run in enumerate(left)]
-            ends += [(float(np.hypot(*(run[-1].end - at))), k, True) for k, run in enumerate(left)]
-            _, k, back = min(ends)
-            run = left.pop(k)
-            run = reversed_passes(run) if back else run
-            out.append(run)
-            at = run[-1].end
-        cursor = self.cursor
-        if not after:
-            self.cursor = None         # (no travel from the seam hint: the first is kept)
-        faster = self._from_cursor([p for run in out for p in run]) \
-            < self._from_cursor([p for run in strips for p in run]) - 1e-6
-        self.cursor = cursor
+        rest = strips if after else strips[1:]
+        ends = np.array([[run[0].origin, run[-1].end] for run in rest], float)
+        order = nearest_first(ends, self.cursor if after else strips[0][-1].end)
+        out = ([] if after else [strips[0]]) + [reversed_passes(rest[i]) if back else rest[i]
+                                                 for i, back in order]
+        timed = self._from_cursor if after else \
+            (lambda ps: passes_seconds(ps, self.layer, self.cfg))
+        faster = timed([p for run in out for p in run]) \
+            < timed([p for run in strips for p in run]) - 1e-6
         return out if faster else strips
 
     def _strip_lines(self, sub: LayerRegions, island, angle: float, idx: int) -> list[Pass]:
