@@ -20,3 +20,19 @@ def header(n=2, offsets="0,0 20,0"):
         "; mnslice:transform = 1 0 0 0 0 1 0 0 0 0 1 0",
         "; mnslice:source = test.stl",
         "G90", "M83", ""])
+
+
+def plan_program(cfg, plan, name: str):
+    """A one-layer ``plan`` (``LayerPlan``) emitted, written as a program (identity transform,
+    source ``NAME.stl``) and read back: its ``Program``."""
+    import numpy as np
+
+    from mnslice.gcode.reader import read_program
+    from mnslice.gcode.writer import ProgramInfo, layers_text, program_text
+    from mnslice.planner.crosslayer import unwind
+    from mnslice.planner.emit import emit_layer
+
+    toolpath = emit_layer(plan, cfg)
+    text = program_text(cfg, ProgramInfo(f"{name}.stl", np.eye(3, 4), {}),
+                        [layers_text(unwind([toolpath], 0.0))], plan.layer.z)
+    return read_program(name, text=text)

@@ -23,17 +23,14 @@ from mnslice.analysis.check import deposition_check
 from mnslice.analysis.simulate import simulate
 from mnslice.config import load_config
 from mnslice.features import Feature
-from mnslice.gcode.reader import read_program
-from mnslice.gcode.writer import ProgramInfo, layers_text, program_text
 from mnslice.planner import pairs
 from mnslice.planner.coupled import Chain, Ring
-from mnslice.planner.crosslayer import unwind
-from mnslice.planner.emit import emit_layer
 from mnslice.planner.model import CoupledPass, LayerPlan
 from mnslice.planner.plan import LayerPlanner
 from mnslice.slicer.model import Layer
 
 from _paths import CONFIGS
+from _progs import plan_program
 
 #: featuretype's small holes: radius, centre distance (x)
 RADIUS, APART = 3.4, 28.575
@@ -130,10 +127,7 @@ def test_a_chained_plan_of_two_holes_reads_back_inside_at_the_right_flow_and_fas
     turn = pairs.entry_seconds(plan, at_zero, cfg, rings[0][0], 0.0)
     assert turn > 0.0
     assert pairs.passes_seconds(plan, layer, cfg) < pairs.passes_seconds(straight, layer, cfg) - 0.1
-    toolpath = emit_layer(LayerPlan(layer, tuple(plan)), cfg)
-    text = program_text(cfg, ProgramInfo("holes.stl", np.eye(3, 4), {}),
-                        [layers_text(unwind([toolpath], 0.0))], layer.z)
-    prog = read_program("holes", text=text)
+    prog = plan_program(cfg, LayerPlan(layer, tuple(plan)), "holes")
     sim = simulate(prog)
     assert not [v for v in sim.violations if v["kind"] != "unbalanced_end"]
     check = deposition_check(sim, [shapely.MultiPolygon([region])])

@@ -21,6 +21,7 @@ from mnslice.features import Feature
 from mnslice.slicer.layers import section_polygons
 
 from _paths import CONFIGS, MODELS
+from _progs import plan_program
 
 W = 0.45
 FAST = {"layer_height": 0.4, "first_layer_height": 0.4, "bottom_solid_layers": 2,
@@ -216,9 +217,6 @@ def test_overtravel_that_does_not_fit_is_refused():
 def _area_program(cfg, area, feature, speed: float):
     """``area`` filled with lines along x at the line width (``_fill_area_passes``, solid),
     written as a one-layer program and read back: ``(its estimated seconds, its simulation)``."""
-    from mnslice.gcode.writer import ProgramInfo, layers_text, program_text
-    from mnslice.planner.crosslayer import unwind
-    from mnslice.planner.emit import emit_layer
     from mnslice.planner.model import LayerPlan
     from mnslice.planner.plan import _fill_area_passes, make_head
     from mnslice.slicer.model import Layer
@@ -226,10 +224,7 @@ def _area_program(cfg, area, feature, speed: float):
     layer = Layer(index=5, z=1.2, height=0.2, region=shapely.MultiPolygon([area]))
     passes = _fill_area_passes(area, feature, 0.0, cfg.print.line_width, True, make_head(cfg),
                                cfg, 5, speed, 0.0)
-    tp = emit_layer(LayerPlan(layer, tuple(passes)), cfg)
-    text = program_text(cfg, ProgramInfo("area.stl", np.eye(3, 4), {}),
-                        [layers_text(unwind([tp], 0.0))], layer.z)
-    prog = read_program("area", text=text)
+    prog = plan_program(cfg, LayerPlan(layer, tuple(passes)), "area")
     return estimate(prog).total, simulate(prog)
 
 

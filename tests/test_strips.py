@@ -18,6 +18,7 @@ from mnslice.pipeline import slice_to_text
 from mnslice.planner.strips import strip_angle
 
 from _paths import CONFIGS
+from _progs import plan_program
 
 W = 0.45
 
@@ -125,10 +126,6 @@ def _strip_layer_program(cfg, region, in_turn: bool):
     """One layer of ``region`` (strip islands) planned by the planner (``in_turn``: its own
     order of the strips; else the islands' order), written and read back: ``(seconds,
     simulation, the strips' y in the order laid)``."""
-    from mnslice.gcode.reader import read_program
-    from mnslice.gcode.writer import ProgramInfo, layers_text, program_text
-    from mnslice.planner.crosslayer import unwind
-    from mnslice.planner.emit import emit_layer
     from mnslice.planner.plan import LayerPlanner
     from mnslice.slicer.model import Layer
     from mnslice.slicer.regions import make_regions
@@ -139,10 +136,7 @@ def _strip_layer_program(cfg, region, in_turn: bool):
     if not in_turn:
         planner._strips_in_turn = lambda strips, after: strips
     plan = planner.plan(reg)
-    tp = emit_layer(plan, cfg)
-    text = program_text(cfg, ProgramInfo("strips.stl", np.eye(3, 4), {}),
-                        [layers_text(unwind([tp], 0.0))], reg.layer.z)
-    prog = read_program("strips", text=text)
+    prog = plan_program(cfg, plan, "strips")
     ys = []
     for p in plan.passes:
         y = round(float(p.origin[1]) / 20.0) * 20
